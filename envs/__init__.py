@@ -1,0 +1,58 @@
+"""MJX sidewalk navigation environments.
+
+    import envs
+    env = envs.make("sidewalk-wheeled", task="obstacle", camera={"height": 32})
+    state = jax.jit(env.reset)(jax.random.PRNGKey(0))
+
+``make`` returns the pure, unbatched env; wrap it with ``envs.wrappers.wrap_for_training``.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+from typing import Any
+
+from envs.config import TASKS, EnvConfig
+from envs.robots.base import RobotModelError, assets_dir
+
+_REGISTRY: dict[str, dict[str, Any]] = {
+    "sidewalk-wheeled": {"robot": "wheeled"},
+}
+
+
+def names() -> list[str]:
+    """Registered environment names."""
+    return sorted(_REGISTRY)
+
+
+def config_for(name: str, **overrides: Any) -> EnvConfig:
+    """The resolved EnvConfig of a registered env plus keyword overrides (nested as dicts)."""
+    from s2e_jax import config as config_lib
+
+    if name not in _REGISTRY:
+        raise ValueError(f"unknown env {name!r} (known: {', '.join(names())})")
+    cfg = config_lib.from_dict(EnvConfig, _REGISTRY[name])
+    for key, value in _flatten(overrides):
+        cfg = config_lib.replace(cfg, key, value)
+    return cfg
+
+
+def _flatten(d: dict[str, Any], prefix: str = ""):
+    for k, v in d.items():
+        if isinstance(v, dict):
+            yield from _flatten(v, f"{prefix}{k}.")
+        elif dataclasses.is_dataclass(v):
+            yield from _flatten(dataclasses.asdict(v), f"{prefix}{k}.")
+        else:
+            yield f"{prefix}{k}", v
+
+
+def make(name: str, **overrides: Any):
+    """Build a registered env, e.g. ``make("sidewalk-wheeled", task="obstacle")``."""
+    from envs.sidewalk import SidewalkEnv
+
+    cfg = name if isinstance(name, EnvConfig) else config_for(name, **overrides)
+    return SidewalkEnv(cfg)
+
+
+__all__ = ["TASKS", "EnvConfig", "RobotModelError", "assets_dir", "config_for", "make", "names"]

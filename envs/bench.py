@@ -1,0 +1,128 @@
+"""``s2e bench env``: nav-steps/s of the vmapped sidewalk env with its camera.
+
+One nav-step = one 5 Hz decision: the PD controller, ``control_dt / physics_dt`` MJX substeps
+with walking pedestrians, rewards, and one RGB-D render. The step is scanned ``steps`` times
+inside one jit; we time the scan after a warm-up. To say what bounds the total, the same scan
+is also timed with physics only (no render) and the render alone.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import json
+import time
+
+import jax
+import jax.numpy as jp
+
+from envs.config import CameraConfig, EnvConfig, SceneConfig
+
+
+@dataclasses.dataclass(frozen=True)
+class BenchEnvConfig:
+    name: str = "bench-env"
+    out_dir: str = "runs"
+    worlds: tuple[int, ...] = (1024, 4096, 8192)
+    steps: int = 10                   # nav-steps per timed scan
+    repeats: int = 3
+    split_timing: bool = True         # also time physics-only and render-only
+    env: EnvConfig = EnvConfig(task="both", scene=SceneConfig(obstacles_min=30),
+                               camera=CameraConfig(height=64, width=64))
+
+
+def presets() -> dict[str, BenchEnvConfig]:
+    base = BenchEnvConfig()
+    cam = CameraConfig(height=32, width=32)
+    return {"default": base,
+            "cpu": dataclasses.replace(base, worlds=(16, 64), steps=4, repeats=2,
+                                       env=dataclasses.replace(base.env, camera=cam))}
+
+
+def _time(fn, *args, repeats: int) -> tuple[float, float]:
+    """(compile+first-run seconds, best of ``repeats`` seconds)."""
+    t0 = time.perf_counter()
+    jax.block_until_ready(fn(*args))
+    first = time.perf_counter() - t0
+    best = float("inf")
+    for _ in range(repeats):
+        t0 = time.perf_counter()
+        jax.block_until_ready(fn(*args))
+        best = min(best, time.perf_counter() - t0)
+    return first, best
+
+
+def measure(env, n: int, steps: int, repeats: int, split: bool) -> dict:
+    from envs import render as render_lib
+
+    keys = jax.random.split(jax.random.PRNGKey(0), n)
+    state = jax.jit(jax.vmap(env.reset))(keys)
+    jax.block_until_ready(state.reward)
+    action = jp.tile(jp.stack([jp.linspace(0.12, 1.2, env.cfg.horizon),
+                               jp.zeros(env.cfg.horizon)], -1)[None], (n, 1, 1))
+    step = jax.vmap(env.step)
+
+    @jax.jit
+    def scan(s):
+        def body(c, _):
+            return step(c, action), None
+        return jax.lax.scan(body, s, None, length=steps)[0].reward
+
+    first, best = _time(scan, state, repeats=repeats)
+    out = {"worlds": n, "nav_steps_per_s": n * steps / best, "compile_s": first - best,
+           "seconds_per_scan": best}
+    stats = jax.devices()[0].memory_stats() or {}
+    if "peak_bytes_in_use" in stats:
+        out["peak_mem_bytes_per_world"] = stats["peak_bytes_in_use"] / n
+    leaves = jax.tree.leaves(state)
+    out["state_bytes_per_world"] = sum(x.size * x.dtype.itemsize for x in leaves) / n
+    out["active_obstacles_mean"] = float((state.info["layout"].box_on.sum(-1)
+                                          + state.info["layout"].round_on.sum(-1)).mean())
+    out["active_pedestrians_mean"] = float(state.info["layout"].ped_on.sum(-1).mean())
+    if split:
+        no_render = env.render
+        blank = jp.zeros((env.cfg.camera.height, env.cfg.camera.width, 3), jp.uint8)
+        env.render = lambda *a: (blank, jp.zeros(blank.shape[:2]))
+        try:
+            step_p = jax.vmap(env.step)
+
+            @jax.jit
+            def scan_p(s):
+                def body(c, _):
+                    return step_p(c, action), None
+                return jax.lax.scan(body, s, None, length=steps)[0].reward
+
+            _, best_p = _time(scan_p, state, repeats=repeats)
+        finally:
+            env.render = no_render
+        cam = jax.vmap(lambda lay, pp, xp, xm: render_lib.render(lay, pp, xp, xm,
+                                                                 env.cfg.camera))
+
+        @jax.jit
+        def scan_r(s):
+            def body(c, _):
+                rgb, _ = cam(s.info["layout"], s.info["ped_pos"] + c,
+                             s.data.cam_xpos[:, env._cam], s.data.cam_xmat[:, env._cam].reshape(-1, 3, 3))
+                return c + 1e-3, rgb.mean()
+            return jax.lax.scan(body, 0.0, None, length=steps)[1]
+
+        _, best_r = _time(scan_r, state, repeats=repeats)
+        out["physics_nav_steps_per_s"] = n * steps / best_p
+        out["render_frames_per_s"] = n * steps / best_r
+    return out
+
+
+def run(cfg: BenchEnvConfig) -> list[dict]:
+    from envs.sidewalk import SidewalkEnv
+    from s2e_jax.run import Run, progress
+
+    env = SidewalkEnv(cfg.env)
+    rows = []
+    with Run(cfg.out_dir, cfg.name, cfg) as run_:
+        for n in progress(cfg.worlds, desc="bench env"):
+            row = measure(env, n, cfg.steps, cfg.repeats, cfg.split_timing)
+            row["device"] = jax.devices()[0].device_kind
+            rows.append(row)
+            run_.log(n, {f"bench/{k}": v for k, v in row.items() if k != "device"})
+            print(json.dumps(row), flush=True)
+        run_.path("bench_env.json").write_text(json.dumps(rows, indent=2))
+    return rows

@@ -1,0 +1,76 @@
+"""Typed configs of the sidewalk environments (defaults: the paper's reward appendix)."""
+
+from __future__ import annotations
+
+import dataclasses
+from typing import Literal
+
+Task = Literal["empty", "obstacle", "pedestrian", "both"]
+Split = Literal["train", "heldout"]
+TASKS: tuple[str, ...] = ("empty", "obstacle", "pedestrian", "both")
+
+
+@dataclasses.dataclass(frozen=True)
+class RewardConfig:
+    """Scales of the named reward terms (paper appendix, "Details of Reward function designs")."""
+
+    goal_coarse: float = 1.0        # 1 - tanh(d_g / 10)
+    goal_fine: float = 1.0          # 1 - tanh(d_g / 2)
+    sigma_coarse: float = 10.0
+    sigma_fine: float = 2.0
+    # R_vel = 1 - cos(v, p_rel) / |p_rel|; as a penalty (negative scale) it favours alignment.
+    vel_align: float = -0.1
+    arrival: float = 2000.0         # sparse, terminates
+    obstacle_proximity: float = -0.001   # x clip(1 / (d_o + 1e-5), 20)
+    proximity_clip: float = 20.0
+    collision: float = -200.0       # sparse, terminates in training mode
+    offwalk: float = -10.0          # leaving the walkable area, terminates
+    trajectory: float = -0.00005    # x distance to the reference path
+    heading: float = -0.005         # x sum_t |d theta_t| over the step's physics substeps
+
+
+@dataclasses.dataclass(frozen=True)
+class SceneConfig:
+    """Capacities and sampling ranges of the procedural scenes (fixed slots, unused hidden)."""
+
+    street_length: float = 70.0
+    max_box_obstacles: int = 12      # bins, benches, planters, barriers
+    max_round_obstacles: int = 18    # bollards, hydrants, poles, cones
+    max_pedestrians: int = 8
+    obstacles_min: int = 8           # active obstacles in the obstacle/both tasks
+    obstacles_max: int = 30
+    pedestrians_min: int = 3         # active pedestrians in the pedestrian/both tasks
+    pedestrians_max: int = 8
+    goal_distance: tuple[float, float] = (5.0, 30.0)
+    crossing_prob: float = 0.25      # start and goal on opposite sides, via the crosswalk
+    path_points: int = 32            # reference global path waypoints
+
+
+@dataclasses.dataclass(frozen=True)
+class CameraConfig:
+    height: int = 64
+    width: int = 64
+    fov_deg: float = 90.0
+    history: int = 10                # past frames at 5 Hz, plus the current one
+    depth: bool = True
+    max_depth: float = 30.0
+
+
+@dataclasses.dataclass(frozen=True)
+class EnvConfig:
+    """One sidewalk navigation environment: robot, task, layout split, camera, rewards."""
+
+    robot: Literal["wheeled"] = "wheeled"
+    task: Task = "both"
+    split: Split = "train"
+    mode: Literal["train", "eval"] = "train"   # eval: collisions counted, not terminal
+    control_dt: float = 0.2          # one navigation step, 5 Hz
+    physics_dt: float = 0.02
+    episode_steps: int = 250         # time-out (truncation) at 50 s
+    horizon: int = 10                # waypoints per action, 0.2 s apart
+    pd_index: int = 1                # waypoint the PD controller tracks (0-based)
+    goal_radius: float = 1.0
+    max_collisions: int = 3          # eval success needs fewer than this many collisions
+    scene: SceneConfig = SceneConfig()
+    camera: CameraConfig = CameraConfig()
+    reward: RewardConfig = RewardConfig()

@@ -1,0 +1,201 @@
+"""A pure-JAX ray-casting camera over the scene primitives (identical on CPU and GPU).
+
+Per pixel one ray is intersected analytically with the ground (coloured by the layout: road,
+lane and crosswalk markings, kerbs, paving tiles, grass, tree pits), the two building facades
+(with windows), the box obstacles (yawed boxes), the round obstacles and pedestrians (vertical
+cylinders with a round top). Lambertian shading under a sun plus ambient, distance haze and a
+sky gradient. ``render`` is unbatched; vmap it over worlds.
+"""
+
+from __future__ import annotations
+
+import math
+
+import jax
+import jax.numpy as jp
+
+from envs.config import CameraConfig
+from envs.scene import PED_HEIGHT, PED_RADIUS, PIT, Layout
+
+_SUN = jp.array([0.35, 0.25, 0.90]) / jp.linalg.norm(jp.array([0.35, 0.25, 0.90]))
+_FAR = 1e3
+
+
+def camera_rays(cfg: CameraConfig) -> jax.Array:
+    """Unit ray directions in the camera frame (MuJoCo: looks along -z, y up) -> [H*W, 3]."""
+    h, w = cfg.height, cfg.width
+    f = 0.5 * w / math.tan(math.radians(cfg.fov_deg) / 2)
+    u = (jp.arange(w) + 0.5 - w / 2) / f
+    v = (jp.arange(h) + 0.5 - h / 2) / f
+    uu, vv = jp.meshgrid(u, -v)                          # image row 0 is the top
+    d = jp.stack([uu, vv, -jp.ones_like(uu)], -1).reshape(-1, 3)
+    return d / jp.linalg.norm(d, axis=-1, keepdims=True)
+
+
+def ground_rgb(layout: Layout, xy: jax.Array) -> jax.Array:
+    """Colour of the ground at ``xy [..., 2]`` -> [..., 3]."""
+    p = layout.palette
+    x, y = xy[..., 0], xy[..., 1]
+    side = jp.where(y >= 0, 0, 1)
+    ay = jp.abs(y)
+    lo, hi = layout.walk_lo[side], layout.walk_hi[side]
+    col = jp.broadcast_to(p.grass, xy.shape[:-1] + (3,))
+    # road, centre dashes, crosswalk zebra
+    on_road = ay < layout.road_half
+    dash = (ay < 0.08) & (jp.mod(x, 6.0) < 3.0)
+    in_cross = jp.abs(x - layout.cross_x) <= layout.cross_half
+    zebra = in_cross & (jp.mod(y, 1.0) < 0.5) & (ay < layout.road_half - 0.2)
+    road = jp.where((dash | zebra)[..., None], p.marking, p.road)
+    col = jp.where(on_road[..., None], road, col)
+    # sidewalk band with tile seams, kerb strip at its road edge
+    on_side = (ay >= lo) & (ay <= hi)
+    tile = p.tile
+    seam = (jp.mod(x, tile) < 0.05) | (jp.mod(ay - lo, tile) < 0.05)
+    paving = jp.where(seam[..., None], p.sidewalk_alt, p.sidewalk)
+    kerb = (ay >= layout.road_half) & (ay < layout.road_half + 0.15)
+    col = jp.where(on_side[..., None], paving, col)
+    col = jp.where(kerb[..., None], p.kerb, col)
+    # crosswalk through the verge is paved too
+    verge_cross = in_cross & (ay >= layout.road_half) & (ay < lo)
+    col = jp.where(verge_cross[..., None], p.sidewalk, col)
+    px = layout.pit_x[side]
+    in_pit = ((jp.abs(x[..., None] - px) <= PIT / 2) & (ay[..., None] <= lo[..., None] + PIT)
+              & (ay[..., None] >= lo[..., None]) & layout.pit_on[side]).any(-1)
+    col = jp.where(in_pit[..., None], p.soil, col)
+    return col
+
+
+def _boxes(o, d, layout: Layout):
+    """Ray-box hits: ``t [R, NB]`` and world normals ``[R, NB, 3]``."""
+    c, s = jp.cos(layout.box_yaw), jp.sin(layout.box_yaw)          # [NB]
+    rel = o[None, :2] - layout.box_pos                              # [NB, 2]
+    # rotate into box frames
+    ox = c * rel[:, 0] + s * rel[:, 1]
+    oy = -s * rel[:, 0] + c * rel[:, 1]
+    oz = jp.broadcast_to(o[2] - layout.box_half[:, 2], ox.shape)
+    dx = c[None] * d[:, :1] + s[None] * d[:, 1:2]                   # [R, NB]
+    dy = -s[None] * d[:, :1] + c[None] * d[:, 1:2]
+    dz = jp.broadcast_to(d[:, 2:3], dx.shape)
+    lo_o = jp.stack([ox, oy, oz], -1)[None]                          # [1, NB, 3]
+    dd = jp.stack([dx, dy, dz], -1)                                  # [R, NB, 3]
+    inv = 1.0 / jp.where(jp.abs(dd) < 1e-9, 1e-9, dd)
+    t1 = (-layout.box_half[None] - lo_o) * inv
+    t2 = (layout.box_half[None] - lo_o) * inv
+    tmin = jp.minimum(t1, t2)
+    tnear = tmin.max(-1)
+    tfar = jp.maximum(t1, t2).min(-1)
+    hit = (tnear <= tfar) & (tfar > 0) & (tnear > 1e-4) & layout.box_on[None]
+    axis = jp.argmax(tmin, -1)                                       # [R, NB]
+    n_local = -jp.sign(jp.take_along_axis(dd, axis[..., None], -1)[..., 0])
+    nx = jp.where(axis == 0, n_local, 0.0)
+    ny = jp.where(axis == 1, n_local, 0.0)
+    nz = jp.where(axis == 2, n_local, 0.0)
+    normal = jp.stack([c * nx - s * ny, s * nx + c * ny, nz], -1)
+    return jp.where(hit, tnear, _FAR), normal
+
+
+def _cylinders(o, d, pos, radius, top, on):
+    """Ray hits on vertical cylinders (ground to ``top - radius``) with a sphere cap on top."""
+    rel = o[None, :2] - pos                                          # [N, 2]
+    a = (d[:, :2] ** 2).sum(-1, keepdims=True)                       # [R, 1]
+    b = 2 * (d[:, None, :2] * rel[None]).sum(-1)                     # [R, N]
+    cc = (rel**2).sum(-1)[None] - radius[None] ** 2
+    disc = b * b - 4 * a * cc
+    sq = jp.sqrt(jp.maximum(disc, 0.0))
+    t_side = (-b - sq) / (2 * jp.maximum(a, 1e-9))
+    z = o[2] + t_side * d[:, 2:3]
+    zc = top - radius
+    hit_side = (disc > 0) & (t_side > 1e-4) & (z >= 0) & (z <= zc[None])
+    # sphere cap centred at (pos, zc)
+    cen = jp.concatenate([pos, zc[:, None]], -1)                     # [N, 3]
+    oc = o[None] - cen                                               # [N, 3]
+    bs = (d[:, None] * oc[None]).sum(-1)                             # [R, N]
+    cs = (oc**2).sum(-1)[None] - radius[None] ** 2
+    ds = bs * bs - cs
+    t_cap = -bs - jp.sqrt(jp.maximum(ds, 0.0))
+    hit_cap = (ds > 0) & (t_cap > 1e-4)
+    t_s = jp.where(hit_side, t_side, _FAR)
+    t_c = jp.where(hit_cap, t_cap, _FAR)
+    t = jp.where(on[None], jp.minimum(t_s, t_c), _FAR)
+    p = o[None, None] + t[..., None] * d[:, None]
+    n_side = jp.concatenate([(p[..., :2] - pos[None]) / radius[None, :, None],
+                             jp.zeros_like(t)[..., None]], -1)
+    n_cap = (p - cen[None]) / radius[None, :, None]
+    normal = jp.where((t_s <= t_c)[..., None], n_side, n_cap)
+    return t, normal
+
+
+def render(layout: Layout, ped_pos: jax.Array, cam_pos: jax.Array, cam_mat: jax.Array,
+           cfg: CameraConfig) -> tuple[jax.Array, jax.Array]:
+    """One camera image. ``cam_mat [3, 3]`` columns are the camera axes in the world.
+
+    Returns ``rgb [H, W, 3] uint8`` and ``depth [H, W] float32`` (metres along the optical
+    axis, clipped at ``cfg.max_depth``).
+    """
+    d = camera_rays(cfg) @ cam_mat.T                                 # [R, 3] world
+    o = cam_pos
+    # ground
+    t_g = jp.where(d[:, 2] < -1e-6, -o[2] / jp.minimum(d[:, 2], -1e-6), _FAR)
+    # facades: vertical planes at y = +-facade_y, up to facade_h
+    t_f = []
+    for side, sgn in ((0, 1.0), (1, -1.0)):
+        yf = sgn * layout.facade_y[side]
+        dy = d[:, 1]
+        tt = (yf - o[1]) / jp.where(jp.abs(dy) < 1e-9, 1e-9, dy)
+        z = o[2] + tt * d[:, 2]
+        ok = (tt > 1e-4) & (z >= 0) & (z <= layout.facade_h[side]) & (sgn * dy > 0)
+        t_f.append(jp.where(ok, tt, _FAR))
+    t_f = jp.stack(t_f, -1)                                          # [R, 2]
+    t_b, n_b = _boxes(o, d, layout)
+    round_top = layout.round_height
+    t_r, n_r = _cylinders(o, d, layout.round_pos, layout.round_radius, round_top,
+                          layout.round_on)
+    n_ped = ped_pos.shape[0]
+    t_p, n_p = _cylinders(o, d, ped_pos, jp.full(n_ped, PED_RADIUS),
+                          jp.full(n_ped, PED_HEIGHT), layout.ped_on)
+
+    t_all = jp.concatenate([t_g[:, None], t_f, t_b, t_r, t_p], -1)  # [R, K]
+    idx = jp.argmin(t_all, -1)
+    t = jp.take_along_axis(t_all, idx[:, None], -1)[:, 0]
+    p = o + t[:, None] * d
+    nb, nr = t_b.shape[1], t_r.shape[1]
+    k_b, k_r, k_p = 3, 3 + nb, 3 + nb + nr
+
+    pal = layout.palette
+    # albedo and normal per hit kind
+    g_col = ground_rgb(layout, p[:, :2])
+    side = jp.where(idx == 1, 0, 1)
+    win = (jp.mod(p[:, 0], 3.0) > 1.0) & (jp.mod(p[:, 2], 3.2) > 1.2) & (p[:, 2] > 1.0)
+    f_col = jp.where(win[:, None], pal.window, pal.facade[side])
+    f_nrm = jp.stack([jp.zeros_like(t), jp.where(side == 0, -1.0, 1.0), jp.zeros_like(t)], -1)
+    ib = jp.clip(idx - k_b, 0, nb - 1)
+    ir = jp.clip(idx - k_r, 0, nr - 1)
+    ip = jp.clip(idx - k_p, 0, n_ped - 1)
+    rows = jp.arange(t.shape[0])
+    b_col, b_nrm = layout.box_rgb[ib], n_b[rows, ib]
+    r_col, r_nrm = layout.round_rgb[ir], n_r[rows, ir]
+    head = p[:, 2] > PED_HEIGHT - 2 * PED_RADIUS
+    p_col = jp.where(head[:, None], jp.array([0.85, 0.68, 0.55]), layout.ped_rgb[ip])
+    p_nrm = n_p[rows, ip]
+    up = jp.broadcast_to(jp.array([0.0, 0.0, 1.0]), p.shape)
+
+    def pick(g, f, b, r, q):
+        out = jp.where((idx == 0)[:, None], g, f)
+        out = jp.where(((idx >= k_b) & (idx < k_r))[:, None], b, out)
+        out = jp.where(((idx >= k_r) & (idx < k_p))[:, None], r, out)
+        return jp.where((idx >= k_p)[:, None], q, out)
+
+    albedo = pick(g_col, f_col, b_col, r_col, p_col)
+    normal = pick(up, f_nrm, b_nrm, r_nrm, p_nrm)
+    shade = 0.45 + 0.55 * jp.clip((normal * _SUN).sum(-1), 0.0, 1.0)
+    col = albedo * shade[:, None]
+    sky = jp.array([0.55, 0.70, 0.92]) * (0.8 + 0.2 * jp.clip(d[:, 2:3] * 3, 0, 1))
+    hit = t < _FAR * 0.5
+    haze = jp.clip(t / 80.0, 0.0, 0.6)[:, None]
+    col = jp.where(hit[:, None], col * (1 - haze) + jp.array([0.75, 0.80, 0.88]) * haze, sky)
+    rgb = (jp.clip(col, 0.0, 1.0) * 255 + 0.5).astype(jp.uint8).reshape(cfg.height, cfg.width, 3)
+    # depth along the optical axis (-z of the camera frame)
+    axis = -cam_mat[:, 2]
+    depth = jp.where(hit, t * (d @ axis), cfg.max_depth)
+    depth = jp.clip(depth, 0.0, cfg.max_depth).reshape(cfg.height, cfg.width)
+    return rgb, depth.astype(jp.float32)

@@ -1,0 +1,290 @@
+"""The sidewalk navigation environment: pure, unbatched, jittable (``reset``/``step``).
+
+One navigation step (5 Hz) = the PD controller turning the action (a waypoint trajectory in
+the robot frame, metres, ``[horizon, 2]``) into (v, w), the robot's wheel actuators tracking it
+for ``control_dt / physics_dt`` MJX substeps while pedestrians (mocap bodies) walk, then the
+paper's reward terms, terminations and one camera frame. Per-world layouts live in the state:
+obstacle positions in ``data.mocap_pos``, their sizes in a per-world ``geom_size``.
+"""
+
+from __future__ import annotations
+
+import jax
+import jax.numpy as jp
+import mujoco
+import numpy as np
+from flax import struct
+from mujoco import mjx
+
+from envs import render as render_lib
+from envs import scene as scene_lib
+from envs.config import EnvConfig
+from envs.robots import make_robot
+
+# collision classes (contype / conaffinity bits)
+_FLOOR, _WHEELS, _OBST = 2, 2, 4
+
+
+@struct.dataclass
+class State:
+    """Env state. ``obs``: frames [k+1, H, W, 3] uint8 (oldest first, last = now), depth
+    [H, W], goal_point [2] (robot frame), goal_image [H, W, 3] uint8."""
+
+    data: mjx.Data
+    obs: dict
+    reward: jax.Array
+    done: jax.Array
+    metrics: dict
+    info: dict
+
+
+def yaw_rotate(v: jax.Array, yaw: jax.Array) -> jax.Array:
+    """Rotate 2-vectors ``v [..., 2]`` by ``yaw``."""
+    c, s = jp.cos(yaw), jp.sin(yaw)
+    return jp.stack([c * v[..., 0] - s * v[..., 1], s * v[..., 0] + c * v[..., 1]], -1)
+
+
+def pd_control(waypoints: jax.Array, index: int, dt: float, v_max: float, w_max: float):
+    """The ideal PD controller: track waypoint ``index`` (reached at ``(index+1)*dt``) along
+    the circular arc through it -> (v, w). Points behind the robot turn it in place."""
+    wp = waypoints[index]
+    t = (index + 1) * dt
+    dx, dy = wp[0], wp[1]
+    chord = jp.sqrt(dx * dx + dy * dy)
+    theta = 2.0 * jp.arctan2(dy, dx)                 # heading change along the arc
+    half = jp.where(jp.abs(theta) < 1e-4, 1.0, jp.sin(theta / 2) / (theta / 2 + 1e-12))
+    arc = chord / jp.maximum(half, 1e-3)
+    forward = dx > 0.05
+    v = jp.where(forward, arc / t, 0.0)
+    w = jp.where(forward, theta / t, jp.sign(dy) * w_max * (chord > 0.05))
+    return jp.clip(v, 0.0, v_max), jp.clip(w, -w_max, w_max)
+
+
+class SidewalkEnv:
+    """``reset(rng) -> State``; ``step(state, action [horizon, 2]) -> State``."""
+
+    def __init__(self, cfg: EnvConfig):
+        if cfg.physics_dt <= 0 or cfg.control_dt < cfg.physics_dt:
+            raise ValueError("env.control_dt must be >= env.physics_dt > 0")
+        if not 0 <= cfg.pd_index < cfg.horizon:
+            raise ValueError(f"env.pd_index {cfg.pd_index} outside [0, horizon={cfg.horizon})")
+        self.cfg = cfg
+        self.robot = make_robot(cfg.robot)
+        self.n_sub = int(round(cfg.control_dt / cfg.physics_dt))
+        sc = cfg.scene
+        self.nb, self.nr, self.np = (sc.max_box_obstacles, sc.max_round_obstacles,
+                                     sc.max_pedestrians)
+        self.mj_model = self._build_model()
+        self.mjx_model = mjx.put_model(self.mj_model)
+        m = self.mj_model
+        gid = lambda n: mujoco.mj_name2id(m, mujoco.mjtObj.mjOBJ_GEOM, n)
+        self._chassis = gid(self.robot.chassis_geom)
+        self._cam = mujoco.mj_name2id(m, mujoco.mjtObj.mjOBJ_CAMERA, self.robot.camera)
+        self._obs_geoms = np.array([gid(f"box{i}") for i in range(self.nb)]
+                                   + [gid(f"round{i}") for i in range(self.nr)])
+        self._ped_geoms = np.array([gid(f"ped{i}") for i in range(self.np)])
+        self._obs_geoms_j = jp.asarray(self._obs_geoms)
+        self._ped_geoms_j = jp.asarray(self._ped_geoms)
+
+    def _contact_hits(self, data: mjx.Data) -> tuple[jax.Array, jax.Array]:
+        """Whether the chassis penetrates an obstacle / a pedestrian in ``data``'s contacts."""
+        contact = data._impl.contact
+        g = contact.geom
+        has = (g == self._chassis).any(-1)
+        other = jp.where(g[:, 0] == self._chassis, g[:, 1], g[:, 0])
+        pen = has & (contact.dist < 0)
+        hit_o = (pen & (other[:, None] == self._obs_geoms_j[None]).any(-1)).any()
+        hit_p = (pen & (other[:, None] == self._ped_geoms_j[None]).any(-1)).any()
+        return hit_o, hit_p
+
+    # -- model ----------------------------------------------------------------------------
+    def _build_model(self) -> mujoco.MjModel:
+        spec = self.robot.spec()
+        spec.option.timestep = self.cfg.physics_dt
+        spec.add_material(name="ground", rgba=[0.5, 0.5, 0.5, 1])
+        spec.worldbody.add_geom(name="floor", type=mujoco.mjtGeom.mjGEOM_PLANE,
+                                size=[50, 50, 0.1], contype=_FLOOR, conaffinity=0,
+                                material="ground", friction=[1.0, 0.005, 0.0001])
+        hidden = [0, 0, scene_lib.HIDDEN_Z]
+        for i in range(self.nb):
+            b = spec.worldbody.add_body(name=f"box{i}", mocap=True, pos=hidden)
+            b.add_geom(name=f"box{i}", type=mujoco.mjtGeom.mjGEOM_BOX, size=[0.6, 0.6, 0.6],
+                       contype=_OBST, conaffinity=0, density=0)
+        for i in range(self.nr):
+            b = spec.worldbody.add_body(name=f"round{i}", mocap=True, pos=hidden)
+            b.add_geom(name=f"round{i}", type=mujoco.mjtGeom.mjGEOM_CAPSULE, size=[0.25, 2.0, 0],
+                       contype=_OBST, conaffinity=0, density=0)
+        for i in range(self.np):
+            b = spec.worldbody.add_body(name=f"ped{i}", mocap=True, pos=hidden)
+            b.add_geom(name=f"ped{i}", type=mujoco.mjtGeom.mjGEOM_CAPSULE,
+                       size=[scene_lib.PED_RADIUS, scene_lib.PED_HEIGHT / 2
+                             - scene_lib.PED_RADIUS, 0], contype=_OBST, conaffinity=0,
+                       density=0)
+        return spec.compile()
+
+    def _geom_size(self, layout: scene_lib.Layout) -> jax.Array:
+        size = jp.asarray(self.mj_model.geom_size)
+        size = size.at[self._obs_geoms[: self.nb]].set(layout.box_half)
+        r = layout.round_radius
+        hl = jp.maximum(layout.round_height / 2 - r, 0.01)
+        return size.at[self._obs_geoms[self.nb:]].set(jp.stack([r, hl, jp.zeros_like(r)], -1))
+
+    def _mocap(self, layout: scene_lib.Layout, ped_pos: jax.Array):
+        z = scene_lib.HIDDEN_Z
+        box = jp.concatenate([layout.box_pos, layout.box_half[:, 2:]], -1)
+        box = jp.where(layout.box_on[:, None], box, jp.array([0.0, 0.0, z]))
+        rnd = jp.concatenate([layout.round_pos, layout.round_height[:, None] / 2], -1)
+        rnd = jp.where(layout.round_on[:, None], rnd, jp.array([0.0, 0.0, z]))
+        ped = jp.concatenate([ped_pos, jp.full((self.np, 1), scene_lib.PED_HEIGHT / 2)], -1)
+        ped = jp.where(layout.ped_on[:, None], ped, jp.array([0.0, 0.0, z]))
+        yaw = layout.box_yaw
+        quat = jp.stack([jp.cos(yaw / 2), 0 * yaw, 0 * yaw, jp.sin(yaw / 2)], -1)
+        ones = jp.tile(jp.array([1.0, 0, 0, 0]), (self.nr + self.np, 1))
+        return jp.concatenate([box, rnd, ped]), jp.concatenate([quat, ones])
+
+    # -- observation ----------------------------------------------------------------------
+    def render(self, layout, ped_pos, cam_pos, cam_mat):
+        return render_lib.render(layout, ped_pos, cam_pos, cam_mat, self.cfg.camera)
+
+    def _goal_camera(self, layout):
+        """The camera pose of the robot standing at the goal, facing along the path."""
+        yaw = layout.goal_yaw
+        c, s = jp.cos(yaw), jp.sin(yaw)
+        body = jp.array(self.mj_model.cam_pos[self._cam])
+        pos = jp.concatenate([layout.goal + yaw_rotate(body[:2], yaw),
+                              body[2:] + self.robot.spawn_z])
+        mat = jp.stack([jp.array([s, -c, 0.0]) * 1.0, jp.array([0.0, 0.0, 1.0]),
+                        jp.stack([-c, -s, 0.0])], 1)
+        return pos, mat
+
+    def _goal_point(self, layout, xy, yaw):
+        return yaw_rotate(layout.goal - xy, -yaw)
+
+    # -- api ------------------------------------------------------------------------------
+    def reset(self, rng: jax.Array) -> State:
+        cfg = self.cfg
+        k_layout, k_next = jax.random.split(rng)
+        layout = scene_lib.sample_layout(k_layout, cfg.scene, cfg.task, cfg.split)
+        qpos = self.robot.init_qpos(self.mj_model, layout.start, layout.start_yaw)
+        mocap_pos, mocap_quat = self._mocap(layout, layout.ped_pos)
+        m = self.mjx_model.replace(geom_size=self._geom_size(layout))
+        data = mjx.make_data(m).replace(qpos=qpos, mocap_pos=mocap_pos, mocap_quat=mocap_quat)
+        data = mjx.forward(m, data)
+        rgb, depth = self.render(layout, layout.ped_pos, data.cam_xpos[self._cam],
+                                 data.cam_xmat[self._cam].reshape(3, 3))
+        gpos, gmat = self._goal_camera(layout)
+        goal_rgb, _ = self.render(layout, layout.ped_pos, gpos, gmat)
+        frames = jp.tile(rgb[None], (cfg.camera.history + 1, 1, 1, 1))
+        obs = dict(frames=frames, depth=depth, goal_point=self._goal_point(
+            layout, layout.start, layout.start_yaw), goal_image=goal_rgb)
+        zero = jp.zeros(())
+        info = dict(layout=layout, ped_pos=layout.ped_pos, ped_vel=layout.ped_vel, rng=k_next,
+                    steps=jp.zeros((), jp.int32), collisions=jp.zeros((), jp.int32),
+                    in_contact=jp.zeros((), bool), progress=zero, travelled=zero,
+                    success=jp.zeros((), bool), terminal_reason=jp.zeros((), jp.int32),
+                    last_action=jp.zeros((cfg.horizon, 2)))
+        metrics = {f"reward/{k}": zero for k in self.reward_names()}
+        metrics.update(self._episode_metrics(info, layout))
+        metrics["cmd/v"], metrics["cmd/w"] = zero, zero
+        return State(data=data, obs=obs, reward=zero, done=jp.zeros(()), metrics=metrics,
+                     info=info)
+
+    @staticmethod
+    def reward_names() -> tuple[str, ...]:
+        return ("goal_coarse", "goal_fine", "vel_align", "arrival", "obstacle_proximity",
+                "collision", "offwalk", "trajectory", "heading")
+
+    def _episode_metrics(self, info, layout):
+        rc = jp.clip(info["progress"] / jp.maximum(layout.path_len, 1e-6), 0.0, 1.0)
+        spl = info["success"] * layout.path_len / jp.maximum(
+            jp.maximum(layout.path_len, info["travelled"]), 1e-6)
+        return {"episode/success": info["success"].astype(jp.float32),
+                "episode/route_completion": rc,
+                "episode/collisions": info["collisions"].astype(jp.float32),
+                "episode/spl": spl}
+
+    def step(self, state: State, action: jax.Array) -> State:
+        cfg, rcfg = self.cfg, self.cfg.reward
+        info = state.info
+        layout = info["layout"]
+        action = jp.nan_to_num(jp.asarray(action, jp.float32).reshape(cfg.horizon, 2))
+        v_cmd, w_cmd = pd_control(action, cfg.pd_index, cfg.control_dt, self.robot.v_max,
+                                  self.robot.w_max)
+        ctrl = self.robot.command(v_cmd, w_cmd)
+        m = self.mjx_model.replace(geom_size=self._geom_size(layout))
+        xy0, yaw0 = self.robot.pose(state.data.qpos)
+
+        def substep(carry, _):
+            data, ped_pos, ped_vel, yaw_prev, turn, hit_o, hit_p = carry
+            ped_pos, ped_vel = scene_lib.move_pedestrians(layout, ped_pos, ped_vel,
+                                                          cfg.physics_dt)
+            mocap_pos, _ = self._mocap(layout, ped_pos)
+            data = data.replace(ctrl=ctrl, mocap_pos=mocap_pos)
+            data = mjx.step(m, data)
+            _, yaw = self.robot.pose(data.qpos)
+            dyaw = jp.abs(jp.angle(jp.exp(1j * (yaw - yaw_prev))))
+            h_o, h_p = self._contact_hits(data)
+            hit_o, hit_p = hit_o | h_o, hit_p | h_p
+            return (data, ped_pos, ped_vel, yaw, turn + dyaw, hit_o, hit_p), None
+
+        f = jp.zeros((), bool)
+        carry = (state.data, info["ped_pos"], info["ped_vel"], yaw0, jp.zeros(()), f, f)
+        (data, ped_pos, ped_vel, _, turn, hit_o, hit_p), _ = jax.lax.scan(
+            substep, carry, None, length=self.n_sub)
+
+        xy, yaw = self.robot.pose(data.qpos)
+        vel = (xy - xy0) / cfg.control_dt
+        to_goal = layout.goal - xy
+        d_goal = jp.linalg.norm(to_goal)
+        arrived = d_goal < cfg.goal_radius
+        hit = hit_o | hit_p
+        new_contact = hit & ~info["in_contact"]
+        collisions = info["collisions"] + new_contact.astype(jp.int32)
+        off = ~scene_lib.walkable(layout, xy)
+        progress, deviation = scene_lib.path_progress(layout.path, xy)
+
+        # nearest obstacle / pedestrian centre
+        centres = jp.concatenate([layout.box_pos, layout.round_pos, ped_pos])
+        on = jp.concatenate([layout.box_on, layout.round_on, layout.ped_on])
+        d_obs = jp.where(on, jp.linalg.norm(centres - xy, axis=-1), 1e6).min()
+        speed = jp.linalg.norm(vel)
+        cos = (vel * to_goal).sum() / jp.maximum(speed * d_goal, 1e-6)
+        terms = {
+            "goal_coarse": 1.0 - jp.tanh(d_goal / rcfg.sigma_coarse),
+            "goal_fine": 1.0 - jp.tanh(d_goal / rcfg.sigma_fine),
+            "vel_align": 1.0 - cos / jp.maximum(d_goal, cfg.goal_radius),
+            "arrival": arrived.astype(jp.float32),
+            "obstacle_proximity": jp.minimum(1.0 / (d_obs + 1e-5), rcfg.proximity_clip),
+            "collision": (new_contact if cfg.mode == "eval" else hit).astype(jp.float32),
+            "offwalk": off.astype(jp.float32),
+            "trajectory": deviation,
+            "heading": turn,
+        }
+        scaled = {k: v * getattr(rcfg, k) for k, v in terms.items()}
+        reward = sum(scaled.values())
+
+        train = cfg.mode == "train"
+        terminated = arrived | off | (hit & train)
+        success = arrived & (collisions < cfg.max_collisions)
+        reason = jp.select([arrived, off, hit & train], [1, 2, 3], 0)
+
+        rgb, depth = self.render(layout, ped_pos, data.cam_xpos[self._cam],
+                                 data.cam_xmat[self._cam].reshape(3, 3))
+        frames = jp.concatenate([state.obs["frames"][1:], rgb[None]])
+        obs = dict(frames=frames, depth=depth, goal_point=self._goal_point(layout, xy, yaw),
+                   goal_image=state.obs["goal_image"])
+        info = dict(info, ped_pos=ped_pos, ped_vel=ped_vel, steps=info["steps"] + 1,
+                    collisions=collisions, in_contact=hit,
+                    progress=jp.maximum(info["progress"], progress),
+                    travelled=info["travelled"] + jp.linalg.norm(xy - xy0), success=success,
+                    terminal_reason=reason, last_action=action)
+        metrics = {f"reward/{k}": v for k, v in scaled.items()}
+        metrics.update(self._episode_metrics(info, layout))
+        metrics["cmd/v"], metrics["cmd/w"] = v_cmd, w_cmd
+        return state.replace(data=data, obs=obs, reward=reward,
+                             done=terminated.astype(jp.float32), metrics=metrics, info=info)
+
+    def observation_shapes(self) -> dict[str, tuple[int, ...]]:
+        c = self.cfg.camera
+        return {"frames": (c.history + 1, c.height, c.width, 3), "depth": (c.height, c.width),
+                "goal_point": (2,), "goal_image": (c.height, c.width, 3)}

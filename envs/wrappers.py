@@ -1,0 +1,99 @@
+"""Wrappers over the pure env: vmap over worlds, episode limit (truncation), auto-reset.
+
+Models: brax ``envs/wrappers/training.py``. ``done`` is termination *or* truncation;
+``info["truncation"]`` tells them apart, so value bootstrapping can treat time-outs apart.
+"""
+
+from __future__ import annotations
+
+import jax
+import jax.numpy as jp
+
+from envs.sidewalk import State
+
+
+class Wrapper:
+    def __init__(self, env):
+        self.env = env
+
+    def __getattr__(self, name):
+        return getattr(self.env, name)
+
+    def reset(self, rng: jax.Array) -> State:
+        return self.env.reset(rng)
+
+    def step(self, state: State, action: jax.Array) -> State:
+        return self.env.step(state, action)
+
+
+class EpisodeWrapper(Wrapper):
+    """Ends episodes after ``episode_steps`` navigation steps, marked as truncation."""
+
+    def __init__(self, env, episode_steps: int):
+        super().__init__(env)
+        self.episode_steps = episode_steps
+
+    def reset(self, rng):
+        s = self.env.reset(rng)
+        return s.replace(info=dict(s.info, truncation=jp.zeros(())))
+
+    def step(self, state, action):
+        s = self.env.step(state, action)
+        out_of_time = s.info["steps"] >= self.episode_steps
+        truncation = jp.where(s.done > 0, 0.0, out_of_time.astype(jp.float32))
+        done = jp.maximum(s.done, out_of_time.astype(jp.float32))
+        return s.replace(done=done, info=dict(s.info, truncation=truncation))
+
+
+class VmapWrapper(Wrapper):
+    """Batched reset/step: ``reset(rng [B, 2])``, ``step(state [B], action [B, T, 2])``."""
+
+    def reset(self, rng):
+        return jax.vmap(self.env.reset)(rng)
+
+    def step(self, state, action):
+        return jax.vmap(self.env.step)(state, action)
+
+
+class AutoResetWrapper(Wrapper):
+    """Worlds that finish restart from a cached initial state (their own layout).
+
+    The cache ``info["first"]`` is refreshed with new layouts by :func:`refresh_resets`
+    (e.g. once per training iteration), which keeps the per-step cost free of resets.
+    Before restarting, the finished episode's metrics are kept in ``info["final_metrics"]``.
+    """
+
+    def reset(self, rng):
+        s = self.env.reset(rng)
+        first = (s.data, s.obs, s.info)
+        return s.replace(info=dict(s.info, first=first, final_metrics=s.metrics))
+
+    def step(self, state, action):
+        first = state.info["first"]
+        inner = state.replace(info={k: v for k, v in state.info.items()
+                                    if k not in ("first", "final_metrics")})
+        s = self.env.step(inner, action)
+        done = s.done > 0
+
+        def pick(a, b):
+            cond = jp.reshape(done, done.shape + (1,) * (a.ndim - done.ndim))
+            return jp.where(cond, a, b)
+
+        data = jax.tree.map(pick, first[0], s.data)
+        obs = jax.tree.map(pick, first[1], s.obs)
+        kept = {k: s.info[k] for k in ("truncation",) if k in s.info}
+        info = jax.tree.map(pick, first[2], {k: v for k, v in s.info.items() if k in first[2]})
+        info.update(kept, first=first, final_metrics=s.metrics)
+        return s.replace(data=data, obs=obs, info=info)
+
+
+def refresh_resets(env, state: State, rng: jax.Array) -> State:
+    """Resample the cached initial states (new layouts) of a wrapped, batched env."""
+    fresh = env.reset(rng)
+    return state.replace(info=dict(state.info, first=fresh.info["first"]))
+
+
+def wrap_for_training(env, episode_steps: int | None = None):
+    """Episode limit, vmap and auto-reset, in that order."""
+    env = EpisodeWrapper(env, episode_steps or env.cfg.episode_steps)
+    return AutoResetWrapper(VmapWrapper(env))

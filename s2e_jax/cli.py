@@ -1,0 +1,130 @@
+"""The ``s2e`` command line: one entry point, one subcommand per job.
+
+Every subcommand is config driven::
+
+    s2e <command> [--preset NAME] [--config config.json] [--show-config] [key=value]...
+
+``--config`` restarts from a run's resolved ``config.json`` alone; overrides apply on top and
+are checked (unknown key or wrong type: an error naming the key) before anything is compiled.
+The logic lives in the modules named below; this file only wires them.
+"""
+
+from __future__ import annotations
+
+import argparse
+import dataclasses
+import importlib
+import sys
+from collections.abc import Callable, Sequence
+from typing import Any
+
+from s2e_jax import config as config_lib
+
+
+@dataclasses.dataclass(frozen=True)
+class Command:
+    """A subcommand: ``presets`` and ``run`` are ``"module:function"`` paths, loaded lazily."""
+
+    name: str
+    help: str
+    presets: str
+    run: str
+
+
+COMMANDS: tuple[Command, ...] = (
+    Command("demo", "the whole pipeline at a small size (the README's main job)",
+            "s2e_jax.demo:presets", "s2e_jax.demo:run"),
+    Command("rollout", "roll out a built-in controller in the sidewalk envs; video + top-down plot",
+            "envs.rollout:presets", "envs.rollout:run"),
+    Command("bench env", "env throughput: nav-steps/s with camera at several world counts",
+            "envs.bench:presets", "envs.bench:run"),
+)
+
+
+def _load(path: str) -> Callable[..., Any]:
+    module, fn = path.split(":")
+    return getattr(importlib.import_module(module), fn)
+
+
+def _epilog(presets: dict[str, Any]) -> str:
+    name, cfg = next(iter(presets.items()))
+    rows = config_lib.describe(cfg)
+    width = max(len(k) for k, _, _ in rows)
+    lines = [f"presets: {', '.join(presets)} (default: {name})", "",
+             f"config keys (defaults of preset {name!r}):"]
+    lines += [f"  {k:<{width}}  {t:<10} {v!r}" for k, t, v in rows]
+    return "\n".join(lines)
+
+
+def resolve_config(cmd: Command, preset: str | None, config_path: str | None,
+                   overrides: Sequence[str]) -> Any:
+    """The config a command runs with: preset or JSON file, then overrides."""
+    presets = _load(cmd.presets)()
+    if config_path is not None:
+        cls = type(next(iter(presets.values())))
+        cfg = config_lib.load_json(cls, config_path)
+    else:
+        name = preset or next(iter(presets))
+        if name not in presets:
+            raise config_lib.ConfigError(
+                f"unknown preset {name!r} for `s2e {cmd.name}` (known: {', '.join(presets)})")
+        cfg = presets[name]
+    return config_lib.apply_overrides(cfg, overrides)
+
+
+class _CommandParser(argparse.ArgumentParser):
+    """Renders the command's config keys into ``--help`` only when help is printed."""
+
+    def format_help(self) -> str:
+        cmd = self.get_default("_cmd")
+        if cmd is not None:
+            self.epilog = _epilog(_load(cmd.presets)())
+        return super().format_help()
+
+
+def build_parser() -> argparse.ArgumentParser:
+    parser = argparse.ArgumentParser(
+        prog="s2e", description=__doc__.split("\n\n")[0], allow_abbrev=False,
+        formatter_class=argparse.RawDescriptionHelpFormatter)
+    sub = parser.add_subparsers(dest="command", metavar="COMMAND", parser_class=_CommandParser)
+    groups: dict[str, argparse._SubParsersAction] = {}
+    for cmd in COMMANDS:
+        words = cmd.name.split()
+        target = sub
+        if len(words) == 2:
+            if words[0] not in groups:
+                g = sub.add_parser(words[0], help=f"{words[0]} subcommands")
+                groups[words[0]] = g.add_subparsers(dest="subcommand", metavar="SUBCOMMAND",
+                                                    parser_class=_CommandParser)
+            target = groups[words[0]]
+        p = target.add_parser(words[-1], help=cmd.help, description=cmd.help, allow_abbrev=False,
+                              formatter_class=argparse.RawDescriptionHelpFormatter)
+        p.add_argument("--preset", default=None, help="named config to start from")
+        p.add_argument("--config", default=None, help="a config.json to restart from")
+        p.add_argument("--show-config", action="store_true",
+                       help="print the resolved config as JSON and exit")
+        p.set_defaults(_cmd=cmd)
+    return parser
+
+
+def main(argv: Sequence[str] | None = None) -> int:
+    parser = build_parser()
+    args, rest = parser.parse_known_args(argv)
+    cmd: Command | None = getattr(args, "_cmd", None)
+    if cmd is None:
+        parser.print_help()
+        return 2
+    try:
+        cfg = resolve_config(cmd, args.preset, args.config, rest)
+    except config_lib.ConfigError as e:
+        print(f"s2e {cmd.name}: error: {e}", file=sys.stderr)
+        return 2
+    if args.show_config:
+        print(config_lib.to_json(cfg))
+        return 0
+    _load(cmd.run)(cfg)
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())

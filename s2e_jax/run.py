@@ -1,0 +1,109 @@
+"""Run folders: ``runs/<name>-<timestamp>/`` with config.json, TensorBoard events, metrics.jsonl.
+
+``Run`` is the one place a command writes its outputs; ``progress`` is the one progress bar
+(tqdm, silent under CI or with ``S2E_QUIET=1``).
+"""
+
+from __future__ import annotations
+
+import datetime as _dt
+import json
+import math
+import os
+import pathlib
+from collections.abc import Iterable, Mapping
+from typing import Any
+
+import numpy as np
+
+from s2e_jax import config as config_lib
+
+
+def quiet() -> bool:
+    """True under CI or when ``S2E_QUIET`` is set: progress bars are hidden."""
+    return bool(os.environ.get("CI")) or os.environ.get("S2E_QUIET", "") not in ("", "0")
+
+
+def progress(iterable: Iterable | None = None, *, total: int | None = None, desc: str = "",
+             **kwargs):
+    """A tqdm progress bar, disabled under CI / ``S2E_QUIET``."""
+    from tqdm.auto import tqdm
+
+    return tqdm(iterable, total=total, desc=desc, disable=quiet(), dynamic_ncols=True, **kwargs)
+
+
+def _scalar(v: Any) -> float | None:
+    try:
+        a = np.asarray(v)
+    except Exception:  # noqa: BLE001 - non-numeric metrics are skipped
+        return None
+    if a.size != 1 or a.dtype.kind not in "biuf":
+        return None
+    return float(a.reshape(()))
+
+
+class Run:
+    """One run folder. ``log(step, metrics)`` writes TensorBoard scalars and a JSONL line."""
+
+    def __init__(self, root: str | os.PathLike, name: str, cfg: Any, *,
+                 directory: str | os.PathLike | None = None, tensorboard: bool = True):
+        if directory is None:
+            stamp = _dt.datetime.now().strftime("%Y%m%d-%H%M%S")
+            directory = pathlib.Path(root) / f"{name}-{stamp}"
+            n = 1
+            while directory.exists():
+                directory = pathlib.Path(root) / f"{name}-{stamp}-{n}"
+                n += 1
+        self.dir = pathlib.Path(directory)
+        self.dir.mkdir(parents=True, exist_ok=True)
+        self.cfg = cfg
+        config_lib.save_json(cfg, self.dir / "config.json")
+        self._jsonl = open(self.dir / "metrics.jsonl", "a", buffering=1)  # noqa: SIM115
+        self._tb = None
+        if tensorboard:
+            from tensorboardX import SummaryWriter
+
+            self._tb = SummaryWriter(logdir=str(self.dir / "tb"), flush_secs=10)
+
+    @property
+    def checkpoint_dir(self) -> pathlib.Path:
+        return self.dir / "checkpoints"
+
+    def log(self, step: int, metrics: Mapping[str, Any]) -> dict[str, float]:
+        """Log scalar metrics at ``step``; non-finite values are kept as strings in JSONL."""
+        row: dict[str, Any] = {"step": int(step)}
+        scalars = {}
+        for k, v in metrics.items():
+            x = _scalar(v)
+            if x is None:
+                continue
+            scalars[k] = x
+            row[k] = x if math.isfinite(x) else str(x)
+            if self._tb is not None:
+                self._tb.add_scalar(k, x, int(step))
+        self._jsonl.write(json.dumps(row) + "\n")
+        return scalars
+
+    def path(self, *parts: str) -> pathlib.Path:
+        p = self.dir.joinpath(*parts)
+        p.parent.mkdir(parents=True, exist_ok=True)
+        return p
+
+    def close(self) -> None:
+        if self._tb is not None:
+            self._tb.close()
+            self._tb = None
+        if not self._jsonl.closed:
+            self._jsonl.close()
+
+    def __enter__(self) -> Run:
+        return self
+
+    def __exit__(self, *exc) -> None:
+        self.close()
+
+
+def read_metrics(directory: str | os.PathLike) -> list[dict[str, Any]]:
+    """All rows of a run's metrics.jsonl."""
+    path = pathlib.Path(directory) / "metrics.jsonl"
+    return [json.loads(line) for line in path.read_text().splitlines() if line.strip()]

@@ -1,0 +1,270 @@
+"""Sidewalk envs on the CPU at a tiny size: shapes, layouts, rewards, terminations, expert."""
+
+from __future__ import annotations
+
+import dataclasses
+
+import jax
+import jax.numpy as jp
+import numpy as np
+import pytest
+
+import envs
+from envs import expert, rollout, scene, wrappers
+from envs.config import CameraConfig, EnvConfig, SceneConfig
+from envs.robots import RobotModelError
+from envs.robots.base import load_spec
+from envs.sidewalk import SidewalkEnv
+from s2e_jax.config import ConfigError
+
+TINY_SCENE = SceneConfig(max_box_obstacles=3, max_round_obstacles=3, max_pedestrians=2,
+                         obstacles_min=1, obstacles_max=6, pedestrians_min=1,
+                         pedestrians_max=2)
+TINY = EnvConfig(task="both", scene=TINY_SCENE,
+                 camera=CameraConfig(height=16, width=16, history=2))
+
+
+@pytest.fixture(scope="session")
+def env():
+    return SidewalkEnv(TINY)
+
+
+@pytest.fixture(scope="session")
+def fns(env):
+    return jax.jit(env.reset), jax.jit(env.step)
+
+
+@pytest.fixture(scope="session")
+def state0(fns):
+    return fns[0](jax.random.PRNGKey(3))
+
+
+def _straight(env, speed=1.5):
+    t = (jp.arange(env.cfg.horizon) + 1) * env.cfg.control_dt
+    return jp.stack([speed * t, jp.zeros_like(t)], -1)
+
+
+def _ahead(state, env, dist):
+    xy, yaw = env.robot.pose(state.data.qpos)
+    return xy + dist * jp.stack([jp.cos(yaw), jp.sin(yaw)])
+
+
+def _with_layout(state, **changes):
+    lay = state.info["layout"].replace(**changes)
+    return state.replace(info=dict(state.info, layout=lay))
+
+
+# -- registry and bad input ------------------------------------------------------------------
+def test_registry_names_and_unknown():
+    assert envs.names() == ["sidewalk-wheeled"]
+    with pytest.raises(ValueError, match="sidewalk-wheeled"):
+        envs.make("sidewalk-flying")
+
+
+def test_overrides_checked():
+    cfg = envs.config_for("sidewalk-wheeled", task="obstacle", camera={"height": 32})
+    assert cfg.task == "obstacle" and cfg.camera.height == 32 and cfg.robot == "wheeled"
+    with pytest.raises(ConfigError, match="task"):
+        envs.config_for("sidewalk-wheeled", task="flying")
+    with pytest.raises(ConfigError, match="camera.heigth"):
+        envs.config_for("sidewalk-wheeled", camera={"heigth": 32})
+
+
+def test_malformed_mjcf(tmp_path):
+    bad = tmp_path / "bad.xml"
+    bad.write_text("<mujoco><worldbody><body name='a'><geom type='box'></body></mujoco>")
+    with pytest.raises(RobotModelError, match="bad.xml"):
+        load_spec(bad, {})
+    ok = tmp_path / "nochassis.xml"
+    ok.write_text("<mujoco><worldbody><geom name='g' type='sphere' size='0.1'/>"
+                  "</worldbody></mujoco>")
+    with pytest.raises(RobotModelError, match="chassis"):
+        load_spec(ok, {"geom": ("chassis",)})
+    with pytest.raises(RobotModelError, match="not found"):
+        load_spec(tmp_path / "missing.xml", {})
+
+
+def test_assets_found():
+    assert (envs.assets_dir() / "wheeled_robot.xml").is_file()
+
+
+# -- layouts -----------------------------------------------------------------------------------
+@pytest.fixture(scope="session")
+def layouts():
+    def sample(task, split, seed=0, n=64):
+        fn = jax.jit(jax.vmap(lambda k: scene.sample_layout(k, SceneConfig(), task, split)))
+        return fn(jax.random.split(jax.random.PRNGKey(seed), n))
+    return sample
+
+
+def test_layouts_differ_and_repeat(layouts):
+    a, b = layouts("both", "train"), layouts("both", "train")
+    for x, y in zip(jax.tree.leaves(a), jax.tree.leaves(b), strict=True):
+        np.testing.assert_array_equal(x, y)
+    assert len(np.unique(np.round(np.asarray(a.road_half), 4))) == 64
+    assert len({tuple(np.round(p, 3)) for p in np.asarray(a.box_pos[:, 0])}) > 50
+
+
+def test_layouts_valid(layouts):
+    lay = layouts("both", "train")
+    d = np.linalg.norm(np.asarray(lay.goal - lay.start), axis=-1)
+    assert (d >= 5.0 - 1e-3).all() and (d <= 30.0 + 1e-3).all()
+    walk = jax.vmap(scene.walkable)
+    assert np.asarray(walk(lay, lay.start)).all() and np.asarray(walk(lay, lay.goal)).all()
+    # the reference path stays on the walkable area
+    on_path = jax.vmap(scene.walkable)(lay, lay.path)
+    assert np.asarray(on_path).mean() > 0.99
+    # active obstacles sit on the walkable area and clear of the start
+    clear = np.linalg.norm(np.asarray(lay.box_pos - lay.start[:, None]), axis=-1) > 1.0
+    assert clear[np.asarray(lay.box_on)].all()
+    assert np.asarray(lay.box_on).sum() + np.asarray(lay.round_on).sum() > 64 * 3
+
+
+def test_tasks_control_slots(layouts):
+    empty, ped = layouts("empty", "train"), layouts("pedestrian", "train")
+    assert not np.asarray(empty.box_on).any() and not np.asarray(empty.ped_on).any()
+    assert not np.asarray(ped.round_on).any() and np.asarray(ped.ped_on).any()
+    speed = np.linalg.norm(np.asarray(ped.ped_vel), axis=-1)[np.asarray(ped.ped_on)]
+    assert speed.min() >= 0.8 - 1e-6 and speed.max() <= 1.6 + 1e-6
+
+
+def test_heldout_differs(layouts):
+    tr, ho = layouts("both", "train"), layouts("both", "heldout")
+    red = lambda lay: np.asarray(lay.palette.sidewalk[:, 0] - lay.palette.sidewalk[:, 2])
+    assert red(ho).max() > 0.2 > red(tr).max()            # red pavers only held out
+    assert not np.allclose(np.asarray(tr.road_half), np.asarray(ho.road_half))
+
+
+def test_unknown_task_rejected():
+    with pytest.raises(ValueError, match="flying"):
+        scene.sample_layout(jax.random.PRNGKey(0), SceneConfig(), "flying", "train")
+
+
+# -- reset / step ---------------------------------------------------------------------------------
+def test_reset_step_shapes_finite(env, fns, state0):
+    shapes = env.observation_shapes()
+    for k, shape in shapes.items():
+        assert state0.obs[k].shape == shape, k
+    assert state0.obs["frames"].dtype == jp.uint8
+    s = fns[1](state0, _straight(env))
+    for k in shapes:
+        assert s.obs[k].shape == shapes[k]
+    for leaf in jax.tree.leaves((s.obs, s.reward, s.metrics)):
+        assert np.isfinite(np.asarray(leaf, np.float64)).all()
+    assert set(env.reward_names()) <= {k.split("/")[1] for k in s.metrics if "reward/" in k}
+    # the image is legible: several distinct colours (ground, facades, sky)
+    assert len(np.unique(np.asarray(s.obs["frames"][-1]).reshape(-1, 3), axis=0)) > 8
+    moved = np.linalg.norm(np.asarray(s.data.qpos[:2] - state0.data.qpos[:2]))
+    assert 0.1 < moved < 0.5
+
+
+def _clear_scene(state):
+    lay = state.info["layout"]
+    return _with_layout(state, box_on=jp.zeros_like(lay.box_on),
+                        round_on=jp.zeros_like(lay.round_on), ped_on=jp.zeros_like(lay.ped_on))
+
+
+def test_collision_terminates(env, fns, state0):
+    s = _clear_scene(state0)
+    lay = s.info["layout"]
+    s = _with_layout(s, box_on=lay.box_on.at[0].set(True),
+                     box_pos=lay.box_pos.at[0].set(_ahead(s, env, 1.2)),
+                     box_half=lay.box_half.at[0].set(jp.array([0.3, 0.3, 0.4])),
+                     box_yaw=lay.box_yaw.at[0].set(0.0),
+                     goal=_ahead(s, env, 8.0))
+    hit = False
+    for _ in range(8):
+        s = fns[1](s, _straight(env))
+        if float(s.done):
+            hit = True
+            break
+    assert hit and int(s.info["terminal_reason"]) == 3
+    assert float(s.metrics["reward/collision"]) == pytest.approx(-200.0)
+    assert int(s.info["collisions"]) == 1
+
+
+def test_arrival_success(env, fns, state0):
+    s = _clear_scene(state0)
+    s = _with_layout(s, goal=_ahead(s, env, 1.8))
+    for _ in range(6):
+        s = fns[1](s, _straight(env))
+        if float(s.done):
+            break
+    assert int(s.info["terminal_reason"]) == 1
+    assert float(s.metrics["reward/arrival"]) == pytest.approx(2000.0)
+    assert float(s.metrics["episode/success"]) == 1.0
+    assert float(s.metrics["episode/spl"]) > 0.5
+
+
+def test_offwalk_terminates(env, fns, state0):
+    s = _clear_scene(state0)
+    lay = s.info["layout"]
+    road = jp.array([lay.cross_x + 6.0, 0.0])                # on the road, off the crosswalk
+    s = s.replace(data=s.data.replace(qpos=s.data.qpos.at[:2].set(road)))
+    s = fns[1](s, _straight(env))
+    assert float(s.done) == 1.0 and int(s.info["terminal_reason"]) == 2
+    assert float(s.metrics["reward/offwalk"]) == pytest.approx(-10.0)
+
+
+def test_pd_controller_hand_values():
+    from envs.sidewalk import pd_control
+
+    wp = jp.zeros((10, 2)).at[1].set(jp.array([0.6, 0.0]))
+    v, w = pd_control(wp, 1, 0.2, 1.5, 1.5)
+    assert float(v) == pytest.approx(1.5) and float(w) == pytest.approx(0.0)   # 0.6/0.4 clip
+    # a quarter circle of radius 0.5 to (0.5, 0.5): heading change pi/2, arc length pi/4
+    wp = wp.at[1].set(jp.array([0.5, 0.5]))
+    v, w = pd_control(wp, 1, 0.2, 5.0, 5.0)
+    assert float(w) == pytest.approx((np.pi / 2) / 0.4, rel=1e-4)
+    assert float(v) == pytest.approx((np.pi / 4) / 0.4, rel=1e-4)
+    v, w = pd_control(wp.at[1].set(jp.array([-1.0, 0.5])), 1, 0.2, 1.5, 1.5)
+    assert float(v) == 0.0 and float(w) == pytest.approx(1.5)              # turn in place
+
+
+# -- wrappers, eval mode and the expert -------------------------------------------------------
+@pytest.fixture(scope="session")
+def eval_env():
+    cfg = dataclasses.replace(TINY, task="empty", mode="eval")
+    return SidewalkEnv(cfg)
+
+
+def test_expert_succeeds_on_empty(eval_env):
+    keys = jax.random.split(jax.random.PRNGKey(11), 10)
+    fn = jax.jit(lambda k: rollout.episodes(eval_env, expert.act, k, 130, record=False))
+    metrics, _, _ = fn(keys)
+    assert float(np.mean(metrics["success"])) >= 0.9
+    assert float(np.mean(metrics["collisions"])) == 0.0
+    rc = np.asarray(metrics["route_completion"])
+    assert (rc[np.asarray(metrics["success"]) > 0] > 0.8).all()
+
+
+def test_wrappers_truncate_and_autoreset(eval_env):
+    env = wrappers.wrap_for_training(eval_env, episode_steps=3)
+    reset, step = jax.jit(env.reset), jax.jit(env.step)
+    s = reset(jax.random.split(jax.random.PRNGKey(0), 2))
+    start = np.asarray(s.data.qpos[:, :2])
+    stay = jp.zeros((2, eval_env.cfg.horizon, 2))
+    for i in range(3):
+        s = step(s, stay)
+        assert s.done.shape == (2,)
+    # third step: time-out -> done with truncation, state restarted at the cached start
+    assert np.asarray(s.done).tolist() == [1.0, 1.0]
+    assert np.asarray(s.info["truncation"]).tolist() == [1.0, 1.0]
+    assert np.asarray(s.info["steps"]).tolist() == [0, 0]
+    np.testing.assert_allclose(np.asarray(s.data.qpos[:, :2]), start, atol=1e-6)
+    s2 = wrappers.refresh_resets(env, s, jax.random.split(jax.random.PRNGKey(5), 2))
+    assert not np.allclose(np.asarray(s2.info["first"][0].qpos[:, :2]), start)
+
+
+def test_eval_mode_counts_collisions(eval_env):
+    s = jax.jit(eval_env.reset)(jax.random.PRNGKey(2))
+    lay = s.info["layout"]
+    s = _with_layout(s, box_on=lay.box_on.at[0].set(True),
+                     box_pos=lay.box_pos.at[0].set(_ahead(s, eval_env, 1.0)),
+                     box_half=lay.box_half.at[0].set(jp.array([0.2, 0.2, 0.4])),
+                     goal=_ahead(s, eval_env, 9.0))
+    step = jax.jit(eval_env.step)
+    for _ in range(6):
+        s = step(s, _straight(eval_env))
+        assert float(s.done) == 0.0            # collisions are not terminal in eval mode
+    assert int(s.info["collisions"]) == 1      # one continuous contact counts once
