@@ -177,7 +177,8 @@ def sample_layout(key: jax.Array, cfg: SceneConfig, task: str, split: str) -> La
         raise ValueError(f"unknown task {task!r} (known: {', '.join(TASKS)})")
     k = iter(jax.random.split(key, 40))
     half_length = jp.asarray(cfg.street_length / 2)
-    road_half = jax.random.uniform(next(k), (), minval=3.0, maxval=5.0)
+    road_lo, road_hi = (3.0, 5.0) if split == "train" else (3.5, 6.0)
+    road_half = jax.random.uniform(next(k), (), minval=road_lo, maxval=road_hi)
     style, width, verge, setback = _sides(next(k), split)
     walk_lo = road_half + verge
     walk_hi = walk_lo + width

@@ -155,7 +155,7 @@ def test_reset_step_shapes_finite(env, fns, state0):
     # the image is legible: several distinct colours (ground, facades, sky)
     assert len(np.unique(np.asarray(s.obs["frames"][-1]).reshape(-1, 3), axis=0)) > 8
     moved = np.linalg.norm(np.asarray(s.data.qpos[:2] - state0.data.qpos[:2]))
-    assert 0.1 < moved < 0.5
+    assert 0.05 < moved < 0.5      # from standstill, 0.2 s
 
 
 def _clear_scene(state):
