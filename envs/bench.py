@@ -100,8 +100,9 @@ def measure(env, n: int, steps: int, repeats: int, split: bool) -> dict:
         @jax.jit
         def scan_r(s):
             def body(c, _):
+                cam_mat = s.data.cam_xmat[:, env._cam].reshape(-1, 3, 3)
                 rgb, _ = cam(s.info["layout"], s.info["ped_pos"] + c,
-                             s.data.cam_xpos[:, env._cam], s.data.cam_xmat[:, env._cam].reshape(-1, 3, 3))
+                             s.data.cam_xpos[:, env._cam], cam_mat)
                 return c + 1e-3, rgb.mean()
             return jax.lax.scan(body, 0.0, None, length=steps)[1]
 

@@ -244,7 +244,7 @@ def test_wrappers_truncate_and_autoreset(eval_env):
     s = reset(jax.random.split(jax.random.PRNGKey(0), 2))
     start = np.asarray(s.data.qpos[:, :2])
     stay = jp.zeros((2, eval_env.cfg.horizon, 2))
-    for i in range(3):
+    for _ in range(3):
         s = step(s, stay)
         assert s.done.shape == (2,)
     # third step: time-out -> done with truncation, state restarted at the cached start
