@@ -65,7 +65,8 @@ def measure(env, n: int, steps: int, repeats: int, split: bool) -> dict:
     def scan(s):
         def body(c, _):
             return step(c, action), None
-        return jax.lax.scan(body, s, None, length=steps)[0].reward
+        # return the whole state: XLA drops loop-carried values that reach no output
+        return jax.lax.scan(body, s, None, length=steps)[0]
 
     first, best = _time(scan, state, repeats=repeats)
     out = {"worlds": n, "nav_steps_per_s": n * steps / best, "compile_s": first - best,
@@ -89,7 +90,7 @@ def measure(env, n: int, steps: int, repeats: int, split: bool) -> dict:
             def scan_p(s):
                 def body(c, _):
                     return step_p(c, action), None
-                return jax.lax.scan(body, s, None, length=steps)[0].reward
+                return jax.lax.scan(body, s, None, length=steps)[0]
 
             _, best_p = _time(scan_p, state, repeats=repeats)
         finally:
@@ -103,7 +104,7 @@ def measure(env, n: int, steps: int, repeats: int, split: bool) -> dict:
                 cam_mat = s.data.cam_xmat[:, env._cam].reshape(-1, 3, 3)
                 rgb, _ = cam(s.info["layout"], s.info["ped_pos"] + c,
                              s.data.cam_xpos[:, env._cam], cam_mat)
-                return c + 1e-3, rgb.mean()
+                return c + 1e-3, rgb
             return jax.lax.scan(body, 0.0, None, length=steps)[1]
 
         _, best_r = _time(scan_r, state, repeats=repeats)
