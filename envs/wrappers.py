@@ -59,7 +59,7 @@ class AutoResetWrapper(Wrapper):
     """Worlds that finish restart from a cached initial state (their own layout).
 
     The cache ``info["first"]`` is refreshed with new layouts by :func:`refresh_resets`
-    (e.g. once per training iteration), which keeps the per-step cost free of resets.
+    (e.g. once per training iteration, with a jitted reset), which keeps the per-step cost free of resets.
     Before restarting, the finished episode's metrics are kept in ``info["final_metrics"]``.
     """
 
@@ -87,9 +87,8 @@ class AutoResetWrapper(Wrapper):
         return s.replace(data=data, obs=obs, info=info)
 
 
-def refresh_resets(env, state: State, rng: jax.Array) -> State:
-    """Resample the cached initial states (new layouts) of a wrapped, batched env."""
-    fresh = env.reset(rng)
+def refresh_resets(state: State, fresh: State) -> State:
+    """Swap in new cached initial states (new layouts): ``fresh = jit(env.reset)(new_keys)``."""
     return state.replace(info=dict(state.info, first=fresh.info["first"]))
 
 

@@ -252,7 +252,7 @@ def test_wrappers_truncate_and_autoreset(eval_env):
     assert np.asarray(s.info["truncation"]).tolist() == [1.0, 1.0]
     assert np.asarray(s.info["steps"]).tolist() == [0, 0]
     np.testing.assert_allclose(np.asarray(s.data.qpos[:, :2]), start, atol=1e-6)
-    s2 = wrappers.refresh_resets(env, s, jax.random.split(jax.random.PRNGKey(5), 2))
+    s2 = wrappers.refresh_resets(s, reset(jax.random.split(jax.random.PRNGKey(5), 2)))
     assert not np.allclose(np.asarray(s2.info["first"][0].qpos[:, :2]), start)
 
 
