@@ -59,7 +59,8 @@ class AutoResetWrapper(Wrapper):
     """Worlds that finish restart from a cached initial state (their own layout).
 
     The cache ``info["first"]`` is refreshed with new layouts by :func:`refresh_resets`
-    (e.g. once per training iteration, with a jitted reset), which keeps the per-step cost free of resets.
+    (e.g. once per training iteration, with a jitted reset), which keeps resets out of
+    the per-step cost.
     Before restarting, the finished episode's metrics are kept in ``info["final_metrics"]``.
     """
 
