@@ -8,6 +8,8 @@ the policy's action type: ``[horizon, 2]`` waypoints in the robot frame. Unbatch
 
 from __future__ import annotations
 
+from typing import Any, NamedTuple
+
 import jax
 import jax.numpy as jp
 
@@ -41,7 +43,79 @@ def _box_distance(p: jax.Array, layout: scene_lib.Layout) -> jax.Array:
     return jp.where(layout.box_on, jp.sqrt(qx**2 + qy**2), 1e3)
 
 
-def act(env: SidewalkEnv, state: State, lookahead: float = 3.0) -> jax.Array:
+def _predict_pedestrians(layout, pos, vel, horizon: int, dt: float) -> jax.Array:
+    """Privileged prediction with the pedestrians' own kinematics -> ``[horizon, NP, 2]``."""
+
+    def body(c, _):
+        p, v = scene_lib.move_pedestrians(layout, *c, dt)
+        return (p, v), p
+
+    return jax.lax.scan(body, (pos, vel), None, length=horizon)[1]
+
+
+# cost-to-goal field over a grid of the street around start and goal
+RES = 0.25
+NX, NY = 192, 96          # 48 m x 24 m
+CLEARANCE = 0.33          # robot half width plus margin, for static obstacles
+ITERS = 360
+
+
+class Plan(NamedTuple):
+    """Per-world planner state: ``field [NX, NY]`` metres-to-goal (inf: blocked), ``origin [2]``."""
+
+    field: jax.Array
+    origin: jax.Array
+    near: jax.Array          # [NX, NY] 1 within 0.25 m of a blocked cell, 0.5 within 0.5 m
+
+
+def _cells(origin: jax.Array) -> jax.Array:
+    ix, iy = jp.meshgrid(jp.arange(NX), jp.arange(NY), indexing="ij")
+    return origin + (jp.stack([ix, iy], -1) + 0.5) * RES                # [NX, NY, 2]
+
+
+def plan(env: SidewalkEnv, state: State) -> Plan:
+    """Wavefront (8-neighbour Dijkstra by relaxation) from the goal over the free walkable
+    area, static obstacles inflated by the robot's half width. Computed once per episode."""
+    layout = state.info["layout"]
+    origin = jp.stack([jp.minimum(layout.start[0], layout.goal[0]) - 9.0, -NY * RES / 2])
+    c = _cells(origin)
+    offs = jp.array([[0.0, 0.0], [0.25, 0.0], [-0.25, 0.0], [0.0, 0.25], [0.0, -0.25]])
+    free = scene_lib.walkable(layout, c[..., None, :] + offs).all(-1)
+    d_box = _box_distance(c, layout).min(-1)
+    d_rnd = jp.where(layout.round_on, jp.linalg.norm(c[..., None, :] - layout.round_pos, axis=-1)
+                     - layout.round_radius, 1e3).min(-1)
+    free &= jp.minimum(d_box, d_rnd) > CLEARANCE
+    goal = jp.linalg.norm(c - layout.goal, axis=-1) < 0.6
+    free |= goal
+    dilate = lambda m: jax.lax.reduce_window(m, 0.0, jax.lax.max, (3, 3), (1, 1), "SAME")
+    near1 = dilate((~free).astype(jp.float32))
+    near2 = dilate(near1)
+    near = jp.maximum(near1, 0.5 * near2)
+    weight = 1.0 + 3.0 * near                     # keep to the middle of passages
+    inf = jp.float32(jp.inf)
+    field = jp.where(goal, 0.0, inf)
+    shifts = [(dx, dy, RES * (2.0 ** 0.5 if dx and dy else 1.0))
+              for dx in (-1, 0, 1) for dy in (-1, 0, 1) if dx or dy]
+
+    def relax(_, f):
+        p = jp.pad(f, 1, constant_values=inf)
+        best = f
+        for dx, dy, cost in shifts:
+            best = jp.minimum(best, p[1 + dx:1 + dx + NX, 1 + dy:1 + dy + NY] + cost * weight)
+        return jp.where(free, best, inf)
+
+    return Plan(jax.lax.fori_loop(0, ITERS, relax, field), origin, near)
+
+
+def _lookup(p: Plan, xy: jax.Array, grid: jax.Array | None = None, outside=jp.inf):
+    idx = jp.floor((xy - p.origin) / RES).astype(jp.int32)
+    inside = (idx[..., 0] >= 0) & (idx[..., 0] < NX) & (idx[..., 1] >= 0) & (idx[..., 1] < NY)
+    grid = p.field if grid is None else grid
+    v = grid[jp.clip(idx[..., 0], 0, NX - 1), jp.clip(idx[..., 1], 0, NY - 1)]
+    return jp.where(inside, v, outside)
+
+
+def act(env: SidewalkEnv, state: State, p: Plan) -> jax.Array:
     """The expert's action ``[horizon, 2]`` (robot frame, metres) for one world."""
     cfg = env.cfg
     layout = state.info["layout"]
@@ -49,40 +123,34 @@ def act(env: SidewalkEnv, state: State, lookahead: float = 3.0) -> jax.Array:
     local = _arcs(cfg.horizon, cfg.control_dt)                       # [K, T, 2]
     world = xy + yaw_rotate(local, yaw)
     t = (jp.arange(cfg.horizon) + 1) * cfg.control_dt
+    soon = t <= 1.2
 
-    s0, _ = scene_lib.path_progress(layout.path, xy)
-    q = jp.clip((s0 + lookahead) / jp.maximum(layout.path_len, 1e-6), 0.0, 1.0)
-    carrot = scene_lib._path_point(layout.path, q)
-    near_goal = jp.linalg.norm(layout.goal - xy) < lookahead
-    carrot = jp.where(near_goal, layout.goal, carrot)
-    progress = jp.linalg.norm(world - carrot, axis=-1)               # [K, T]
-    cost = progress[:, -1] + 0.3 * progress.mean(-1)
+    f = _lookup(p, world)                                            # [K, T]
+    blocked = ~jp.isfinite(f)
+    here = _lookup(p, xy)
+    end = jp.where(blocked[:, -1], jp.where(jp.isfinite(here), here, 1e3) + 5.0, f[:, -1])
+    cost = end + 0.2 * jp.where(blocked, 5.0, f - end[:, None]).mean(-1)
+    cost += 100.0 * (blocked & soon).any(-1) + 10.0 * blocked.mean(-1)
+    cost += 1.5 * _lookup(p, world, p.near, 1.0).mean(-1)
+    # near the goal the field is flat inside its 0.6 m disc: aim at the goal itself
+    cost += 0.5 * jp.linalg.norm(world[:, -1] - layout.goal, axis=-1) * (here < 1.5)
 
-    # footprint: two circles along the heading at every waypoint
+    # pedestrians: two footprint circles along the heading vs their predicted positions
     heading = yaw + jp.arctan2(jp.gradient(local[..., 1], axis=-1),
                                jp.gradient(local[..., 0], axis=-1) + 1e-6)
     ax = jp.stack([jp.cos(heading), jp.sin(heading)], -1) * 0.17
     centres = jp.stack([world + ax, world - ax], -2)                 # [K, T, 2, 2]
-    radius = 0.3
-    d_box = _box_distance(centres, layout).min(-1)
-    d_rnd = jp.where(layout.round_on, jp.linalg.norm(centres[..., None, :] - layout.round_pos,
-                                                     axis=-1) - layout.round_radius, 1e3).min(-1)
-    ped_t = state.info["ped_pos"][None] + t[:, None, None] * state.info["ped_vel"][None]
+    ped_t = _predict_pedestrians(layout, state.info["ped_pos"], state.info["ped_vel"],
+                                 cfg.horizon, cfg.control_dt)        # [T, NP, 2]
     d_ped = jp.where(layout.ped_on, jp.linalg.norm(centres[..., None, :] - ped_t[None, :, None],
-                                                   axis=-1) - scene_lib.PED_RADIUS, 1e3).min(-1)
-    clear = (jp.minimum(jp.minimum(d_box, d_rnd), d_ped) - radius).min(-1)   # [K, T]
-    soon = t <= 1.2
-    cost += 60.0 * ((clear < 0.03) & soon).any(-1) + 20.0 * (clear < 0.0).mean(-1)
-    cost += 1.0 * jp.maximum(0.3 - clear, 0.0).mean(-1)
-
-    offs = jp.array([[0.0, 0.0], [0.3, 0.3], [0.3, -0.3], [-0.3, 0.3], [-0.3, -0.3]])
-    off = ~scene_lib.walkable(layout, world[..., None, :] + offs).all(-1)
-    cost += 100.0 * (off & soon).any(-1) + 20.0 * off.mean(-1)
-    best = jp.argmin(cost)
-    return local[best]
+                                                   axis=-1) - scene_lib.PED_RADIUS, 1e3)
+    clear = d_ped.min(-1).min(-1) - 0.3                              # [K, T]
+    cost += 60.0 * ((clear < 0.05) & soon).any(-1) + 20.0 * (clear < 0.0).mean(-1)
+    cost += 2.0 * jp.maximum(0.4 - clear, 0.0).mean(-1)
+    return local[jp.argmin(cost)]
 
 
-def straight_to_goal(env: SidewalkEnv, state: State) -> jax.Array:
+def straight_to_goal(env: SidewalkEnv, state: State, _=None) -> jax.Array:
     """Lower reference: drive straight at the goal point (no avoidance, no path)."""
     goal = state.obs["goal_point"]
     t = (jp.arange(env.cfg.horizon) + 1) / env.cfg.horizon
@@ -91,11 +159,24 @@ def straight_to_goal(env: SidewalkEnv, state: State) -> jax.Array:
     return t[:, None] * step[None]
 
 
-def random_policy(env: SidewalkEnv, state: State) -> jax.Array:
+def random_policy(env: SidewalkEnv, state: State, _=None) -> jax.Array:
     """Lower reference: a random arc from the expert's fan."""
     local = _arcs(env.cfg.horizon, env.cfg.control_dt)
     key = jax.random.fold_in(state.info["rng"], state.info["steps"])
     return local[jax.random.randint(key, (), 0, local.shape[0])]
 
 
-CONTROLLERS = {"expert": act, "straight": straight_to_goal, "random": random_policy}
+class Controller(NamedTuple):
+    """``init(env, state) -> carry`` once per episode; ``act(env, state, carry) -> [T, 2]``."""
+
+    init: Any
+    act: Any
+
+
+def _no_init(env, state):
+    return jp.zeros(())
+
+
+CONTROLLERS = {"expert": Controller(plan, act),
+               "straight": Controller(_no_init, straight_to_goal),
+               "random": Controller(_no_init, random_policy)}

@@ -9,7 +9,6 @@ from __future__ import annotations
 
 import dataclasses
 import json
-from collections.abc import Callable
 from typing import Literal
 
 import jax
@@ -28,7 +27,7 @@ class RolloutConfig:
     env: EnvConfig = EnvConfig(mode="eval")
     controller: Literal["expert", "straight", "random"] = "expert"
     worlds: int = 8
-    steps: int = 150                 # episode limit in navigation steps (5 Hz)
+    steps: int = 250                 # episode limit in navigation steps (5 Hz), 50 s
     seed: int = 0
     videos: int = 1
     plots: int = 4
@@ -42,13 +41,17 @@ def presets() -> dict[str, RolloutConfig]:
                                         env=dataclasses.replace(base.env, camera=small_cam))}
 
 
-def episodes(env, controller: Callable, keys: jax.Array, steps: int, record: bool = True):
-    """Run one episode per key. Returns ``(metrics {name: [B]}, traj {name: [T, B, ...]})``."""
+def episodes(env, controller, keys: jax.Array, steps: int, record: bool = True):
+    """Run one episode per key with an ``envs.expert.Controller``.
+
+    Returns ``(metrics {name: [B]}, traj {name: [T, B, ...]}, final state)``.
+    """
     state = jax.vmap(env.reset)(keys)
+    plan = jax.vmap(lambda st: controller.init(env, st))(state)
 
     def body(carry, _):
         s, finished = carry
-        action = jax.vmap(lambda st: controller(env, st))(s)
+        action = jax.vmap(lambda st, p: controller.act(env, st, p))(s, plan)
         nxt = jax.vmap(env.step)(s, action)
 
         def keep(a, b):

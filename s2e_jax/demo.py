@@ -21,7 +21,7 @@ class DemoConfig:
     tasks: tuple[str, ...] = ("empty", "obstacle", "pedestrian", "both")
     controllers: tuple[str, ...] = ("expert", "straight")
     worlds: int = 4
-    steps: int = 120
+    steps: int = 200
     seed: int = 0
     env: EnvConfig = EnvConfig(mode="eval", split="heldout",
                                camera=CameraConfig(height=32, width=32))

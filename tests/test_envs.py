@@ -230,7 +230,8 @@ def eval_env():
 
 def test_expert_succeeds_on_empty(eval_env):
     keys = jax.random.split(jax.random.PRNGKey(11), 10)
-    fn = jax.jit(lambda k: rollout.episodes(eval_env, expert.act, k, 130, record=False))
+    fn = jax.jit(lambda k: rollout.episodes(eval_env, expert.CONTROLLERS["expert"], k, 130,
+                                              record=False))
     metrics, _, _ = fn(keys)
     assert float(np.mean(metrics["success"])) >= 0.9
     assert float(np.mean(metrics["collisions"])) == 0.0
