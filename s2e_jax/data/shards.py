@@ -1,0 +1,289 @@
+"""Trajectory shards: ArrayRecord frame files, an index, and a checksummed manifest.
+
+A shard folder holds::
+
+    frames-00000.array_record ...   one record per frame: JPEG bytes (group_size 1)
+    index.npz                        trajectory offsets, poses, timestamps, dataset ids, ...
+    rejects.jsonl                    quarantined trajectories with their reasons
+    MANIFEST.json                    format, counts, datasets, and the sha256 of every file
+
+Frames are numbered globally in file order; trajectory ``i`` owns frames
+``offsets[i]:offsets[i+1]``. The reader verifies the manifest first and names the missing or
+corrupt file; a frame that fails to decode names its shard and record.
+"""
+
+from __future__ import annotations
+
+import hashlib
+import json
+import os
+import pathlib
+from collections.abc import Iterable
+
+import cv2
+import numpy as np
+
+from s2e_jax.data.record import RATE_HZ, Trajectory, resample, validate
+
+FORMAT = "s2e-shards"
+VERSION = 1
+
+
+class ShardError(ValueError):
+    """A missing, corrupt or inconsistent shard file (the message names it)."""
+
+
+class ConversionError(RuntimeError):
+    """Too many trajectories were rejected."""
+
+
+def sha256(path: pathlib.Path) -> str:
+    h = hashlib.sha256()
+    with open(path, "rb") as f:
+        for chunk in iter(lambda: f.read(1 << 20), b""):
+            h.update(chunk)
+    return h.hexdigest()
+
+
+def encode_jpeg(frame: np.ndarray, quality: int = 90) -> bytes:
+    ok, buf = cv2.imencode(".jpg", frame[..., ::-1], [cv2.IMWRITE_JPEG_QUALITY, quality])
+    if not ok:
+        raise ValueError("JPEG encoding failed")
+    return buf.tobytes()
+
+
+def decode_jpeg(data: bytes) -> np.ndarray | None:
+    img = cv2.imdecode(np.frombuffer(data, np.uint8), cv2.IMREAD_COLOR)
+    return None if img is None else img[..., ::-1].copy()
+
+
+class ShardWriter:
+    """Append trajectories; ``close()`` writes the index and the manifest (last, atomically).
+
+    Refuses a folder that already holds a manifest unless ``overwrite``: nothing written
+    before is lost by accident.
+    """
+
+    def __init__(self, dst: str | os.PathLike, *, frames_per_shard: int = 4096,
+                 overwrite: bool = False, jpeg_quality: int = 90):
+        from array_record.python import array_record_module as arm
+
+        self._arm = arm
+        self.dst = pathlib.Path(dst)
+        if (self.dst / "MANIFEST.json").exists() and not overwrite:
+            raise ShardError(f"{self.dst} already holds shards (MANIFEST.json); "
+                             "pass overwrite to replace them")
+        self.dst.mkdir(parents=True, exist_ok=True)
+        for old in self.dst.glob("frames-*.array_record"):
+            old.unlink()
+        (self.dst / "MANIFEST.json").unlink(missing_ok=True)
+        self.frames_per_shard = frames_per_shard
+        self.quality = jpeg_quality
+        self._writer = None
+        self._shard = -1
+        self._in_shard = 0
+        self._files: list[str] = []
+        self._offsets = [0]
+        self._pos, self._yaw, self._ts = [], [], []
+        self._ds, self._spacing, self._names = [], [], []
+        self._datasets: dict[str, int] = {}
+        self._rejects: list[dict] = []
+        self._image_size: tuple[int, int] | None = None
+
+    def _next_shard(self):
+        if self._writer is not None:
+            self._writer.close()
+        self._shard += 1
+        name = f"frames-{self._shard:05d}.array_record"
+        self._files.append(name)
+        self._writer = self._arm.ArrayRecordWriter(str(self.dst / name), "group_size:1")
+        self._in_shard = 0
+
+    def reject(self, name: str, reason: str) -> None:
+        self._rejects.append({"trajectory": name, "reason": reason})
+
+    def add(self, t: Trajectory) -> bool:
+        """Validate and append ``t`` (already at 5 Hz); invalid ones are quarantined."""
+        reason = validate(t)
+        if reason is None and self._image_size is not None \
+                and tuple(t.frames.shape[1:3]) != self._image_size:
+            reason = f"frame size {tuple(t.frames.shape[1:3])} != {self._image_size}"
+        if reason is not None:
+            self.reject(t.name, reason)
+            return False
+        self._image_size = tuple(t.frames.shape[1:3])
+        for frame in t.frames:
+            if self._writer is None or self._in_shard >= self.frames_per_shard:
+                self._next_shard()
+            self._writer.write(encode_jpeg(frame, self.quality))
+            self._in_shard += 1
+        self._offsets.append(self._offsets[-1] + len(t))
+        self._pos.append(t.positions.astype(np.float32))
+        self._yaw.append(t.yaw.astype(np.float32))
+        self._ts.append(t.timestamps.astype(np.float64))
+        self._ds.append(self._datasets.setdefault(t.dataset, len(self._datasets)))
+        self._spacing.append(t.spacing)
+        self._names.append(t.name)
+        return True
+
+    @property
+    def accepted(self) -> int:
+        return len(self._offsets) - 1
+
+    @property
+    def rejected(self) -> int:
+        return len(self._rejects)
+
+    def close(self, extra: dict | None = None) -> pathlib.Path:
+        if self._writer is not None:
+            self._writer.close()
+            self._writer = None
+        if self.accepted == 0:
+            raise ConversionError(f"{self.dst}: no valid trajectory to write "
+                                  f"({self.rejected} rejected; see rejects.jsonl)")
+        cat = lambda xs: np.concatenate(xs) if xs else np.zeros(0)
+        names = sorted(self._datasets, key=self._datasets.get)
+        index = dict(offsets=np.asarray(self._offsets, np.int64), positions=cat(self._pos),
+                     yaw=cat(self._yaw), timestamps=cat(self._ts),
+                     traj_dataset=np.asarray(self._ds, np.int32),
+                     traj_spacing=np.asarray(self._spacing, np.float32),
+                     traj_names=np.asarray(self._names), dataset_names=np.asarray(names),
+                     shard_sizes=np.asarray(self._shard_sizes(), np.int64))
+        with open(self.dst / "index.npz", "wb") as f:
+            np.savez(f, **index)
+        with open(self.dst / "rejects.jsonl", "w") as f:
+            for r in self._rejects:
+                f.write(json.dumps(r) + "\n")
+        files = self._files + ["index.npz", "rejects.jsonl"]
+        manifest = {
+            "format": FORMAT, "version": VERSION, "rate_hz": RATE_HZ,
+            "image_size": list(self._image_size), "num_trajectories": self.accepted,
+            "num_frames": int(self._offsets[-1]), "num_rejected": self.rejected,
+            "datasets": {n: int(np.sum(np.asarray(self._ds) == i)) for i, n in enumerate(names)},
+            "files": {n: {"sha256": sha256(self.dst / n), "bytes": (self.dst / n).stat().st_size}
+                      for n in files},
+            **(extra or {}),
+        }
+        tmp = self.dst / "MANIFEST.json.tmp"
+        tmp.write_text(json.dumps(manifest, indent=2) + "\n")
+        tmp.replace(self.dst / "MANIFEST.json")
+        return self.dst
+
+    def _shard_sizes(self) -> list[int]:
+        total = self._offsets[-1]
+        sizes = [self.frames_per_shard] * len(self._files)
+        if sizes:
+            sizes[-1] = total - self.frames_per_shard * (len(sizes) - 1)
+        return sizes
+
+
+def convert(trajectories: Iterable[Trajectory | tuple[str, str]], dst: str | os.PathLike, *,
+            max_reject_fraction: float = 0.2, overwrite: bool = False,
+            frames_per_shard: int = 4096, progress=None, extra: dict | None = None) -> dict:
+    """Resample to 5 Hz, validate and shard. ``trajectories`` yields Trajectory objects or
+    ``(name, reason)`` for sources that could not even be read. Aborts (ConversionError)
+    once the rejected share exceeds ``max_reject_fraction``."""
+    w = ShardWriter(dst, frames_per_shard=frames_per_shard, overwrite=overwrite)
+    it = trajectories if progress is None else progress(trajectories)
+    for t in it:
+        if isinstance(t, tuple):
+            w.reject(*t)
+        else:
+            reason = validate(t)
+            w.add(resample(t) if reason is None else t)
+    total = w.accepted + w.rejected
+    if total and w.rejected / total > max_reject_fraction:
+        if w._writer is not None:
+            w._writer.close()
+        with open(w.dst / "rejects.jsonl", "w") as f:
+            for r in w._rejects:
+                f.write(json.dumps(r) + "\n")
+        raise ConversionError(
+            f"{w.rejected} of {total} trajectories rejected (> {max_reject_fraction:.0%}); "
+            f"reasons in {w.dst / 'rejects.jsonl'}")
+    w.close(extra)
+    return json.loads((w.dst / "MANIFEST.json").read_text())
+
+
+class ShardReader:
+    """Random access to the frames and index of a shard folder (manifest verified)."""
+
+    def __init__(self, src: str | os.PathLike, *, verify: bool = True):
+        from array_record.python import array_record_module as arm
+
+        self.src = pathlib.Path(src)
+        mpath = self.src / "MANIFEST.json"
+        if not mpath.is_file():
+            raise ShardError(f"{self.src}: no MANIFEST.json (not a shard folder, or an "
+                             "unfinished conversion)")
+        try:
+            self.manifest = json.loads(mpath.read_text())
+        except json.JSONDecodeError as e:
+            raise ShardError(f"{mpath}: corrupt manifest ({e})") from None
+        if self.manifest.get("format") != FORMAT or self.manifest.get("version") != VERSION:
+            raise ShardError(f"{mpath}: not an {FORMAT} v{VERSION} manifest")
+        for name, meta in self.manifest["files"].items():
+            p = self.src / name
+            if not p.is_file():
+                raise ShardError(f"{p}: listed in the manifest but missing")
+            if p.stat().st_size != meta["bytes"] or (verify and sha256(p) != meta["sha256"]):
+                raise ShardError(f"{p}: corrupt (size or sha256 differs from MANIFEST.json)")
+        with np.load(self.src / "index.npz") as z:
+            self.index = {k: z[k] for k in z.files}
+        self.offsets = self.index["offsets"]
+        self._files = sorted(n for n in self.manifest["files"] if n.endswith(".array_record"))
+        self._sizes = self.index["shard_sizes"]
+        self._starts = np.concatenate([[0], np.cumsum(self._sizes)])
+        self._arm = arm
+        self._readers: dict[int, object] = {}
+
+    @property
+    def num_trajectories(self) -> int:
+        return len(self.offsets) - 1
+
+    @property
+    def num_frames(self) -> int:
+        return int(self.offsets[-1])
+
+    def dataset_of(self, traj: int) -> str:
+        return str(self.index["dataset_names"][self.index["traj_dataset"][traj]])
+
+    def _reader(self, shard: int):
+        if shard not in self._readers:
+            self._readers[shard] = self._arm.ArrayRecordReader(
+                str(self.src / self._files[shard]), "readahead_buffer_size:0")
+        return self._readers[shard]
+
+    def frame(self, i: int) -> np.ndarray:
+        """Decoded RGB frame ``[H, W, 3] uint8`` of global frame ``i``."""
+        if not 0 <= i < self.num_frames:
+            raise IndexError(f"frame {i} outside [0, {self.num_frames})")
+        shard = int(np.searchsorted(self._starts, i, side="right") - 1)
+        rec = int(i - self._starts[shard])
+        try:
+            data = self._reader(shard).read([rec])[0]
+        except Exception as e:  # noqa: BLE001 - re-raised with the location
+            raise ShardError(f"{self.src / self._files[shard]}: cannot read record {rec} "
+                             f"({e})") from None
+        img = decode_jpeg(data)
+        if img is None:
+            raise ShardError(f"{self.src / self._files[shard]}: record {rec} is not a "
+                             "decodable JPEG")
+        return img
+
+    def close(self) -> None:
+        for r in self._readers.values():
+            r.close()
+        self._readers.clear()
+
+    def __getstate__(self):
+        d = dict(self.__dict__)
+        d["_readers"] = {}
+        d.pop("_arm", None)
+        return d
+
+    def __setstate__(self, d):
+        from array_record.python import array_record_module as arm
+
+        self.__dict__.update(d)
+        self._arm = arm
