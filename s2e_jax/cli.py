@@ -29,6 +29,7 @@ class Command:
     help: str
     presets: str
     run: str
+    positional: tuple[str, ...] = ()   # config keys filled by bare arguments, in order
 
 
 COMMANDS: tuple[Command, ...] = (
@@ -38,6 +39,16 @@ COMMANDS: tuple[Command, ...] = (
             "envs.rollout:presets", "envs.rollout:run"),
     Command("bench env", "env throughput: nav-steps/s with camera at several world counts",
             "envs.bench:presets", "envs.bench:run"),
+    Command("collect", "expert demonstrations from the sidewalk envs, written as shards",
+            "s2e_jax.data.collect:presets", "s2e_jax.data.collect:run"),
+    Command("convert gnm", "GNM/ViNT/NoMaD trajectory folders -> shards (SRC --out DST)",
+            "s2e_jax.data.convert:presets", "s2e_jax.data.convert:run_gnm", ("src",)),
+    Command("convert recon", "RECON HDF5 files -> shards (SRC --out DST rate_hz=...)",
+            "s2e_jax.data.convert:presets", "s2e_jax.data.convert:run_recon", ("src",)),
+    Command("anchors", "K-means anchors over shards, with the anchor plot",
+            "s2e_jax.data.anchors:presets", "s2e_jax.data.anchors:run"),
+    Command("data inspect", "trajectories, frames, hours, per-dataset stats, rejects (SRC)",
+            "s2e_jax.data.inspect:presets", "s2e_jax.data.inspect:run", ("src",)),
 )
 
 
@@ -56,9 +67,31 @@ def _epilog(presets: dict[str, Any]) -> str:
     return "\n".join(lines)
 
 
+def split_positional(cmd: Command, args: Sequence[str]) -> list[str]:
+    """Turn bare arguments into ``key=value`` overrides for ``cmd.positional``."""
+    out, bare, i = [], [], 0
+    while i < len(args):
+        a = args[i]
+        if a.startswith("--"):
+            out.append(a)
+            if "=" not in a and i + 1 < len(args):
+                out.append(args[i + 1])
+                i += 1
+        elif "=" in a:
+            out.append(a)
+        else:
+            bare.append(a)
+        i += 1
+    if len(bare) > len(cmd.positional):
+        raise config_lib.ConfigError(
+            f"unexpected argument {bare[len(cmd.positional)]!r}: use key=value or --key value")
+    return [f"{k}={v}" for k, v in zip(cmd.positional, bare, strict=False)] + out
+
+
 def resolve_config(cmd: Command, preset: str | None, config_path: str | None,
                    overrides: Sequence[str]) -> Any:
     """The config a command runs with: preset or JSON file, then overrides."""
+    overrides = split_positional(cmd, overrides)
     presets = _load(cmd.presets)()
     if config_path is not None:
         cls = type(next(iter(presets.values())))

@@ -1,0 +1,92 @@
+"""``s2e collect``: expert demonstrations from the MJX sidewalk envs, written as shards.
+
+Like the paper's offline data these are passive logs of competent driving along sidewalks
+with the robot's own camera: the privileged expert drives, each 5 Hz step stores the camera
+frame and the robot pose; episodes that ended in a collision or off the walkable area are
+dropped (they are not competent driving), as are episodes shorter than ``min_steps``.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+from typing import Literal
+
+import numpy as np
+
+from envs.config import CameraConfig, EnvConfig
+
+
+@dataclasses.dataclass(frozen=True)
+class CollectConfig:
+    out: str = "data/sim"
+    overwrite: bool = False
+    tasks: tuple[str, ...] = ("empty", "obstacle", "pedestrian", "both")
+    episodes_per_task: int = 64
+    worlds: int = 32                 # episodes rolled out in parallel
+    steps: int = 250
+    min_steps: int = 20
+    seed: int = 0
+    dataset: str = "sim_wheeled"
+    spacing: float = 0.25            # metric waypoint spacing (m); the expert drives <= 1.4 m/s
+    split: Literal["train", "heldout"] = "train"
+    camera: CameraConfig = CameraConfig(height=64, width=64)
+    frames_per_shard: int = 4096
+
+
+def presets() -> dict[str, CollectConfig]:
+    base = CollectConfig()
+    return {"default": base,
+            "tiny": dataclasses.replace(base, tasks=("empty",), episodes_per_task=2, worlds=2,
+                                        steps=40, min_steps=10,
+                                        camera=CameraConfig(height=32, width=32))}
+
+
+def trajectories(cfg: CollectConfig, progress=None):
+    """Yield ``Trajectory`` objects (or ``(name, reason)`` for dropped episodes)."""
+    import jax
+
+    from envs import expert, rollout
+    from envs.sidewalk import SidewalkEnv
+    from s2e_jax.data.record import Trajectory, wrap
+
+    for task_id, task in enumerate(cfg.tasks):
+        env = SidewalkEnv(EnvConfig(task=task, split=cfg.split, mode="train",
+                                    camera=cfg.camera))
+        fn = jax.jit(lambda k, env=env: rollout.episodes(env, expert.CONTROLLERS["expert"], k,
+                                                         cfg.steps))
+        n_batches = -(-cfg.episodes_per_task // cfg.worlds)
+        batches = range(n_batches) if progress is None else progress(
+            range(n_batches), desc=f"collect {task}")
+        for b in batches:
+            key = jax.random.fold_in(jax.random.fold_in(jax.random.PRNGKey(cfg.seed), task_id), b)
+            _, traj, state = jax.device_get(fn(jax.random.split(key, cfg.worlds)))
+            reason = np.asarray(state.info["terminal_reason"])
+            for i in range(cfg.worlds):
+                if b * cfg.worlds + i >= cfg.episodes_per_task:
+                    break
+                name = f"{task}/{b * cfg.worlds + i:05d}"
+                done = traj["done"][:, i]
+                n = int(np.argmax(done)) + 1 if done.any() else cfg.steps
+                if reason[i] in (2, 3):
+                    yield name, "collision" if reason[i] == 3 else "left the walkable area"
+                    continue
+                if n < cfg.min_steps:
+                    yield name, f"too short ({n} steps)"
+                    continue
+                yield Trajectory(positions=np.asarray(traj["xy"][:n, i], np.float64),
+                                 yaw=wrap(np.asarray(traj["yaw"][:n, i], np.float64)),
+                                 timestamps=np.arange(n) * env.cfg.control_dt,
+                                 frames=np.asarray(traj["frame"][:n, i]), dataset=cfg.dataset,
+                                 spacing=cfg.spacing, name=name)
+
+
+def run(cfg: CollectConfig) -> dict:
+    from s2e_jax.data import shards
+    from s2e_jax.run import progress
+
+    manifest = shards.convert(trajectories(cfg, progress), cfg.out, max_reject_fraction=1.0,
+                              overwrite=cfg.overwrite, frames_per_shard=cfg.frames_per_shard,
+                              extra={"source": "s2e collect", "tasks": list(cfg.tasks)})
+    print(f"collected {manifest['num_trajectories']} trajectories, {manifest['num_frames']} "
+          f"frames ({manifest['num_rejected']} episodes dropped) -> {cfg.out}")
+    return manifest
