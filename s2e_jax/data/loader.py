@@ -126,8 +126,8 @@ class _Source:
 
         frames = np.stack([frame(int(i)) for i in past])
         pos, yaw, sp = self.positions[a:a + n], float(self.yaw[a + t]), float(self.spacing[traj])
-        way = to_robot_frame(pos[t + 1:t + 1 + cfg.horizon], pos[t], yaw) / sp
-        goal = to_robot_frame(pos[g], pos[t], yaw) / sp
+        way = to_robot_frame(pos[t + 1:t + 1 + cfg.horizon], pos[t], -yaw) / sp
+        goal = to_robot_frame(pos[g], pos[t], -yaw) / sp
         steps = np.diff(np.concatenate([np.zeros((1, 2)), way]), axis=0)
         return {
             "frames": frames,

@@ -22,8 +22,14 @@ from collections.abc import Iterator
 import numpy as np
 
 from s2e_jax.data.datasets import dataset_info
-from s2e_jax.data.gnm import Item, as_poses, check_image_size, check_rate, decode_image, \
-    stack_frames
+from s2e_jax.data.gnm import (
+    Item,
+    as_poses,
+    check_image_size,
+    check_rate,
+    decode_image,
+    stack_frames,
+)
 from s2e_jax.data.record import Trajectory, wrap
 
 DATASET = "recon"

@@ -67,12 +67,16 @@ def validate(t: Trajectory, min_steps: int = 2) -> str | None:
 
 def resample(t: Trajectory, rate_hz: float = RATE_HZ) -> Trajectory:
     """Resample to ``rate_hz``: poses interpolated (yaw unwrapped), frames nearest in time."""
-    ts = np.arange(t.timestamps[0], t.timestamps[-1] + 1e-9, 1.0 / rate_hz)
-    pos = np.stack([np.interp(ts, t.timestamps, t.positions[:, i]) for i in range(2)], -1)
-    yaw = wrap(np.interp(ts, t.timestamps, np.unwrap(t.yaw)))
-    idx = np.clip(np.searchsorted(t.timestamps, ts), 0, len(t) - 1)
+    # relative time: epoch-scale timestamps would lose the last sample to rounding
+    rel = t.timestamps - t.timestamps[0]
+    n = int(np.floor(rel[-1] * rate_hz + 1e-6)) + 1
+    rs = np.arange(n) / rate_hz
+    ts = t.timestamps[0] + rs
+    pos = np.stack([np.interp(rs, rel, t.positions[:, i]) for i in range(2)], -1)
+    yaw = wrap(np.interp(rs, rel, np.unwrap(t.yaw)))
+    idx = np.clip(np.searchsorted(rel, rs), 0, len(t) - 1)
     prev = np.clip(idx - 1, 0, len(t) - 1)
-    nearer = np.abs(t.timestamps[prev] - ts) <= np.abs(t.timestamps[idx] - ts)
+    nearer = np.abs(rel[prev] - rs) <= np.abs(rel[idx] - rs)
     idx = np.where(nearer, prev, idx)
     return dataclasses.replace(t, positions=pos, yaw=yaw, timestamps=ts, frames=t.frames[idx])
 

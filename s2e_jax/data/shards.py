@@ -53,7 +53,12 @@ def encode_jpeg(frame: np.ndarray, quality: int = 90) -> bytes:
 
 
 def decode_jpeg(data: bytes) -> np.ndarray | None:
-    img = cv2.imdecode(np.frombuffer(data, np.uint8), cv2.IMREAD_COLOR)
+    if not data:
+        return None
+    try:
+        img = cv2.imdecode(np.frombuffer(data, np.uint8), cv2.IMREAD_COLOR)
+    except cv2.error:
+        return None
     return None if img is None else img[..., ::-1].copy()
 
 
@@ -181,8 +186,9 @@ def convert(trajectories: Iterable[Trajectory | tuple[str, str]], dst: str | os.
             max_reject_fraction: float = 0.2, overwrite: bool = False,
             frames_per_shard: int = 4096, progress=None, extra: dict | None = None) -> dict:
     """Resample to 5 Hz, validate and shard. ``trajectories`` yields Trajectory objects or
-    ``(name, reason)`` for sources that could not even be read. Aborts (ConversionError)
-    once the rejected share exceeds ``max_reject_fraction``."""
+    ``(name, reason)`` for sources that could not even be read. When all are read, raises
+    ConversionError (no manifest written) if the rejected share exceeds
+    ``max_reject_fraction``; rejects.jsonl lists the reasons either way."""
     w = ShardWriter(dst, frames_per_shard=frames_per_shard, overwrite=overwrite)
     it = trajectories if progress is None else progress(trajectories)
     for t in it:
@@ -220,7 +226,8 @@ class ShardReader:
             self.manifest = json.loads(mpath.read_text())
         except json.JSONDecodeError as e:
             raise ShardError(f"{mpath}: corrupt manifest ({e})") from None
-        if self.manifest.get("format") != FORMAT or self.manifest.get("version") != VERSION:
+        if (not isinstance(self.manifest, dict) or self.manifest.get("format") != FORMAT
+                or self.manifest.get("version") != VERSION or "files" not in self.manifest):
             raise ShardError(f"{mpath}: not an {FORMAT} v{VERSION} manifest")
         for name, meta in self.manifest["files"].items():
             p = self.src / name
@@ -269,6 +276,9 @@ class ShardReader:
         if img is None:
             raise ShardError(f"{self.src / self._files[shard]}: record {rec} is not a "
                              "decodable JPEG")
+        if list(img.shape[:2]) != list(self.manifest["image_size"]):
+            raise ShardError(f"{self.src / self._files[shard]}: record {rec} is "
+                             f"{img.shape[:2]}, manifest says {self.manifest['image_size']}")
         return img
 
     def close(self) -> None:

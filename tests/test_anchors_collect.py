@@ -1,0 +1,97 @@
+"""K-means anchors, simulator collection and data inspection at a tiny size."""
+
+from __future__ import annotations
+
+import dataclasses
+import json
+
+import numpy as np
+import pytest
+
+from s2e_jax import cli
+from s2e_jax.data import anchors, collect, inspect, shards
+from s2e_jax.data.record import Trajectory
+
+
+def _line(n, yaw, speed=1.0, spacing=0.25, name="t"):
+    """Straight motion at ``speed`` m/s along heading ``yaw``, 5 Hz."""
+    s = np.arange(n) * speed * 0.2
+    pos = np.stack([s * np.cos(yaw), s * np.sin(yaw)], -1)
+    frames = np.full((n, 16, 16, 3), 120, np.uint8)
+    return Trajectory(positions=pos, yaw=np.full(n, yaw), timestamps=np.arange(n) * 0.2,
+                      frames=frames, dataset="synthetic", spacing=spacing, name=name)
+
+
+def test_normalised_waypoints_hand_values(tmp_path):
+    shards.convert([_line(15, 0.7)], tmp_path / "s")
+    idx = shards.ShardReader(tmp_path / "s").index
+    wps = anchors.normalised_waypoints(idx, horizon=10)
+    assert wps.shape == (5, 10, 2)                  # t = 0..4 have 10 future steps
+    # heading-aligned straight line: waypoint k is (k+1) * 0.2 m / 0.25 m ahead, no lateral
+    np.testing.assert_allclose(wps[0, :, 0], (np.arange(10) + 1) * 0.8, atol=1e-4)
+    np.testing.assert_allclose(wps[..., 1], 0.0, atol=1e-4)
+
+
+def test_kmeans_recovers_separated_clusters():
+    rng = np.random.default_rng(0)
+    true = np.array([[0.0, 0.0], [10.0, 0.0], [0.0, 10.0]])
+    x = np.concatenate([c + 0.1 * rng.normal(size=(200, 2)) for c in true])
+    c, labels = anchors.kmeans(x, 3, 50, seed=1)
+    found = c[np.argsort(c[:, 0] * 100 + c[:, 1])]
+    want = true[np.argsort(true[:, 0] * 100 + true[:, 1])]
+    np.testing.assert_allclose(found, want, atol=0.05)
+    assert sorted(np.bincount(labels).tolist()) == [200, 200, 200]
+    with pytest.raises(ValueError, match="exceeds"):
+        anchors.kmeans(x[:2], 3, 5, 0)
+
+
+def test_anchor_command_writes_npz_and_plot(tmp_path):
+    trajs = [_line(30, yaw, speed=v, name=f"t{i}") for i, (yaw, v) in
+             enumerate([(0.0, 1.0), (0.5, 1.2), (-0.4, 0.6), (1.0, 1.4)])]
+    shards.convert(trajs, tmp_path / "s")
+    assert cli.main(["anchors", "sources=" + str(tmp_path / "s"), "num_anchors=4"]) == 0
+    a = anchors.load(tmp_path / "s" / "anchors-4.npz")
+    assert a["end"].shape == (4, 2) and a["start"].shape == (4, 2) and a["count"].sum() == 80
+    # straight lines: every end point is 10 steps of the sample's speed along x
+    assert (a["end"][:, 0] > 0).all()
+    assert (tmp_path / "s" / "anchors-4.png").stat().st_size > 1000
+    with pytest.raises(FileNotFoundError, match="s2e anchors"):
+        anchors.load(tmp_path / "nope.npz")
+
+
+def test_inspect_counts(tmp_path, capsys):
+    shards.convert([_line(11, 0.0), _line(21, 0.0, name="b"), ("bad", "unreadable")],
+                   tmp_path / "s", max_reject_fraction=0.5)
+    s = inspect.stats(str(tmp_path / "s"))
+    assert s["trajectories"] == 2 and s["frames"] == 32 and s["rejected"] == 1
+    assert s["datasets"]["synthetic"]["seconds"] == pytest.approx(6.0)
+    assert s["datasets"]["synthetic"]["mean_speed"] == pytest.approx(1.0, rel=1e-4)
+    assert cli.main(["data", "inspect", str(tmp_path / "s")]) == 0
+    assert "2 trajectories" in capsys.readouterr().out
+
+
+def test_collect_tiny(tmp_path):
+    cfg = dataclasses.replace(collect.presets()["tiny"], out=str(tmp_path / "sim"))
+    manifest = collect.run(cfg)
+    r = shards.ShardReader(tmp_path / "sim")
+    assert manifest["num_trajectories"] + manifest["num_rejected"] == 2
+    assert r.num_trajectories >= 1
+    frame = r.frame(0)
+    assert frame.shape == (32, 32, 3) and len(np.unique(frame.reshape(-1, 3), axis=0)) > 4
+    steps = np.diff(r.index["timestamps"][: int(r.offsets[1])])
+    np.testing.assert_allclose(steps, 0.2, atol=1e-6)
+    speed = np.linalg.norm(np.diff(r.index["positions"][: int(r.offsets[1])], axis=0), axis=-1)
+    assert 0.3 < speed.mean() / 0.2 < 1.6                # competent driving, m/s
+    # a second collect into the same folder refuses to overwrite
+    with pytest.raises(shards.ShardError, match="already holds"):
+        collect.run(cfg)
+    meta = json.loads((tmp_path / "sim" / "MANIFEST.json").read_text())
+    assert meta["source"] == "s2e collect"
+
+
+def test_positional_arguments():
+    cmd = next(c for c in cli.COMMANDS if c.name == "data inspect")
+    assert cli.split_positional(cmd, ["/x", "--verify", "false"]) == ["src=/x", "--verify",
+                                                                        "false"]
+    with pytest.raises(cli.config_lib.ConfigError, match="unexpected argument"):
+        cli.split_positional(cmd, ["/x", "/y"])
