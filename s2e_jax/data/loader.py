@@ -6,8 +6,8 @@ Pipeline, per source (one shard folder each)::
       .shuffle(seed_s).repeat(epochs)                  # a fresh permutation every epoch
       .map_with_index(-> (source, sample, epoch))
     MapDataset.mix(sources, weights)                   # deterministic interleave by weight
-      .to_iter_dataset(ReadOptions)                    # threaded decode + prefetch
       .map(decode a sample)                            # 11 + 1 JPEGs, poses -> robot frame
+      .to_iter_dataset(ReadOptions)                    # decode in threads, prefetch
       .batch(local batch size)
       [.mp_prefetch(workers)]                          # grain worker processes
 
@@ -126,8 +126,8 @@ class _Source:
 
         frames = np.stack([frame(int(i)) for i in past])
         pos, yaw, sp = self.positions[a:a + n], float(self.yaw[a + t]), float(self.spacing[traj])
-        way = to_robot_frame(pos[t + 1:t + 1 + cfg.horizon], pos[t], -yaw) / sp
-        goal = to_robot_frame(pos[g], pos[t], -yaw) / sp
+        way = to_robot_frame(pos[t + 1:t + 1 + cfg.horizon], pos[t], yaw) / sp
+        goal = to_robot_frame(pos[g], pos[t], yaw) / sp
         steps = np.diff(np.concatenate([np.zeros((1, 2)), way]), axis=0)
         return {
             "frames": frames,
@@ -251,10 +251,12 @@ class Loader:
             mix_w.append(float(weights[s]))
         self.weights = tuple(float(w) for w in weights)
         ds = streams[0] if len(streams) == 1 else grain.MapDataset.mix(streams, mix_w)
+        # Decoding is a MapDataset map so that the ReadOptions threads run it in parallel
+        # (a map after to_iter_dataset would run in the consuming thread).
+        ds = ds.map(_Decode(self.sources))
         buffer = max(2 * self.local_batch_size, cfg.threads)
         it = ds.to_iter_dataset(grain.ReadOptions(num_threads=cfg.threads,
                                                   prefetch_buffer_size=buffer))
-        it = it.map(_Decode(self.sources))
         it = it.batch(self.local_batch_size, drop_remainder=cfg.drop_remainder)
         if cfg.workers > 0:
             it = it.mp_prefetch(grain.MultiprocessingOptions(num_workers=cfg.workers,

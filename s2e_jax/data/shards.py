@@ -18,6 +18,7 @@ import hashlib
 import json
 import os
 import pathlib
+import threading
 from collections.abc import Iterable
 
 import cv2
@@ -243,6 +244,7 @@ class ShardReader:
         self._starts = np.concatenate([[0], np.cumsum(self._sizes)])
         self._arm = arm
         self._readers: dict[int, object] = {}
+        self._lock = threading.Lock()
 
     @property
     def num_trajectories(self) -> int:
@@ -256,10 +258,11 @@ class ShardReader:
         return str(self.index["dataset_names"][self.index["traj_dataset"][traj]])
 
     def _reader(self, shard: int):
-        if shard not in self._readers:
-            self._readers[shard] = self._arm.ArrayRecordReader(
-                str(self.src / self._files[shard]), "readahead_buffer_size:0")
-        return self._readers[shard]
+        with self._lock:
+            if shard not in self._readers:
+                self._readers[shard] = self._arm.ArrayRecordReader(
+                    str(self.src / self._files[shard]), "readahead_buffer_size:0")
+            return self._readers[shard]
 
     def frame(self, i: int) -> np.ndarray:
         """Decoded RGB frame ``[H, W, 3] uint8`` of global frame ``i``."""
@@ -290,6 +293,7 @@ class ShardReader:
         d = dict(self.__dict__)
         d["_readers"] = {}
         d.pop("_arm", None)
+        d.pop("_lock", None)
         return d
 
     def __setstate__(self, d):
@@ -297,3 +301,4 @@ class ShardReader:
 
         self.__dict__.update(d)
         self._arm = arm
+        self._lock = threading.Lock()
