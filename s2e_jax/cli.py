@@ -39,6 +39,8 @@ COMMANDS: tuple[Command, ...] = (
             "envs.rollout:presets", "envs.rollout:run"),
     Command("bench env", "env throughput: nav-steps/s with camera at several world counts",
             "envs.bench:presets", "envs.bench:run"),
+    Command("bench data", "loader throughput: samples/s on this machine's CPUs",
+            "s2e_jax.data.bench:presets", "s2e_jax.data.bench:run"),
     Command("collect", "expert demonstrations from the sidewalk envs, written as shards",
             "s2e_jax.data.collect:presets", "s2e_jax.data.collect:run"),
     Command("convert gnm", "GNM/ViNT/NoMaD trajectory folders -> shards (SRC --out DST)",

@@ -95,3 +95,11 @@ def test_positional_arguments():
                                                                         "false"]
     with pytest.raises(cli.config_lib.ConfigError, match="unexpected argument"):
         cli.split_positional(cmd, ["/x", "/y"])
+
+
+def test_bench_data_tiny(tmp_path):
+    from s2e_jax.data import bench
+
+    cfg = dataclasses.replace(bench.presets()["tiny"], out_dir=str(tmp_path))
+    (row,) = bench.run(cfg)
+    assert row["samples_per_s"] > 0 and row["batch_size"] == 8
