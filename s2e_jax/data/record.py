@@ -86,3 +86,10 @@ def to_robot_frame(xy: np.ndarray, origin: np.ndarray, yaw: float) -> np.ndarray
     c, s = np.cos(yaw), np.sin(yaw)
     d = np.asarray(xy) - origin
     return np.stack([c * d[..., 0] + s * d[..., 1], -s * d[..., 0] + c * d[..., 1]], -1)
+
+
+def from_robot_frame(local: np.ndarray, origin: np.ndarray, yaw: float) -> np.ndarray:
+    """Inverse of :func:`to_robot_frame`: robot-frame points ``[..., 2]`` to the world."""
+    c, s = np.cos(yaw), np.sin(yaw)
+    x, y = np.asarray(local)[..., 0], np.asarray(local)[..., 1]
+    return np.stack([c * x - s * y, s * x + c * y], -1) + origin
