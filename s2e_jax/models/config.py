@@ -1,0 +1,69 @@
+"""Model configs: ``paper`` (d=768, 256x256, 64 anchors), ``small``, ``tiny`` (tests)."""
+
+from __future__ import annotations
+
+import dataclasses
+from typing import Literal
+
+
+@dataclasses.dataclass(frozen=True)
+class ModelConfig:
+    """The anchor-GMM transformer policy (paper appendix, "Details of Model Architecture")."""
+
+    variant: Literal["gmm", "single", "discrete"] = "gmm"   # S2E-BC / -BC-Single / -Discrete
+    encoder: Literal["cnn"] = "cnn"      # one interface; a pretrained ViT can replace it later
+    image_size: int = 256
+    cnn_widths: tuple[int, ...] = (64, 128, 256, 384, 512)
+    d_model: int = 768
+    heads: int = 8
+    ff_mult: int = 4                     # feed-forward 4 x d
+    encoder_layers: int = 6
+    decoder_layers: int = 6
+    context: int = 10                    # past frames at 5 Hz, one token each
+    patch_grid: int = 8                  # current frame: 8 x 8 = 64 grid-pooled tokens
+    goal_grid: int = 4                   # goal image: 4 x 4 = 16 tokens
+    horizon: int = 10                    # waypoints per trajectory
+    num_anchors: int = 64
+    # stochastic goal masking: P(neither), P(image only), P(point only), P(both)
+    goal_mask_probs: tuple[float, float, float, float] = (0.35, 0.20, 0.40, 0.05)
+    min_log_std: float = -5.0
+    max_log_std: float = 3.0
+    dtype: Literal["float32", "bfloat16"] = "float32"
+    ram: bool = False                    # residual attention module on every cross-attention
+
+
+def named(name: str) -> ModelConfig:
+    """``paper``, ``small`` or ``tiny``."""
+    base = ModelConfig()
+    table = {
+        "paper": base,
+        "small": dataclasses.replace(base, image_size=64, cnn_widths=(32, 64, 128), d_model=256,
+                                     encoder_layers=4, decoder_layers=4, num_anchors=16),
+        "tiny": dataclasses.replace(base, image_size=16, cnn_widths=(8,), d_model=32, heads=2,
+                                    encoder_layers=1, decoder_layers=2, num_anchors=4,
+                                    context=2, patch_grid=8, goal_grid=4, horizon=4),
+    }
+    if name not in table:
+        raise ValueError(f"unknown model config {name!r} (known: {', '.join(table)})")
+    return table[name]
+
+
+def check(cfg: ModelConfig) -> None:
+    """Shape constraints, checked before anything is built."""
+    from s2e_jax.config import ConfigError
+
+    down = 2 ** len(cfg.cnn_widths)
+    fmap = cfg.image_size // down
+    if cfg.image_size % down or fmap < cfg.patch_grid or fmap % cfg.patch_grid:
+        raise ConfigError(
+            f"model.image_size={cfg.image_size} with {len(cfg.cnn_widths)} stride-2 stages "
+            f"gives a {fmap}x{fmap} feature map; model.patch_grid={cfg.patch_grid} must divide it")
+    if fmap % cfg.goal_grid:
+        raise ConfigError(f"model.goal_grid={cfg.goal_grid} must divide the {fmap}x{fmap} map")
+    if cfg.d_model % cfg.heads:
+        raise ConfigError(f"model.d_model={cfg.d_model} not divisible by model.heads={cfg.heads}")
+    if abs(sum(cfg.goal_mask_probs) - 1.0) > 1e-6 or min(cfg.goal_mask_probs) < 0:
+        raise ConfigError(f"model.goal_mask_probs must be 4 probabilities summing to 1, got "
+                          f"{cfg.goal_mask_probs}")
+    if cfg.variant == "single" and cfg.num_anchors != 1:
+        raise ConfigError("model.variant=single needs model.num_anchors=1")

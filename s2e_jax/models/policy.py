@@ -1,0 +1,226 @@
+"""The anchor-GMM transformer policy (S2E): visual tokens -> encoder -> anchor-query decoder.
+
+Tokens: the past ``context`` frames (one pooled token each), the current frame as
+``patch_grid**2`` grid-pooled tokens, the goal point through an MLP (one token) and the goal
+image as ``goal_grid**2`` tokens. A transformer encoder fuses them; the decoder's queries are
+the M anchor embeddings, its keys/values the encoder outputs. After every decoder layer a
+head predicts the mode scores, the Gaussian mixture over the normalised trajectory shape
+(per mode and waypoint: mu_x, mu_y, log sigma_x, log sigma_y, rho) and a positive velocity
+scale per mode; the metric trajectory is ``shape * scale * spacing``.
+
+Every cross-attention is a :class:`CrossAttention` named ``cross_attn``; with
+``cfg.ram`` the decoder adds the residual attention module beside it (``ram``), so pretrained
+parameters load unchanged and only the new branch is new.
+"""
+
+from __future__ import annotations
+
+import jax
+import jax.numpy as jp
+from flax import linen as nn
+
+from s2e_jax.models.config import ModelConfig
+
+NEG = -1e9
+
+
+def _dtype(cfg: ModelConfig):
+    return jp.bfloat16 if cfg.dtype == "bfloat16" else jp.float32
+
+
+class CNNEncoder(nn.Module):
+    """Frames ``[N, H, W, 3] uint8`` -> feature map ``[N, h, w, C]`` (stride-2 conv stages)."""
+
+    cfg: ModelConfig
+
+    @nn.compact
+    def __call__(self, frames: jax.Array) -> jax.Array:
+        x = frames.astype(_dtype(self.cfg)) / 127.5 - 1.0
+        for i, w in enumerate(self.cfg.cnn_widths):
+            x = nn.Conv(w, (3, 3), strides=(2, 2), dtype=_dtype(self.cfg), name=f"down{i}")(x)
+            x = nn.gelu(nn.GroupNorm(num_groups=min(8, w), name=f"norm{i}")(x))
+            x = nn.Conv(w, (3, 3), dtype=_dtype(self.cfg), name=f"conv{i}")(x)
+            x = nn.gelu(x)
+        return x
+
+
+def grid_pool(fmap: jax.Array, grid: int) -> jax.Array:
+    """Average-pool ``[N, h, w, C]`` to ``[N, grid*grid, C]``."""
+    n, h, w, c = fmap.shape
+    x = fmap.reshape(n, grid, h // grid, grid, w // grid, c).mean((2, 4))
+    return x.reshape(n, grid * grid, c)
+
+
+class MLP(nn.Module):
+    features: tuple[int, ...]
+    dtype: jp.dtype = jp.float32
+
+    @nn.compact
+    def __call__(self, x):
+        for i, f in enumerate(self.features):
+            x = nn.Dense(f, dtype=self.dtype, name=f"dense{i}")(x)
+            if i < len(self.features) - 1:
+                x = nn.gelu(x)
+        return x
+
+
+class CrossAttention(nn.Module):
+    """Queries ``[B, M, d]`` attend to ``memory [B, N, d]`` (key mask ``[B, N]``)."""
+
+    cfg: ModelConfig
+
+    @nn.compact
+    def __call__(self, q, memory, mask):
+        return nn.MultiHeadDotProductAttention(
+            num_heads=self.cfg.heads, dtype=_dtype(self.cfg), name="attn")(
+            q, memory, mask=mask[:, None, None, :])
+
+
+class ResidualCrossAttention(nn.Module):
+    """RAM branch: ``Z_out(CrossAttention(Z_in(q); K, V))`` with zero-initialised gates."""
+
+    cfg: ModelConfig
+
+    @nn.compact
+    def __call__(self, q, memory, mask):
+        d = self.cfg.d_model
+        zin = nn.Dense(d, kernel_init=nn.initializers.zeros, name="gate_in")(q)
+        out = CrossAttention(self.cfg, name="cross_attn")(zin, memory, mask)
+        return nn.Dense(d, kernel_init=nn.initializers.zeros, name="gate_out")(out)
+
+
+class EncoderLayer(nn.Module):
+    cfg: ModelConfig
+
+    @nn.compact
+    def __call__(self, x, mask):
+        c = self.cfg
+        h = nn.LayerNorm(name="ln1")(x)
+        h = nn.MultiHeadDotProductAttention(num_heads=c.heads, dtype=_dtype(c), name="self_attn")(
+            h, h, mask=(mask[:, None, :, None] & mask[:, None, None, :]))
+        x = x + h
+        ff = MLP((c.ff_mult * c.d_model, c.d_model), _dtype(c), name="ff")
+        h = ff(nn.LayerNorm(name="ln2")(x))
+        return x + h
+
+
+class DecoderLayer(nn.Module):
+    cfg: ModelConfig
+
+    @nn.compact
+    def __call__(self, q, memory, mask):
+        c = self.cfg
+        h = nn.LayerNorm(name="ln1")(q)
+        q = q + nn.MultiHeadDotProductAttention(num_heads=c.heads, dtype=_dtype(c),
+                                                name="self_attn")(h, h)
+        h = nn.LayerNorm(name="ln2")(q)
+        cross = CrossAttention(c, name="cross_attn")(h, memory, mask)
+        if c.ram:
+            cross = cross + ResidualCrossAttention(c, name="ram")(h, memory, mask)
+        q = q + cross
+        ff = MLP((c.ff_mult * c.d_model, c.d_model), _dtype(c), name="ff")
+        h = ff(nn.LayerNorm(name="ln3")(q))
+        return q + h
+
+
+class Heads(nn.Module):
+    """Per-layer prediction heads on the anchor features ``[B, M, d]``."""
+
+    cfg: ModelConfig
+
+    @nn.compact
+    def __call__(self, f, anchors):
+        c = self.cfg
+        logits = MLP((c.d_model, 1), name="score")(f)[..., 0]                     # [B, M]
+        raw = MLP((c.d_model, c.horizon * 5), name="traj")(f)
+        raw = raw.reshape(raw.shape[:-1] + (c.horizon, 5)).astype(jp.float32)
+        # the anchor's straight line from the origin to its end point is the prior mean
+        frac = (jp.arange(c.horizon) + 1.0) / c.horizon
+        prior = anchors[None, :, None, :] * frac[None, None, :, None]             # [1, M, T, 2]
+        mean = prior + raw[..., :2]
+        log_std = jp.clip(raw[..., 2:4], c.min_log_std, c.max_log_std)
+        rho = 0.99 * jp.tanh(raw[..., 4])
+        scale = jax.nn.softplus(MLP((c.d_model, 1), name="velocity")(f)[..., 0]) + 1e-3
+        return dict(logits=logits.astype(jp.float32), mean=mean, log_std=log_std, rho=rho,
+                    scale=scale.astype(jp.float32))
+
+
+class S2EPolicy(nn.Module):
+    """``__call__(obs, anchors, goal_mode, train) -> dict`` of per-layer predictions.
+
+    obs: ``frames [B, context+1, H, W, 3] uint8`` (oldest first, last = current),
+    ``goal_point [B, 2]`` (robot frame / spacing), ``goal_image [B, H, W, 3] uint8``.
+    anchors: ``[M, 2]`` intention points in the normalised shape space.
+    goal_mode: ``[B]`` int: 0 neither, 1 image only, 2 point only, 3 both.
+    Returns ``logits [L, B, M]``, ``mean/log_std [L, B, M, T, 2]``, ``rho [L, B, M, T]``,
+    ``scale [L, B, M]`` and ``context [B, d]`` (pooled encoder output, for a value head).
+    """
+
+    cfg: ModelConfig
+
+    def setup(self):
+        c = self.cfg
+        self.encoder_cnn = CNNEncoder(c)
+        self.frame_proj = nn.Dense(c.d_model, name="frame_proj")
+        self.patch_proj = nn.Dense(c.d_model, name="patch_proj")
+        self.goal_img_proj = nn.Dense(c.d_model, name="goal_img_proj")
+        self.goal_point_mlp = MLP((c.d_model, c.d_model), name="goal_point_mlp")
+        self.anchor_mlp = MLP((c.d_model, c.d_model), name="anchor_mlp")
+        n_tok = c.context + c.patch_grid**2 + 1 + c.goal_grid**2
+        self.pos = self.param("pos_embed", nn.initializers.normal(0.02), (n_tok, c.d_model))
+        self.mask_tokens = self.param("goal_mask_tokens", nn.initializers.normal(0.02),
+                                      (2, c.d_model))
+        self.enc = [EncoderLayer(c, name=f"encoder{i}") for i in range(c.encoder_layers)]
+        self.enc_norm = nn.LayerNorm(name="encoder_norm")
+        self.dec = [DecoderLayer(c, name=f"decoder{i}") for i in range(c.decoder_layers)]
+        self.heads = [Heads(c, name=f"head{i}") for i in range(c.decoder_layers)]
+        self.dec_norms = [nn.LayerNorm(name=f"decoder_norm{i}")
+                          for i in range(c.decoder_layers)]
+
+    def encode(self, obs, goal_mode):
+        """Tokens -> encoder memory ``[B, N, d]`` and key mask ``[B, N]``."""
+        c = self.cfg
+        frames = obs["frames"]
+        b = frames.shape[0]
+        seq = jp.concatenate([frames, obs["goal_image"][:, None]], 1)       # [B, k+2, H, W, 3]
+        fmap = self.encoder_cnn(seq.reshape((-1,) + seq.shape[2:]))
+        fmap = fmap.reshape((b, c.context + 2) + fmap.shape[1:]).astype(jp.float32)
+        past = self.frame_proj(fmap[:, : c.context].mean((2, 3)))           # [B, k, d]
+        patches = self.patch_proj(grid_pool(fmap[:, c.context], c.patch_grid))
+        goal_img = self.goal_img_proj(grid_pool(fmap[:, c.context + 1], c.goal_grid))
+        goal_pt = self.goal_point_mlp(obs["goal_point"].astype(jp.float32))[:, None]
+        use_img = (goal_mode == 1) | (goal_mode == 3)
+        use_pt = (goal_mode == 2) | (goal_mode == 3)
+        goal_pt = jp.where(use_pt[:, None, None], goal_pt, self.mask_tokens[0])
+        goal_img = jp.where(use_img[:, None, None], goal_img, self.mask_tokens[1])
+        x = jp.concatenate([past, patches, goal_pt, goal_img], 1) + self.pos
+        n_obs = c.context + c.patch_grid**2
+        mask = jp.concatenate([jp.ones((b, n_obs), bool), use_pt[:, None],
+                               jp.repeat(use_img[:, None], c.goal_grid**2, 1)], 1)
+        x = x.astype(_dtype(c))
+        for layer in self.enc:
+            x = layer(x, mask)
+        return self.enc_norm(x), mask
+
+    def decode(self, memory, mask, anchors):
+        b = memory.shape[0]
+        q = jp.broadcast_to(self.anchor_mlp(anchors)[None], (b,) + (anchors.shape[0],
+                                                                 self.cfg.d_model))
+        q = q.astype(memory.dtype)
+        outs = []
+        for layer, head, norm in zip(self.dec, self.heads, self.dec_norms, strict=True):
+            q = layer(q, memory, mask)
+            outs.append(head(norm(q), anchors))
+        return {k: jp.stack([o[k] for o in outs]) for k in outs[0]}, q
+
+    def __call__(self, obs, anchors, goal_mode, train: bool = False):
+        memory, mask = self.encode(obs, goal_mode)
+        out, _ = self.decode(memory, mask, anchors)
+        m = mask.astype(jp.float32)[..., None]
+        out["context"] = (memory.astype(jp.float32) * m).sum(1) / m.sum(1)
+        return out
+
+
+def sample_goal_mode(key: jax.Array, batch: int, probs) -> jax.Array:
+    """Stochastic goal masking: 0 neither, 1 image only, 2 point only, 3 both -> ``[batch]``."""
+    return jax.random.choice(key, 4, (batch,), p=jp.asarray(probs))

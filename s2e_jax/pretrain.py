@@ -1,0 +1,219 @@
+"""AGDM pretraining: one jitted step, AdamW + cosine schedule, checkpoints, exact resume.
+
+    s2e pretrain --preset small data.sources=data/sim           # a run folder in runs/
+    s2e pretrain resume=runs/pretrain-<stamp>                    # continue from its checkpoint
+
+The loader's ``context``/``horizon`` follow the model config (one source of truth). Anchors
+are read from ``anchors`` (default ``<first source>/anchors-<M>.npz``) or computed from the
+shards' index and saved there when missing.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import math
+import pathlib
+from typing import Any
+
+import jax
+import jax.numpy as jp
+import numpy as np
+import optax
+from flax import struct
+
+from s2e_jax import losses
+from s2e_jax.config import ConfigError
+from s2e_jax.data.loader import LoaderConfig
+from s2e_jax.models.config import ModelConfig, named
+from s2e_jax.models.policy import S2EPolicy, sample_goal_mode
+
+
+@dataclasses.dataclass(frozen=True)
+class PretrainConfig:
+    name: str = "pretrain"
+    out_dir: str = "runs"
+    model: ModelConfig = named("small")
+    data: LoaderConfig = LoaderConfig(sources=("data/sim",), batch_size=256)
+    eval_sources: tuple[str, ...] = ()    # held-out shards; () evaluates on the train sources
+    anchors: str = ""
+    steps: int = 20_000
+    lr: float = 2e-4
+    warmup: int = 500
+    weight_decay: float = 0.05
+    grad_clip: float = 1.0
+    log_every: int = 50
+    eval_every: int = 1000
+    eval_batches: int = 8
+    checkpoint_every: int = 1000
+    keep: int = 3
+    keep_every: int = 0                   # also keep every K-th step (0: off)
+    seed: int = 0
+    resume: str = ""                      # a run folder to continue
+
+
+def presets() -> dict[str, PretrainConfig]:
+    base = PretrainConfig()
+    return {
+        "small": base,
+        "paper": dataclasses.replace(base, model=named("paper"), steps=200_000),
+        "tiny": dataclasses.replace(
+            base, model=named("tiny"), data=LoaderConfig(sources=("data/sim",), batch_size=4,
+                                                         threads=2),
+            steps=6, warmup=2, log_every=2, eval_every=3, eval_batches=1, checkpoint_every=3),
+    }
+
+
+@struct.dataclass
+class TrainState:
+    step: jax.Array
+    params: Any
+    opt_state: Any
+    rng: jax.Array
+
+
+def optimizer(cfg: PretrainConfig) -> optax.GradientTransformation:
+    sched = optax.warmup_cosine_decay_schedule(0.0, cfg.lr, max(cfg.warmup, 1),
+                                               max(cfg.steps, cfg.warmup + 1), cfg.lr * 0.01)
+    return optax.chain(optax.clip_by_global_norm(cfg.grad_clip),
+                       optax.adamw(sched, weight_decay=cfg.weight_decay))
+
+
+def dummy_obs(m: ModelConfig, batch: int = 1) -> dict:
+    s = m.image_size
+    return dict(frames=jp.zeros((batch, m.context + 1, s, s, 3), jp.uint8),
+                goal_point=jp.zeros((batch, 2)), goal_image=jp.zeros((batch, s, s, 3), jp.uint8))
+
+
+def init_state(cfg: PretrainConfig, anchors: jax.Array) -> TrainState:
+    model = S2EPolicy(cfg.model)
+    k_init, k_run = jax.random.split(jax.random.PRNGKey(cfg.seed))
+    params = model.init(k_init, dummy_obs(cfg.model), anchors, jp.array([3]))["params"]
+    return TrainState(step=jp.zeros((), jp.int32), params=params,
+                      opt_state=optimizer(cfg).init(params), rng=k_run)
+
+
+def train_step(cfg: PretrainConfig, state: TrainState, batch: dict, anchors: jax.Array):
+    """One AdamW step on the AGDM loss -> ``(state, metrics)``."""
+    model = S2EPolicy(cfg.model)
+    rng, k_goal = jax.random.split(state.rng)
+    goal_mode = sample_goal_mode(k_goal, batch["waypoints"].shape[0], cfg.model.goal_mask_probs)
+
+    def loss_fn(params):
+        out = model.apply({"params": params}, batch, anchors, goal_mode, train=True)
+        return losses.agdm_loss(out, batch, anchors, cfg.model.variant)
+
+    (_, metrics), grads = jax.value_and_grad(loss_fn, has_aux=True)(state.params)
+    updates, opt_state = optimizer(cfg).update(grads, state.opt_state, state.params)
+    params = optax.apply_updates(state.params, updates)
+    metrics["train/grad_norm"] = optax.global_norm(grads)
+    return TrainState(step=state.step + 1, params=params, opt_state=opt_state, rng=rng), metrics
+
+
+def eval_step(cfg: PretrainConfig, params, batch: dict, anchors: jax.Array):
+    """Predictions with both goals given -> (trajectories [B, M, T, 2], probs [B, M], loss)."""
+    model = S2EPolicy(cfg.model)
+    mode = jp.full((batch["waypoints"].shape[0],), 3)
+    out = model.apply({"params": params}, batch, anchors, mode)
+    loss, _ = losses.agdm_loss(out, batch, anchors, cfg.model.variant)
+    traj, probs = losses.predicted_trajectories(out, anchors, cfg.model.variant)
+    return traj, probs, loss
+
+
+_KEYS = ("frames", "goal_point", "goal_image", "waypoints", "velocity_scale")
+
+
+def device_batch(batch: dict) -> dict:
+    return {k: jp.asarray(batch[k]) for k in _KEYS}
+
+
+def load_anchors(cfg: PretrainConfig) -> np.ndarray:
+    from s2e_jax.data import anchors as anchors_lib
+
+    m = cfg.model.num_anchors
+    path = pathlib.Path(cfg.anchors or pathlib.Path(cfg.data.sources[0]) / f"anchors-{m}.npz")
+    if not path.is_file():
+        if cfg.anchors:
+            raise ConfigError(f"anchors: file not found: {path}")
+        anchors_lib.run(anchors_lib.AnchorConfig(sources=cfg.data.sources, num_anchors=m,
+                                                 horizon=cfg.model.horizon, out=str(path)))
+    end = anchors_lib.load(path)["end"]
+    if end.shape != (m, 2):
+        raise ConfigError(f"anchors: {path} holds {end.shape[0]} anchors but "
+                          f"model.num_anchors={m}")
+    return end
+
+
+def _loader_cfg(cfg: PretrainConfig, sources: tuple[str, ...], seed: int) -> LoaderConfig:
+    return dataclasses.replace(cfg.data, sources=sources, context=cfg.model.context,
+                               horizon=cfg.model.horizon, seed=seed)
+
+
+def evaluate(cfg, params, loader, anchors, eval_fn, batches: int) -> dict[str, float]:
+    ade, fde, loss, trajs, probs, gts = [], [], [], [], [], []
+    for _ in range(batches):
+        b = next(loader)
+        traj, prob, l_ = jax.device_get(eval_fn(params, device_batch(b), anchors))
+        a, f = losses.min_ade_fde(jp.asarray(traj), jp.asarray(prob), jp.asarray(b["waypoints"]))
+        ade.append(np.asarray(a) * b["spacing"])
+        fde.append(np.asarray(f) * b["spacing"])
+        loss.append(float(l_))
+        trajs.append(traj)
+        probs.append(prob)
+        gts.append(b["waypoints"])
+    m_ap = losses.mean_average_precision(np.concatenate(trajs), np.concatenate(probs),
+                                         np.concatenate(gts))
+    return {"eval/min_ade_m": float(np.concatenate(ade).mean()),
+            "eval/min_fde_m": float(np.concatenate(fde).mean()), "eval/map": m_ap,
+            "eval/loss": float(np.mean(loss))}
+
+
+def run(cfg: PretrainConfig) -> dict[str, float]:
+    """``s2e pretrain``."""
+    from s2e_jax.checkpoint import Checkpointer
+    from s2e_jax.config import to_dict
+    from s2e_jax.data.loader import make_loader
+    from s2e_jax.models.config import check
+    from s2e_jax.run import Run, progress
+
+    check(cfg.model)
+    if not cfg.data.sources:
+        raise ConfigError("data.sources: give at least one shard folder")
+    loader = make_loader(_loader_cfg(cfg, cfg.data.sources, cfg.data.seed))
+    if loader.image_size != (cfg.model.image_size, cfg.model.image_size):
+        raise ConfigError(f"model.image_size={cfg.model.image_size} but the frames in "
+                          f"{cfg.data.sources} are {loader.image_size}")
+    eval_loader = make_loader(_loader_cfg(cfg, cfg.eval_sources or cfg.data.sources,
+                                          cfg.data.seed + 1))
+    anchors = jp.asarray(load_anchors(cfg))
+    run_dir = pathlib.Path(cfg.resume) if cfg.resume else None
+    with Run(cfg.out_dir, cfg.name, cfg, directory=run_dir) as run_, Checkpointer(
+            run_.checkpoint_dir, max_to_keep=cfg.keep,
+            keep_every=cfg.keep_every or None) as ckpt:
+        state = init_state(cfg, anchors)
+        if ckpt.latest_step() is not None:
+            restored = ckpt.restore(state)
+            state = restored.state
+            if restored.data_state:
+                loader.set_state(restored.data_state)
+            print(f"resumed {run_.dir} at step {restored.step}")
+        step_fn = jax.jit(lambda s, b, a: train_step(cfg, s, b, a), donate_argnums=0)
+        eval_fn = jax.jit(lambda p, b, a: eval_step(cfg, p, b, a))
+        start = int(state.step)
+        last: dict[str, float] = {}
+        for _ in progress(range(start, cfg.steps), total=cfg.steps, initial=start,
+                          desc="pretrain"):
+            state, metrics = step_fn(state, device_batch(next(loader)), anchors)
+            step = int(state.step)
+            if step % cfg.log_every == 0 or step == cfg.steps:
+                last = run_.log(step, jax.device_get(metrics))
+                if not math.isfinite(last["loss/total"]):
+                    raise FloatingPointError(
+                        f"non-finite loss at step {step}; last checkpoint: step "
+                        f"{ckpt.latest_step()} in {run_.checkpoint_dir}")
+            if step % cfg.eval_every == 0 or step == cfg.steps:
+                last.update(run_.log(step, evaluate(cfg, state.params, eval_loader, anchors,
+                                                    eval_fn, cfg.eval_batches)))
+            if step % cfg.checkpoint_every == 0 or step == cfg.steps:
+                ckpt.save(step, state, config=to_dict(cfg), data_state=loader.get_state())
+        print(f"pretrain done: {run_.dir}")
+        return last

@@ -1,0 +1,297 @@
+"""Tests for s2e_jax.distributions against distrax references and hand-computed values."""
+
+import math
+
+import distrax
+import jax
+import jax.numpy as jnp
+import numpy as np
+import pytest
+from hypothesis import given, settings
+from hypothesis import strategies as st
+from hypothesis.extra import numpy as hnp
+
+from s2e_jax import distributions as dist
+
+
+def _cov(log_std, rho):
+    """``[..., 2, 2]`` covariance built in numpy (float64) from ``log_std [..., 2]``, ``rho``."""
+    s = np.exp(np.asarray(log_std, np.float64))
+    rho = np.asarray(rho, np.float64)
+    sx, sy = s[..., 0], s[..., 1]
+    c = rho * sx * sy
+    return np.stack([np.stack([sx**2, c], -1), np.stack([c, sy**2], -1)], -2)
+
+
+def _random_gmm(key, batch=(), m=3, t=4, rho_max=0.95):
+    k = jax.random.split(key, 4)
+    return dist.GMM(
+        logits=jax.random.normal(k[0], (*batch, m)) * 2.0,
+        mean=jax.random.normal(k[1], (*batch, m, t, 2)) * 3.0,
+        log_std=jax.random.uniform(k[2], (*batch, m, t, 2), minval=-1.5, maxval=1.0),
+        rho=jax.random.uniform(k[3], (*batch, m, t), minval=-rho_max, maxval=rho_max),
+    )
+
+
+def _reference_mixture(gmm):
+    """distrax mixture: Categorical over M, components Independent(MVN [.., M, T] event 2) -> T."""
+    mvn = distrax.MultivariateNormalFullCovariance(
+        gmm.mean, jnp.asarray(_cov(gmm.log_std, gmm.rho), jnp.float32)
+    )
+    comp = distrax.Independent(mvn, reinterpreted_batch_ndims=1)
+    return distrax.MixtureSameFamily(distrax.Categorical(logits=gmm.logits), comp), comp
+
+
+# ---------------------------------------------------------------------------------------------
+# Densities
+
+
+def test_bivariate_standard_at_mean():
+    lp = dist.bivariate_log_prob(jnp.array([1.5, -2.0]), jnp.array([1.5, -2.0]), jnp.zeros(2), 0.0)
+    np.testing.assert_allclose(lp, -math.log(2 * math.pi), rtol=1e-6)
+    # One unit away along x: -log(2 pi) - 1/2.
+    lp = dist.bivariate_log_prob(jnp.array([1.0, 0.0]), jnp.zeros(2), jnp.zeros(2), 0.0)
+    np.testing.assert_allclose(lp, -math.log(2 * math.pi) - 0.5, rtol=1e-6)
+
+
+@pytest.mark.parametrize("rho_fixed", [None, 0.95, -0.95, 0.0])
+def test_bivariate_matches_distrax(rho_fixed):
+    k = jax.random.split(jax.random.PRNGKey(0), 4)
+    n = 256
+    x = jax.random.normal(k[0], (n, 2)) * 2.0
+    mean = jax.random.normal(k[1], (n, 2))
+    log_std = jax.random.uniform(k[2], (n, 2), minval=-1.0, maxval=1.0)
+    rho = jax.random.uniform(k[3], (n,), minval=-0.95, maxval=0.95)
+    if rho_fixed is not None:
+        rho = jnp.full((n,), rho_fixed)
+    ref = distrax.MultivariateNormalFullCovariance(
+        mean, jnp.asarray(_cov(log_std, rho), jnp.float32)
+    ).log_prob(x)
+    got = dist.bivariate_log_prob(x, mean, log_std, rho)
+    assert got.shape == (n,)
+    np.testing.assert_allclose(got, ref, rtol=1e-4, atol=1e-3)
+
+
+def test_bivariate_rho_at_limit_is_finite():
+    x = jnp.array([[0.3, -0.2], [1.0, 1.0]])
+    lp = dist.bivariate_log_prob(x, jnp.zeros(2), jnp.zeros(2), jnp.array([1.0, -1.0]))
+    assert np.all(np.isfinite(lp))
+    g = jax.grad(lambda r: dist.bivariate_log_prob(x[0], jnp.zeros(2), jnp.zeros(2), r))(0.999999)
+    assert np.isfinite(g)
+
+
+def test_log_prob_matches_distrax_mixture():
+    gmm = _random_gmm(jax.random.PRNGKey(1), batch=(2, 5), m=3, t=4)
+    ref_mix, ref_comp = _reference_mixture(gmm)
+    x = gmm.mean[..., 1, :, :] + jax.random.normal(jax.random.PRNGKey(2), (2, 5, 4, 2))
+    got = dist.log_prob(gmm, x)
+    assert got.shape == (2, 5)
+    np.testing.assert_allclose(got, ref_mix.log_prob(x), rtol=1e-4, atol=1e-3)
+
+    comp = dist.component_log_prob(gmm, x)
+    assert comp.shape == (2, 5, 3)
+    np.testing.assert_allclose(comp, ref_comp.log_prob(x[..., None, :, :]), rtol=1e-4, atol=1e-3)
+
+    # mode_log_prob picks the chosen component of the reference (no mixture weight).
+    mode = jnp.array([[0, 1, 2, 1, 0], [2, 2, 0, 1, 1]])
+    ref_lp = np.asarray(ref_comp.log_prob(x[..., None, :, :]))
+    want = np.take_along_axis(ref_lp, np.asarray(mode)[..., None], -1)
+    np.testing.assert_allclose(dist.mode_log_prob(gmm, x, mode), want[..., 0], rtol=1e-4, atol=1e-3)
+
+
+# ---------------------------------------------------------------------------------------------
+# Entropy
+
+
+def test_entropy_single_mode_rho0_exact():
+    k = jax.random.split(jax.random.PRNGKey(3), 2)
+    mean = jax.random.normal(k[0], (3, 1, 10, 2))
+    log_std = jax.random.uniform(k[1], (3, 1, 10, 2), minval=-2.0, maxval=1.0)
+    gmm = dist.GMM(jnp.zeros((3, 1)), mean, log_std, jnp.zeros((3, 1, 10)))
+    ref = distrax.Independent(distrax.Normal(mean[:, 0], jnp.exp(log_std[:, 0])), 2).entropy()
+    np.testing.assert_allclose(dist.entropy(gmm), ref, rtol=1e-5, atol=1e-4)
+
+
+def test_entropy_single_mode_correlated_exact():
+    gmm = _random_gmm(jax.random.PRNGKey(4), batch=(6,), m=1, t=5)
+    _, ref_comp = _reference_mixture(gmm)
+    np.testing.assert_allclose(dist.entropy(gmm), ref_comp.entropy()[:, 0], rtol=1e-4, atol=1e-3)
+
+
+def test_entropy_two_mode_hand_formula():
+    logits = np.array([0.3, -1.2])
+    sx, sy, rho = np.array([0.5, 2.0]), np.array([1.5, 0.3]), np.array([0.4, -0.8])
+    q = np.exp(logits) / np.exp(logits).sum()
+    det = sx**2 * sy**2 * (1 - rho**2)
+    h_comp = 0.5 * np.log((2 * np.pi * np.e) ** 2 * det)
+    want = np.sum(q * h_comp) - np.sum(q * np.log(q))
+
+    log_std = np.stack([np.log(sx), np.log(sy)], -1)[:, None, :]  # [M=2, T=1, 2]
+    gmm = dist.GMM(
+        jnp.asarray(logits, jnp.float32),
+        jnp.zeros((2, 1, 2)),
+        jnp.asarray(log_std, jnp.float32),
+        jnp.asarray(rho[:, None], jnp.float32),
+    )
+    np.testing.assert_allclose(dist.entropy(gmm), want, rtol=1e-5)
+
+
+def test_entropy_brackets_monte_carlo_mixture_entropy():
+    """sum_m q_m H_m <= H(mixture) <= entropy(gmm); near equality for far-apart modes."""
+    for spread, tight in [(0.5, False), (50.0, True)]:
+        gmm = _random_gmm(jax.random.PRNGKey(5), m=3, t=1)
+        gmm = gmm.replace(mean=gmm.mean * spread)
+        ref_mix, _ = _reference_mixture(gmm)
+        xs = ref_mix.sample(seed=jax.random.PRNGKey(7), sample_shape=(100_000,))
+        h_mc = float(-jnp.mean(ref_mix.log_prob(xs)))
+        q = jax.nn.softmax(gmm.logits)
+        lower = float(jnp.sum(q * dist.component_entropy(gmm)))
+        upper = float(dist.entropy(gmm))
+        assert lower - 0.02 <= h_mc <= upper + 0.02
+        if tight:
+            assert abs(h_mc - upper) < 0.02
+
+
+def test_entropy_with_masked_mode():
+    gmm = _random_gmm(jax.random.PRNGKey(8), m=3, t=2)
+    masked = gmm.replace(logits=gmm.logits.at[2].set(-jnp.inf))
+    two = jax.tree.map(lambda a: a[:2], gmm)
+    np.testing.assert_allclose(dist.entropy(masked), dist.entropy(two), rtol=1e-6)
+    g = jax.grad(lambda lg: dist.entropy(masked.replace(logits=lg)))(masked.logits)
+    assert np.all(np.isfinite(g))
+
+
+# ---------------------------------------------------------------------------------------------
+# Sampling
+
+
+def test_sampling_statistics():
+    m, t, n = 3, 2, 200_000
+    logits = jnp.log(jnp.array([0.5, 0.3, 0.2]))
+    mean = jnp.array(
+        [[[0.0, 1.0], [2.0, -1.0]], [[-3.0, 0.5], [1.0, 4.0]], [[5.0, 5.0], [-2.0, -2.0]]]
+    )
+    log_std = jnp.log(
+        jnp.array([[[1.0, 0.5], [2.0, 1.0]], [[0.3, 0.3], [1.0, 3.0]], [[1.5, 0.7], [0.8, 0.8]]])
+    )
+    rho = jnp.array([[0.0, 0.9], [-0.7, 0.3], [0.95, -0.5]])
+    gmm = dist.GMM(*(jnp.broadcast_to(a, (n, *a.shape)) for a in (logits, mean, log_std, rho)))
+
+    x, mode, lp = jax.jit(dist.sample_log_prob)(gmm, jax.random.PRNGKey(9))
+    assert x.shape == (n, t, 2) and mode.shape == (n,) and lp.shape == (n,)
+    np.testing.assert_allclose(lp[:1000], dist.log_prob(gmm, x)[:1000], rtol=1e-6, atol=1e-5)
+
+    x, mode = np.asarray(x, np.float64), np.asarray(mode)
+    p = np.array([0.5, 0.3, 0.2])
+    freq = np.bincount(mode, minlength=m) / n
+    np.testing.assert_array_less(np.abs(freq - p), 3 * np.sqrt(p * (1 - p) / n))
+
+    cov = _cov(log_std, rho)  # [M, T, 2, 2]
+    for h in range(m):
+        xh = x[mode == h]
+        nh = len(xh)
+        for w in range(t):
+            std = np.sqrt(np.diag(cov[h, w]))
+            emp_mean = xh[:, w].mean(0)
+            np.testing.assert_array_less(np.abs(emp_mean - mean[h, w]), 5 * std / np.sqrt(nh))
+            emp_cov = np.cov(xh[:, w].T)
+            np.testing.assert_allclose(np.sqrt(np.diag(emp_cov)), std, rtol=0.02)
+            emp_rho = emp_cov[0, 1] / np.sqrt(emp_cov[0, 0] * emp_cov[1, 1])
+            assert abs(emp_rho - float(rho[h, w])) < 5 * (1 - float(rho[h, w]) ** 2) / np.sqrt(nh)
+    # Waypoints are independent given the mode.
+    xh = x[mode == 0]
+    assert abs(np.corrcoef(xh[:, 0, 0], xh[:, 1, 0])[0, 1]) < 0.02
+
+
+# ---------------------------------------------------------------------------------------------
+# Gathering, shapes, jit
+
+
+def test_most_likely_and_select():
+    gmm = _random_gmm(jax.random.PRNGKey(10), batch=(4, 3), m=5, t=6)
+    best = np.argmax(np.asarray(gmm.logits), -1)
+    ml = dist.most_likely(gmm)
+    assert ml.shape == (4, 3, 6, 2)
+    mean_np = np.asarray(gmm.mean)
+    i, j = np.meshgrid(np.arange(4), np.arange(3), indexing="ij")
+    np.testing.assert_array_equal(ml, mean_np[i, j, best])
+
+    mode = np.asarray(jax.random.randint(jax.random.PRNGKey(11), (4, 3), 0, 5))
+    mean, log_std, rho = dist.select(gmm, jnp.asarray(mode))
+    assert mean.shape == (4, 3, 6, 2) and log_std.shape == (4, 3, 6, 2) and rho.shape == (4, 3, 6)
+    np.testing.assert_array_equal(mean, mean_np[i, j, mode])
+    np.testing.assert_array_equal(log_std, np.asarray(gmm.log_std)[i, j, mode])
+    np.testing.assert_array_equal(rho, np.asarray(gmm.rho)[i, j, mode])
+
+
+def test_shapes_and_jit_batch_4x3():
+    gmm = _random_gmm(jax.random.PRNGKey(12), batch=(4, 3), m=5, t=10)
+    x = jax.random.normal(jax.random.PRNGKey(13), (4, 3, 10, 2))
+    mode = jnp.zeros((4, 3), jnp.int32)
+    key = jax.random.PRNGKey(14)
+    eager = {
+        "component": dist.component_log_prob(gmm, x),
+        "log_prob": dist.log_prob(gmm, x),
+        "mode": dist.mode_log_prob(gmm, x, mode),
+        "entropy": dist.entropy(gmm),
+        "most_likely": dist.most_likely(gmm),
+        "sample": dist.sample(gmm, key),
+    }
+    jitted = jax.jit(
+        lambda g, x, mode, key: {
+            "component": dist.component_log_prob(g, x),
+            "log_prob": dist.log_prob(g, x),
+            "mode": dist.mode_log_prob(g, x, mode),
+            "entropy": dist.entropy(g),
+            "most_likely": dist.most_likely(g),
+            "sample": dist.sample(g, key),
+        }
+    )(gmm, x, mode, key)
+    shapes = {
+        "component": (4, 3, 5),
+        "log_prob": (4, 3),
+        "mode": (4, 3),
+        "entropy": (4, 3),
+        "most_likely": (4, 3, 10, 2),
+    }
+    for name, shape in shapes.items():
+        assert eager[name].shape == shape, name
+    assert eager["sample"][0].shape == (4, 3, 10, 2) and eager["sample"][1].shape == (4, 3)
+    for a, b in zip(jax.tree.leaves(eager), jax.tree.leaves(jitted), strict=True):
+        np.testing.assert_allclose(a, b, rtol=1e-5, atol=1e-5)
+    assert (gmm.num_modes, gmm.horizon, gmm.batch_shape) == (5, 10, (4, 3))
+
+
+def test_vmap_and_grad():
+    gmm = _random_gmm(jax.random.PRNGKey(15), batch=(7,), m=3, t=4)
+    x = jax.random.normal(jax.random.PRNGKey(16), (7, 4, 2))
+    v = jax.vmap(dist.log_prob)(gmm, x)
+    np.testing.assert_allclose(v, dist.log_prob(gmm, x), rtol=1e-6)
+    grads = jax.grad(lambda g: jnp.sum(dist.log_prob(g, x) + dist.entropy(g)))(gmm)
+    assert all(np.all(np.isfinite(a)) for a in jax.tree.leaves(grads))
+
+
+# ---------------------------------------------------------------------------------------------
+# Property: finite log-densities
+
+_M, _T = 3, 4
+_log_prob_jit = jax.jit(dist.log_prob)
+
+
+def _arr(shape, lo, hi):
+    lo, hi = float(np.float32(lo)), float(np.float32(hi))
+    return hnp.arrays(np.float32, shape, elements=st.floats(lo, hi, width=32, allow_nan=False))
+
+
+@settings(max_examples=60, deadline=None)
+@given(
+    logits=_arr((_M,), -30.0, 30.0),
+    mean=_arr((_M, _T, 2), -100.0, 100.0),
+    log_std=_arr((_M, _T, 2), -5.0, 3.0),
+    rho=_arr((_M, _T), -0.999, 0.999),
+    x=_arr((_T, 2), -100.0, 100.0),
+)
+def test_log_prob_finite(logits, mean, log_std, rho, x):
+    gmm = dist.GMM(*(jnp.asarray(a) for a in (logits, mean, log_std, rho)))
+    lp = _log_prob_jit(gmm, jnp.asarray(x))
+    assert np.isfinite(lp)
