@@ -62,8 +62,14 @@ def _clip_rho(rho: jax.Array) -> jax.Array:
 
 
 def _log1m_rho2(rho: jax.Array) -> jax.Array:
-    """``log(1 - rho^2)`` without cancellation near ``|rho| = 1``."""
-    return jnp.log1p(-rho) + jnp.log1p(rho)
+    """``log(1 - rho^2)``; ``(1 - rho) * (1 + rho)`` avoids the cancellation of ``1 - rho * rho``
+    near ``|rho| = 1``.
+
+    Not ``log1p(-rho) + log1p(rho)``: jaxlib 0.10.2's CPU backend miscompiles a reduction fused
+    with two ``log1p`` calls once the array has a few thousand elements (jit disagrees with eager by
+    O(1)); tests/test_distributions.py checks jit against numpy at large batch sizes.
+    """
+    return jnp.log((1.0 - rho) * (1.0 + rho))
 
 
 def bivariate_log_prob(

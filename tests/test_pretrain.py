@@ -1,0 +1,79 @@
+"""AGDM pretraining at a tiny size: loss goes down, exact resume, export round trip."""
+
+from __future__ import annotations
+
+import dataclasses
+
+import jax
+import numpy as np
+import pytest
+
+from s2e_jax import pretrain
+from s2e_jax.config import ConfigError
+from s2e_jax.data import bench as data_bench
+from s2e_jax.data.loader import LoaderConfig
+from s2e_jax.export import ExportConfig, load_exported
+from s2e_jax.export import run as export_run
+
+
+@pytest.fixture(scope="session")
+def shards_dir(tmp_path_factory):
+    d = tmp_path_factory.mktemp("pre") / "syn"
+    return data_bench.synthetic(str(d), n=6, steps=24, size=16)
+
+
+def _cfg(shards_dir, tmp_path, **kw):
+    base = pretrain.presets()["tiny"]
+    data = LoaderConfig(sources=(shards_dir,), batch_size=4, threads=2)
+    return dataclasses.replace(base, data=data, out_dir=str(tmp_path), **kw)
+
+
+
+
+def test_resume_is_exact_and_export_round_trips(shards_dir, tmp_path):
+    cfg = _cfg(shards_dir, tmp_path / "a", steps=6, checkpoint_every=3, eval_every=6,
+               log_every=1)
+    last = pretrain.run(cfg)
+    assert np.isfinite(last["loss/total"]) and 0.0 <= last["eval/map"] <= 1.0
+    (run_a,) = (tmp_path / "a").iterdir()
+    # the same run stopped at step 3, then resumed to step 6
+    cfg_b = dataclasses.replace(cfg, out_dir=str(tmp_path / "b"), steps=3)
+    pretrain.run(cfg_b)
+    (run_b,) = (tmp_path / "b").iterdir()
+    pretrain.run(dataclasses.replace(cfg_b, steps=6, resume=str(run_b)))
+    out_a = export_run(ExportConfig(run=str(run_a), out=str(tmp_path / "a.msgpack")))
+    out_b = export_run(ExportConfig(run=str(run_b), out=str(tmp_path / "b.msgpack")))
+    pa, anchors_a, mcfg = load_exported(out_a)
+    pb, _, _ = load_exported(out_b)
+    for x, y in zip(jax.tree.leaves(pa), jax.tree.leaves(pb), strict=True):
+        np.testing.assert_array_equal(np.asarray(x), np.asarray(y))
+    assert mcfg == cfg.model and anchors_a.shape == (cfg.model.num_anchors, 2)
+
+
+def test_loss_decreases_on_a_fixed_batch(shards_dir):
+    cfg = dataclasses.replace(pretrain.presets()["tiny"], lr=3e-3, warmup=1, steps=60)
+    from s2e_jax.data.loader import make_loader
+
+    loader = make_loader(dataclasses.replace(cfg.data, sources=(shards_dir,),
+                                             context=cfg.model.context,
+                                             horizon=cfg.model.horizon))
+    batch = pretrain.device_batch(next(loader))
+    anchors = jax.numpy.asarray(np.array([[4.0, 0.0], [3.0, 1.0], [3.0, -1.0], [1.0, 0.0]]))
+    state = pretrain.init_state(cfg, anchors)
+    step = jax.jit(lambda s, b, a: pretrain.train_step(cfg, s, b, a))
+    first = None
+    for _ in range(40):
+        state, m = step(state, batch, anchors)
+        first = float(m["loss/total"]) if first is None else first
+    assert float(m["loss/total"]) < first - 1.0
+
+
+def test_bad_config_rejected_before_compile(shards_dir, tmp_path):
+    cfg = _cfg(shards_dir, tmp_path)
+    bad = dataclasses.replace(cfg, model=dataclasses.replace(cfg.model, image_size=32,
+                                                            cnn_widths=(8, 8)))
+    with pytest.raises(ConfigError, match="model.image_size"):
+        pretrain.run(bad)
+    with pytest.raises(ConfigError, match="patch_grid"):
+        pretrain.run(dataclasses.replace(cfg, model=dataclasses.replace(cfg.model,
+                                                                       patch_grid=3)))
