@@ -49,6 +49,7 @@ class PretrainConfig:
     keep_every: int = 0                   # also keep every K-th step (0: off)
     seed: int = 0
     resume: str = ""                      # a run folder to continue
+    distributed: bool = False             # jax.distributed.initialize() (several hosts)
 
 
 def presets() -> dict[str, PretrainConfig]:
@@ -122,8 +123,23 @@ def eval_step(cfg: PretrainConfig, params, batch: dict, anchors: jax.Array):
 _KEYS = ("frames", "goal_point", "goal_image", "waypoints", "velocity_scale")
 
 
-def device_batch(batch: dict) -> dict:
-    return {k: jp.asarray(batch[k]) for k in _KEYS}
+def data_mesh() -> jax.sharding.Mesh:
+    """A 1-D mesh over every device (all hosts) with the axis ``data``."""
+    return jax.sharding.Mesh(np.asarray(jax.devices()), ("data",))
+
+
+def shardings(mesh: jax.sharding.Mesh):
+    """(batch sharding: split along ``data``; replicated sharding for parameters)."""
+    from jax.sharding import NamedSharding, PartitionSpec
+
+    return NamedSharding(mesh, PartitionSpec("data")), NamedSharding(mesh, PartitionSpec())
+
+
+def device_batch(batch: dict, sharding=None) -> dict:
+    """This process's numpy batch -> global arrays (split along the mesh's data axis)."""
+    if sharding is None:
+        return {k: jp.asarray(batch[k]) for k in _KEYS}
+    return {k: jax.make_array_from_process_local_data(sharding, batch[k]) for k in _KEYS}
 
 
 def load_anchors(cfg: PretrainConfig) -> np.ndarray:
@@ -148,11 +164,12 @@ def _loader_cfg(cfg: PretrainConfig, sources: tuple[str, ...], seed: int) -> Loa
                                horizon=cfg.model.horizon, seed=seed)
 
 
-def evaluate(cfg, params, loader, anchors, eval_fn, batches: int) -> dict[str, float]:
+def evaluate(cfg, params, loader, anchors, eval_fn, batches: int,
+             sharding=None) -> dict[str, float]:
     ade, fde, loss, trajs, probs, gts = [], [], [], [], [], []
     for _ in range(batches):
         b = next(loader)
-        traj, prob, l_ = jax.device_get(eval_fn(params, device_batch(b), anchors))
+        traj, prob, l_ = jax.device_get(eval_fn(params, device_batch(b, sharding), anchors))
         a, f = losses.min_ade_fde(jp.asarray(traj), jp.asarray(prob), jp.asarray(b["waypoints"]))
         ade.append(np.asarray(a) * b["spacing"])
         fde.append(np.asarray(f) * b["spacing"])
@@ -176,6 +193,11 @@ def run(cfg: PretrainConfig) -> dict[str, float]:
     from s2e_jax.run import Run, progress
 
     check(cfg.model)
+    if cfg.distributed:
+        jax.distributed.initialize()
+    if cfg.data.batch_size % jax.device_count():
+        raise ConfigError(f"data.batch_size={cfg.data.batch_size} must be a multiple of the "
+                          f"{jax.device_count()} devices")
     if not cfg.data.sources:
         raise ConfigError("data.sources: give at least one shard folder")
     loader = make_loader(_loader_cfg(cfg, cfg.data.sources, cfg.data.seed))
@@ -189,7 +211,9 @@ def run(cfg: PretrainConfig) -> dict[str, float]:
     with Run(cfg.out_dir, cfg.name, cfg, directory=run_dir) as run_, Checkpointer(
             run_.checkpoint_dir, max_to_keep=cfg.keep,
             keep_every=cfg.keep_every or None) as ckpt:
-        state = init_state(cfg, anchors)
+        batch_sh, repl = shardings(data_mesh())
+        state = jax.device_put(init_state(cfg, anchors), repl)
+        anchors = jax.device_put(anchors, repl)
         if ckpt.latest_step() is not None:
             restored = ckpt.restore(state)
             state = restored.state
@@ -202,7 +226,7 @@ def run(cfg: PretrainConfig) -> dict[str, float]:
         last: dict[str, float] = {}
         for _ in progress(range(start, cfg.steps), total=cfg.steps, initial=start,
                           desc="pretrain"):
-            state, metrics = step_fn(state, device_batch(next(loader)), anchors)
+            state, metrics = step_fn(state, device_batch(next(loader), batch_sh), anchors)
             step = int(state.step)
             if step % cfg.log_every == 0 or step == cfg.steps:
                 last = run_.log(step, jax.device_get(metrics))
@@ -212,7 +236,7 @@ def run(cfg: PretrainConfig) -> dict[str, float]:
                         f"{ckpt.latest_step()} in {run_.checkpoint_dir}")
             if step % cfg.eval_every == 0 or step == cfg.steps:
                 last.update(run_.log(step, evaluate(cfg, state.params, eval_loader, anchors,
-                                                    eval_fn, cfg.eval_batches)))
+                                                    eval_fn, cfg.eval_batches, batch_sh)))
             if step % cfg.checkpoint_every == 0 or step == cfg.steps:
                 ckpt.save(step, state, config=to_dict(cfg), data_state=loader.get_state())
         print(f"pretrain done: {run_.dir}")
