@@ -262,6 +262,47 @@ def test_shapes_and_jit_batch_4x3():
     assert (gmm.num_modes, gmm.horizon, gmm.batch_shape) == (5, 10, (4, 3))
 
 
+def _np_bivariate(x, mean, log_std, rho):
+    """Textbook float64 density: quadratic form with ``(1 - rho^2)`` in the denominator."""
+    s = np.exp(log_std)
+    d = (x - mean) / s
+    q = (d[..., 0] ** 2 - 2 * rho * d[..., 0] * d[..., 1] + d[..., 1] ** 2) / (1 - rho**2)
+    return -np.log(2 * np.pi) - log_std.sum(-1) - 0.5 * np.log(1 - rho**2) - 0.5 * q
+
+
+@pytest.mark.parametrize("n", [7, 4096, 40_000])
+def test_jit_large_batch_matches_numpy(n):
+    """jit at large batch agrees with a float64 numpy reference (jaxlib 0.10.2's CPU backend has
+    size-dependent reduction miscompiles; an earlier log1p form of log(1 - rho^2) hit one)."""
+    rng = np.random.default_rng(n)
+    m, t = 3, 4
+    lg, mean = rng.normal(size=(n, m)) * 2, rng.normal(size=(n, m, t, 2)) * 3
+    ls, rho = rng.uniform(-1.5, 1, size=(n, m, t, 2)), rng.uniform(-0.95, 0.95, size=(n, m, t))
+    x, mode = rng.normal(size=(n, t, 2)) * 3, rng.integers(0, m, size=n)
+    gmm = dist.GMM(*(jnp.asarray(a, jnp.float32) for a in (lg, mean, ls, rho)))
+
+    comp = _np_bivariate(x[:, None], mean, ls, rho).sum(-1)
+    log_q = lg - np.log(np.exp(lg).sum(-1, keepdims=True))
+    top = (log_q + comp).max(-1, keepdims=True)
+    h_comp = (np.log(2 * np.pi) + 1 + ls.sum(-1) + 0.5 * np.log(1 - rho**2)).sum(-1)
+    want = {
+        "comp": comp,
+        "lp": np.log(np.exp(log_q + comp - top).sum(-1)) + top[..., 0],
+        "mode": comp[np.arange(n), mode],
+        "ent": (np.exp(log_q) * (h_comp - log_q)).sum(-1),
+    }
+    got = jax.jit(
+        lambda g, x, mode: {
+            "comp": dist.component_log_prob(g, x),
+            "lp": dist.log_prob(g, x),
+            "mode": dist.mode_log_prob(g, x, mode),
+            "ent": dist.entropy(g),
+        }
+    )(gmm, jnp.asarray(x, jnp.float32), jnp.asarray(mode))
+    for k, v in want.items():
+        np.testing.assert_allclose(np.asarray(got[k], np.float64), v, rtol=1e-4, atol=1e-3)
+
+
 def test_vmap_and_grad():
     gmm = _random_gmm(jax.random.PRNGKey(15), batch=(7,), m=3, t=4)
     x = jax.random.normal(jax.random.PRNGKey(16), (7, 4, 2))

@@ -1,0 +1,144 @@
+"""The anchor-GMM policy at the tiny size: head shapes, goal masking, mode assignment, the AGDM
+loss on a hand-computed case, RAM at init, inference, mAP on hand-made predictions."""
+
+from __future__ import annotations
+
+import dataclasses
+
+import jax
+import jax.numpy as jp
+import numpy as np
+import pytest
+
+from s2e_jax import losses
+from s2e_jax.config import ConfigError
+from s2e_jax.models import inference
+from s2e_jax.models.config import check, named
+from s2e_jax.models.policy import S2EPolicy, sample_goal_mode
+
+CFG = named("tiny")
+
+
+def _obs(b=3, seed=0):
+    rng = np.random.default_rng(seed)
+    s = CFG.image_size
+    return dict(frames=jp.asarray(rng.integers(0, 255, (b, CFG.context + 1, s, s, 3)), jp.uint8),
+                goal_point=jp.asarray(rng.normal(size=(b, 2)), jp.float32),
+                goal_image=jp.asarray(rng.integers(0, 255, (b, s, s, 3)), jp.uint8))
+
+
+ANCHORS = jp.array([[4.0, 0.0], [3.0, 2.0], [3.0, -2.0], [1.0, 0.0]])
+
+
+@pytest.fixture(scope="module")
+def model_params():
+    model = S2EPolicy(CFG)
+    params = jax.jit(model.init)(jax.random.PRNGKey(0), _obs(), ANCHORS, jp.array([0, 1, 3]))
+    return model, params
+
+
+def test_head_shapes(model_params):
+    model, params = model_params
+    out = jax.jit(model.apply)(params, _obs(), ANCHORS, jp.array([0, 2, 3]))
+    L, B, M, T = CFG.decoder_layers, 3, CFG.num_anchors, CFG.horizon
+    assert out["logits"].shape == (L, B, M)
+    assert out["mean"].shape == out["log_std"].shape == (L, B, M, T, 2)
+    assert out["rho"].shape == (L, B, M, T) and out["scale"].shape == (L, B, M)
+    assert out["context"].shape == (B, CFG.d_model)
+    assert (np.abs(np.asarray(out["rho"])) < 1).all() and (np.asarray(out["scale"]) > 0).all()
+    # masked goals do not leak: changing the goal point changes nothing when it is masked
+    o2 = dict(_obs(), goal_point=_obs()["goal_point"] + 10.0)
+    a = jax.jit(model.apply)(params, _obs(), ANCHORS, jp.array([0, 1, 2]))
+    b = jax.jit(model.apply)(params, o2, ANCHORS, jp.array([0, 1, 2]))
+    np.testing.assert_allclose(a["mean"][:, :2], b["mean"][:, :2], atol=1e-5)
+    assert not np.allclose(a["mean"][:, 2], b["mean"][:, 2], atol=1e-4)
+
+
+def test_goal_masking_frequencies():
+    modes = np.asarray(sample_goal_mode(jax.random.PRNGKey(1), 200_000, CFG.goal_mask_probs))
+    freq = np.bincount(modes, minlength=4) / len(modes)
+    np.testing.assert_allclose(freq, [0.35, 0.20, 0.40, 0.05], atol=0.005)
+
+
+def test_assigned_mode_is_nearest_anchor_end_point():
+    t = np.linspace(0.25, 1.0, CFG.horizon)[:, None]
+    gts = jp.asarray(np.stack([t * [3.1, 1.8], t * [0.9, 0.2], t * [3.9, 0.1], t * [2.8, -2.5]]))
+    h = losses.assign_modes(ANCHORS, losses.target_shape(gts, jp.ones(4)))
+    assert np.asarray(h).tolist() == [1, 3, 0, 2]
+
+
+def test_agdm_loss_hand_computed():
+    """One layer, 2 modes, T=1: NLL of the assigned mode + its -log q + (v_h - v)^2."""
+    anchors = jp.array([[2.0, 0.0], [0.0, 2.0]])
+    out = dict(logits=jp.array([[[0.0, np.log(3.0)]]]),              # q = (1/4, 3/4)
+               mean=jp.array([[[[[1.0, 0.0]], [[0.0, 1.0]]]]]),
+               log_std=jp.zeros((1, 1, 2, 1, 2)), rho=jp.zeros((1, 1, 2, 1)),
+               scale=jp.array([[[0.5, 2.0]]]))
+    batch = dict(waypoints=jp.array([[[0.0, 3.0]]]), velocity_scale=jp.array([1.5]))
+    loss, m = losses.agdm_loss(out, batch, anchors)
+    # shape = (0, 2) -> nearest anchor is mode 1; residual (0, 1), unit variances
+    nll = np.log(2 * np.pi) + 0.5 * (0.0**2 + 1.0**2)
+    cls = -np.log(0.75)
+    reg = (2.0 - 1.5) ** 2
+    assert float(m["loss/nll"]) == pytest.approx(nll, rel=1e-5)
+    assert float(m["loss/cls"]) == pytest.approx(cls, rel=1e-5)
+    assert float(loss) == pytest.approx(nll + cls + reg, rel=1e-5)
+    # the discrete variant drops the NLL
+    loss_d, _ = losses.agdm_loss(out, batch, anchors, "discrete")
+    assert float(loss_d) == pytest.approx(cls + reg, rel=1e-5)
+
+
+def test_ram_at_init_equals_pretrained(model_params):
+    model, params = model_params
+    ram_cfg = dataclasses.replace(CFG, ram=True)
+    ram_model = S2EPolicy(ram_cfg)
+    ram_params = ram_model.init(jax.random.PRNGKey(5), _obs(), ANCHORS, jp.array([3, 3, 3]))
+    # pretrained weights in, new branch (zero gates) beside them
+    merged = jax.tree_util.tree_map(lambda x: x, ram_params)
+    p = dict(merged["params"])
+    for k, v in params["params"].items():
+        if k.startswith("decoder"):
+            p[k] = dict(p[k], **v)
+        else:
+            p[k] = v
+    a = model.apply(params, _obs(), ANCHORS, jp.array([0, 2, 3]))
+    b = ram_model.apply({"params": p}, _obs(), ANCHORS, jp.array([0, 2, 3]))
+    for k in ("logits", "mean", "log_std", "rho", "scale"):
+        np.testing.assert_array_equal(np.asarray(a[k]), np.asarray(b[k]))
+
+
+def test_inference_policy_metric_waypoints(model_params):
+    _, params = model_params
+    policy = jax.jit(inference.make_policy(CFG, params["params"], ANCHORS, spacing=0.5))
+    obs = dict(_obs(), goal_point=_obs()["goal_point"] * 0.5)       # metres
+    wp = policy(obs, jax.random.PRNGKey(0))
+    assert wp.shape == (3, CFG.horizon, 2) and np.isfinite(np.asarray(wp)).all()
+    sampled = inference.make_policy(CFG, params["params"], ANCHORS, sample=True)
+    assert sampled(obs, jax.random.PRNGKey(1)).shape == (3, CFG.horizon, 2)
+    with pytest.raises(ValueError, match="goal"):
+        inference.make_policy(CFG, params["params"], ANCHORS, goal="gps")
+
+
+def test_map_hand_made():
+    gt = np.zeros((2, 1, 2))
+    gt[:, 0] = [[1.0, 0.0], [0.0, 1.0]]
+    traj = np.zeros((2, 2, 1, 2))
+    traj[0, 0, 0], traj[0, 1, 0] = [1.1, 0.0], [5.0, 5.0]          # sample 0: best mode hits
+    traj[1, 0, 0], traj[1, 1, 0] = [4.0, 4.0], [0.0, 1.2]          # sample 1: 2nd mode hits
+    probs = np.array([[0.9, 0.1], [0.6, 0.4]])
+    # threshold 0.5: detections by score 0.9 TP, 0.6 FP, 0.4 TP, 0.1 FP -> AP = 1*0.5 + 2/3*0.5
+    ap = losses.mean_average_precision(traj, probs, gt, thresholds=(0.5,))
+    assert ap == pytest.approx(0.5 + (2 / 3) * 0.5)
+    ade, fde = losses.min_ade_fde(jp.asarray(traj), jp.asarray(probs), jp.asarray(gt))
+    np.testing.assert_allclose(np.asarray(ade), [0.1, 0.2], atol=1e-6)
+
+
+def test_config_checks():
+    with pytest.raises(ConfigError, match="patch_grid"):
+        check(dataclasses.replace(CFG, patch_grid=3))
+    with pytest.raises(ConfigError, match="num_anchors=1"):
+        check(dataclasses.replace(CFG, variant="single"))
+    with pytest.raises(ConfigError, match="goal_mask_probs"):
+        check(dataclasses.replace(CFG, goal_mask_probs=(0.5, 0.5, 0.5, 0.0)))
+    with pytest.raises(ValueError, match="known"):
+        named("huge")
