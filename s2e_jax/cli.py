@@ -49,6 +49,8 @@ COMMANDS: tuple[Command, ...] = (
             "s2e_jax.data.convert:presets", "s2e_jax.data.convert:run_recon", ("src",)),
     Command("pretrain", "AGDM pretraining of the anchor-GMM policy on shards",
             "s2e_jax.pretrain:presets", "s2e_jax.pretrain:run"),
+    Command("sweep anchors", "pretrain with 1/4/8/16/64 anchors: minADE/mAP table and plot",
+            "s2e_jax.sweep:presets", "s2e_jax.sweep:run"),
     Command("export", "single-file policy (flax msgpack + JSON config) from a run (RUN)",
             "s2e_jax.export:presets", "s2e_jax.export:run", ("run",)),
     Command("anchors", "K-means anchors over shards, with the anchor plot",

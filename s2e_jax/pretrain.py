@@ -54,8 +54,13 @@ class PretrainConfig:
 
 def presets() -> dict[str, PretrainConfig]:
     base = PretrainConfig()
+    single = dataclasses.replace(base.model, variant="single", num_anchors=1)
     return {
-        "small": base,
+        "small": base,                                                    # S2E-BC
+        "bc-single": dataclasses.replace(base, name="pretrain-single", model=single),
+        "discrete": dataclasses.replace(base, name="pretrain-discrete",
+                                        model=dataclasses.replace(base.model,
+                                                                  variant="discrete")),
         "paper": dataclasses.replace(base, model=named("paper"), steps=200_000),
         "tiny": dataclasses.replace(
             base, model=named("tiny"), data=LoaderConfig(sources=("data/sim",), batch_size=4,

@@ -35,9 +35,10 @@ def _random_gmm(key, batch=(), m=3, t=4, rho_max=0.95):
 
 def _reference_mixture(gmm):
     """distrax mixture: Categorical over M, components Independent(MVN [.., M, T] event 2) -> T."""
-    mvn = distrax.MultivariateNormalFullCovariance(
-        gmm.mean, jnp.asarray(_cov(gmm.log_std, gmm.rho), jnp.float32)
-    )
+    s = jnp.exp(gmm.log_std)
+    c = gmm.rho * s[..., 0] * s[..., 1]
+    cov = jnp.stack([jnp.stack([s[..., 0] ** 2, c], -1), jnp.stack([c, s[..., 1] ** 2], -1)], -2)
+    mvn = distrax.MultivariateNormalFullCovariance(gmm.mean, cov)
     comp = distrax.Independent(mvn, reinterpreted_batch_ndims=1)
     return distrax.MixtureSameFamily(distrax.Categorical(logits=gmm.logits), comp), comp
 
@@ -138,12 +139,16 @@ def test_entropy_two_mode_hand_formula():
 
 def test_entropy_brackets_monte_carlo_mixture_entropy():
     """sum_m q_m H_m <= H(mixture) <= entropy(gmm); near equality for far-apart modes."""
+
+    @jax.jit
+    def mc_entropy(gmm, key):
+        ref_mix, _ = _reference_mixture(gmm)
+        return -jnp.mean(ref_mix.log_prob(ref_mix.sample(seed=key, sample_shape=(100_000,))))
+
     for spread, tight in [(0.5, False), (50.0, True)]:
         gmm = _random_gmm(jax.random.PRNGKey(5), m=3, t=1)
         gmm = gmm.replace(mean=gmm.mean * spread)
-        ref_mix, _ = _reference_mixture(gmm)
-        xs = ref_mix.sample(seed=jax.random.PRNGKey(7), sample_shape=(100_000,))
-        h_mc = float(-jnp.mean(ref_mix.log_prob(xs)))
+        h_mc = float(mc_entropy(gmm, jax.random.PRNGKey(7)))
         q = jax.nn.softmax(gmm.logits)
         lower = float(jnp.sum(q * dist.component_entropy(gmm)))
         upper = float(dist.entropy(gmm))
@@ -157,7 +162,7 @@ def test_entropy_with_masked_mode():
     masked = gmm.replace(logits=gmm.logits.at[2].set(-jnp.inf))
     two = jax.tree.map(lambda a: a[:2], gmm)
     np.testing.assert_allclose(dist.entropy(masked), dist.entropy(two), rtol=1e-6)
-    g = jax.grad(lambda lg: dist.entropy(masked.replace(logits=lg)))(masked.logits)
+    g = jax.jit(jax.grad(lambda lg: dist.entropy(masked.replace(logits=lg))))(masked.logits)
     assert np.all(np.isfinite(g))
 
 
@@ -306,9 +311,10 @@ def test_jit_large_batch_matches_numpy(n):
 def test_vmap_and_grad():
     gmm = _random_gmm(jax.random.PRNGKey(15), batch=(7,), m=3, t=4)
     x = jax.random.normal(jax.random.PRNGKey(16), (7, 4, 2))
-    v = jax.vmap(dist.log_prob)(gmm, x)
+    v = jax.jit(jax.vmap(dist.log_prob))(gmm, x)
     np.testing.assert_allclose(v, dist.log_prob(gmm, x), rtol=1e-6)
-    grads = jax.grad(lambda g: jnp.sum(dist.log_prob(g, x) + dist.entropy(g)))(gmm)
+    loss = lambda g: jnp.sum(dist.log_prob(g, x) + dist.entropy(g))
+    grads = jax.jit(jax.grad(loss))(gmm)
     assert all(np.all(np.isfinite(a)) for a in jax.tree.leaves(grads))
 
 

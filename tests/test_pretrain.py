@@ -77,3 +77,14 @@ def test_bad_config_rejected_before_compile(shards_dir, tmp_path):
     with pytest.raises(ConfigError, match="patch_grid"):
         pretrain.run(dataclasses.replace(cfg, model=dataclasses.replace(cfg.model,
                                                                        patch_grid=3)))
+
+
+def test_sweep_anchors_table(shards_dir, tmp_path):
+    from s2e_jax import sweep
+
+    base = _cfg(shards_dir, tmp_path, steps=2, eval_every=2, checkpoint_every=2, log_every=1)
+    rows = sweep.run(sweep.SweepConfig(out_dir=str(tmp_path / "sw"), counts=(1, 2), base=base))
+    assert [r["anchors"] for r in rows] == [1, 2]
+    (sweep_dir,) = (tmp_path / "sw").iterdir()
+    assert "| 2 |" in (sweep_dir / "anchors.md").read_text()
+    assert (sweep_dir / "anchors.png").stat().st_size > 1000

@@ -1,0 +1,1 @@
+"""Launchable experiments; each file carries its launch command in its docstring."""
