@@ -39,6 +39,8 @@ COMMANDS: tuple[Command, ...] = (
             "envs.rollout:presets", "envs.rollout:run"),
     Command("bench env", "env throughput: nav-steps/s with camera at several world counts",
             "envs.bench:presets", "envs.bench:run"),
+    Command("bench pretrain", "AGDM train step: samples/s and MFU (small, paper)",
+            "s2e_jax.bench_pretrain:presets", "s2e_jax.bench_pretrain:run"),
     Command("bench data", "loader throughput: samples/s on this machine's CPUs",
             "s2e_jax.data.bench:presets", "s2e_jax.data.bench:run"),
     Command("collect", "expert demonstrations from the sidewalk envs, written as shards",

@@ -43,6 +43,18 @@ def _reference_mixture(gmm):
     return distrax.MixtureSameFamily(distrax.Categorical(logits=gmm.logits), comp), comp
 
 
+@jax.jit
+def _reference_values(gmm, x):
+    """distrax mixture log-prob of ``x [..., T, 2]``, per-component log-probs and entropies."""
+    mix, comp = _reference_mixture(gmm)
+    return mix.log_prob(x), comp.log_prob(x[..., None, :, :]), comp.entropy()
+
+
+@jax.jit
+def _reference_mvn_log_prob(x, mean, cov):
+    return distrax.MultivariateNormalFullCovariance(mean, cov).log_prob(x)
+
+
 # ---------------------------------------------------------------------------------------------
 # Densities
 
@@ -65,9 +77,7 @@ def test_bivariate_matches_distrax(rho_fixed):
     rho = jax.random.uniform(k[3], (n,), minval=-0.95, maxval=0.95)
     if rho_fixed is not None:
         rho = jnp.full((n,), rho_fixed)
-    ref = distrax.MultivariateNormalFullCovariance(
-        mean, jnp.asarray(_cov(log_std, rho), jnp.float32)
-    ).log_prob(x)
+    ref = _reference_mvn_log_prob(x, mean, jnp.asarray(_cov(log_std, rho), jnp.float32))
     got = dist.bivariate_log_prob(x, mean, log_std, rho)
     assert got.shape == (n,)
     np.testing.assert_allclose(got, ref, rtol=1e-4, atol=1e-3)
@@ -83,20 +93,19 @@ def test_bivariate_rho_at_limit_is_finite():
 
 def test_log_prob_matches_distrax_mixture():
     gmm = _random_gmm(jax.random.PRNGKey(1), batch=(2, 5), m=3, t=4)
-    ref_mix, ref_comp = _reference_mixture(gmm)
     x = gmm.mean[..., 1, :, :] + jax.random.normal(jax.random.PRNGKey(2), (2, 5, 4, 2))
+    ref_mix, ref_comp, _ = _reference_values(gmm, x)
     got = dist.log_prob(gmm, x)
     assert got.shape == (2, 5)
-    np.testing.assert_allclose(got, ref_mix.log_prob(x), rtol=1e-4, atol=1e-3)
+    np.testing.assert_allclose(got, ref_mix, rtol=1e-4, atol=1e-3)
 
     comp = dist.component_log_prob(gmm, x)
     assert comp.shape == (2, 5, 3)
-    np.testing.assert_allclose(comp, ref_comp.log_prob(x[..., None, :, :]), rtol=1e-4, atol=1e-3)
+    np.testing.assert_allclose(comp, ref_comp, rtol=1e-4, atol=1e-3)
 
     # mode_log_prob picks the chosen component of the reference (no mixture weight).
     mode = jnp.array([[0, 1, 2, 1, 0], [2, 2, 0, 1, 1]])
-    ref_lp = np.asarray(ref_comp.log_prob(x[..., None, :, :]))
-    want = np.take_along_axis(ref_lp, np.asarray(mode)[..., None], -1)
+    want = np.take_along_axis(np.asarray(ref_comp), np.asarray(mode)[..., None], -1)
     np.testing.assert_allclose(dist.mode_log_prob(gmm, x, mode), want[..., 0], rtol=1e-4, atol=1e-3)
 
 
@@ -109,14 +118,16 @@ def test_entropy_single_mode_rho0_exact():
     mean = jax.random.normal(k[0], (3, 1, 10, 2))
     log_std = jax.random.uniform(k[1], (3, 1, 10, 2), minval=-2.0, maxval=1.0)
     gmm = dist.GMM(jnp.zeros((3, 1)), mean, log_std, jnp.zeros((3, 1, 10)))
-    ref = distrax.Independent(distrax.Normal(mean[:, 0], jnp.exp(log_std[:, 0])), 2).entropy()
+    ref = jax.jit(lambda m, s: distrax.Independent(distrax.Normal(m, s), 2).entropy())(
+        mean[:, 0], jnp.exp(log_std[:, 0])
+    )
     np.testing.assert_allclose(dist.entropy(gmm), ref, rtol=1e-5, atol=1e-4)
 
 
 def test_entropy_single_mode_correlated_exact():
     gmm = _random_gmm(jax.random.PRNGKey(4), batch=(6,), m=1, t=5)
-    _, ref_comp = _reference_mixture(gmm)
-    np.testing.assert_allclose(dist.entropy(gmm), ref_comp.entropy()[:, 0], rtol=1e-4, atol=1e-3)
+    _, _, ref_entropy = _reference_values(gmm, jnp.zeros((6, 5, 2)))
+    np.testing.assert_allclose(dist.entropy(gmm), ref_entropy[:, 0], rtol=1e-4, atol=1e-3)
 
 
 def test_entropy_two_mode_hand_formula():
