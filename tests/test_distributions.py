@@ -23,13 +23,17 @@ def _cov(log_std, rho):
     return np.stack([np.stack([sx**2, c], -1), np.stack([c, sy**2], -1)], -2)
 
 
-def _random_gmm(key, batch=(), m=3, t=4, rho_max=0.95):
-    k = jax.random.split(key, 4)
+def _f32(a):
+    return jnp.asarray(a, jnp.float32)
+
+
+def _random_gmm(seed, batch=(), m=3, t=4, rho_max=0.95):
+    rng = np.random.default_rng(seed)
     return dist.GMM(
-        logits=jax.random.normal(k[0], (*batch, m)) * 2.0,
-        mean=jax.random.normal(k[1], (*batch, m, t, 2)) * 3.0,
-        log_std=jax.random.uniform(k[2], (*batch, m, t, 2), minval=-1.5, maxval=1.0),
-        rho=jax.random.uniform(k[3], (*batch, m, t), minval=-rho_max, maxval=rho_max),
+        logits=_f32(rng.normal(size=(*batch, m)) * 2.0),
+        mean=_f32(rng.normal(size=(*batch, m, t, 2)) * 3.0),
+        log_std=_f32(rng.uniform(-1.5, 1.0, size=(*batch, m, t, 2))),
+        rho=_f32(rng.uniform(-rho_max, rho_max, size=(*batch, m, t))),
     )
 
 
@@ -69,12 +73,11 @@ def test_bivariate_standard_at_mean():
 
 @pytest.mark.parametrize("rho_fixed", [None, 0.95, -0.95, 0.0])
 def test_bivariate_matches_distrax(rho_fixed):
-    k = jax.random.split(jax.random.PRNGKey(0), 4)
-    n = 256
-    x = jax.random.normal(k[0], (n, 2)) * 2.0
-    mean = jax.random.normal(k[1], (n, 2))
-    log_std = jax.random.uniform(k[2], (n, 2), minval=-1.0, maxval=1.0)
-    rho = jax.random.uniform(k[3], (n,), minval=-0.95, maxval=0.95)
+    rng, n = np.random.default_rng(0), 256
+    x = _f32(rng.normal(size=(n, 2)) * 2.0)
+    mean = _f32(rng.normal(size=(n, 2)))
+    log_std = _f32(rng.uniform(-1.0, 1.0, size=(n, 2)))
+    rho = _f32(rng.uniform(-0.95, 0.95, size=(n,)))
     if rho_fixed is not None:
         rho = jnp.full((n,), rho_fixed)
     ref = _reference_mvn_log_prob(x, mean, jnp.asarray(_cov(log_std, rho), jnp.float32))
@@ -92,8 +95,8 @@ def test_bivariate_rho_at_limit_is_finite():
 
 
 def test_log_prob_matches_distrax_mixture():
-    gmm = _random_gmm(jax.random.PRNGKey(1), batch=(2, 5), m=3, t=4)
-    x = gmm.mean[..., 1, :, :] + jax.random.normal(jax.random.PRNGKey(2), (2, 5, 4, 2))
+    gmm = _random_gmm(1, batch=(2, 5), m=3, t=4)
+    x = gmm.mean[..., 1, :, :] + _f32(np.random.default_rng(2).normal(size=(2, 5, 4, 2)))
     ref_mix, ref_comp, _ = _reference_values(gmm, x)
     got = dist.log_prob(gmm, x)
     assert got.shape == (2, 5)
@@ -114,9 +117,9 @@ def test_log_prob_matches_distrax_mixture():
 
 
 def test_entropy_single_mode_rho0_exact():
-    k = jax.random.split(jax.random.PRNGKey(3), 2)
-    mean = jax.random.normal(k[0], (3, 1, 10, 2))
-    log_std = jax.random.uniform(k[1], (3, 1, 10, 2), minval=-2.0, maxval=1.0)
+    rng = np.random.default_rng(3)
+    mean = _f32(rng.normal(size=(3, 1, 10, 2)))
+    log_std = _f32(rng.uniform(-2.0, 1.0, size=(3, 1, 10, 2)))
     gmm = dist.GMM(jnp.zeros((3, 1)), mean, log_std, jnp.zeros((3, 1, 10)))
     ref = jax.jit(lambda m, s: distrax.Independent(distrax.Normal(m, s), 2).entropy())(
         mean[:, 0], jnp.exp(log_std[:, 0])
@@ -125,7 +128,7 @@ def test_entropy_single_mode_rho0_exact():
 
 
 def test_entropy_single_mode_correlated_exact():
-    gmm = _random_gmm(jax.random.PRNGKey(4), batch=(6,), m=1, t=5)
+    gmm = _random_gmm(4, batch=(6,), m=1, t=5)
     _, _, ref_entropy = _reference_values(gmm, jnp.zeros((6, 5, 2)))
     np.testing.assert_allclose(dist.entropy(gmm), ref_entropy[:, 0], rtol=1e-4, atol=1e-3)
 
@@ -157,7 +160,7 @@ def test_entropy_brackets_monte_carlo_mixture_entropy():
         return -jnp.mean(ref_mix.log_prob(ref_mix.sample(seed=key, sample_shape=(100_000,))))
 
     for spread, tight in [(0.5, False), (50.0, True)]:
-        gmm = _random_gmm(jax.random.PRNGKey(5), m=3, t=1)
+        gmm = _random_gmm(5, m=3, t=1)
         gmm = gmm.replace(mean=gmm.mean * spread)
         h_mc = float(mc_entropy(gmm, jax.random.PRNGKey(7)))
         q = jax.nn.softmax(gmm.logits)
@@ -169,7 +172,7 @@ def test_entropy_brackets_monte_carlo_mixture_entropy():
 
 
 def test_entropy_with_masked_mode():
-    gmm = _random_gmm(jax.random.PRNGKey(8), m=3, t=2)
+    gmm = _random_gmm(8, m=3, t=2)
     masked = gmm.replace(logits=gmm.logits.at[2].set(-jnp.inf))
     two = jax.tree.map(lambda a: a[:2], gmm)
     np.testing.assert_allclose(dist.entropy(masked), dist.entropy(two), rtol=1e-6)
@@ -224,7 +227,7 @@ def test_sampling_statistics():
 
 
 def test_most_likely_and_select():
-    gmm = _random_gmm(jax.random.PRNGKey(10), batch=(4, 3), m=5, t=6)
+    gmm = _random_gmm(10, batch=(4, 3), m=5, t=6)
     best = np.argmax(np.asarray(gmm.logits), -1)
     ml = dist.most_likely(gmm)
     assert ml.shape == (4, 3, 6, 2)
@@ -232,7 +235,7 @@ def test_most_likely_and_select():
     i, j = np.meshgrid(np.arange(4), np.arange(3), indexing="ij")
     np.testing.assert_array_equal(ml, mean_np[i, j, best])
 
-    mode = np.asarray(jax.random.randint(jax.random.PRNGKey(11), (4, 3), 0, 5))
+    mode = np.random.default_rng(11).integers(0, 5, size=(4, 3))
     mean, log_std, rho = dist.select(gmm, jnp.asarray(mode))
     assert mean.shape == (4, 3, 6, 2) and log_std.shape == (4, 3, 6, 2) and rho.shape == (4, 3, 6)
     np.testing.assert_array_equal(mean, mean_np[i, j, mode])
@@ -241,8 +244,8 @@ def test_most_likely_and_select():
 
 
 def test_shapes_and_jit_batch_4x3():
-    gmm = _random_gmm(jax.random.PRNGKey(12), batch=(4, 3), m=5, t=10)
-    x = jax.random.normal(jax.random.PRNGKey(13), (4, 3, 10, 2))
+    gmm = _random_gmm(12, batch=(4, 3), m=5, t=10)
+    x = _f32(np.random.default_rng(13).normal(size=(4, 3, 10, 2)))
     mode = jnp.zeros((4, 3), jnp.int32)
     key = jax.random.PRNGKey(14)
     eager = {
@@ -320,8 +323,8 @@ def test_jit_large_batch_matches_numpy(n):
 
 
 def test_vmap_and_grad():
-    gmm = _random_gmm(jax.random.PRNGKey(15), batch=(7,), m=3, t=4)
-    x = jax.random.normal(jax.random.PRNGKey(16), (7, 4, 2))
+    gmm = _random_gmm(15, batch=(7,), m=3, t=4)
+    x = _f32(np.random.default_rng(16).normal(size=(7, 4, 2)))
     v = jax.jit(jax.vmap(dist.log_prob))(gmm, x)
     np.testing.assert_allclose(v, dist.log_prob(gmm, x), rtol=1e-6)
     loss = lambda g: jnp.sum(dist.log_prob(g, x) + dist.entropy(g))
