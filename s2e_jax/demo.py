@@ -1,9 +1,12 @@
-"""``s2e demo``: the README's main job, at a small size that runs on a CPU in minutes.
+"""``s2e demo``: the README's main job, the pipeline at a small size (a CPU, minutes).
 
-The pipeline grows with the project. Today it runs what exists: the MJX sidewalk scenes with
-the wheeled robot and its camera, driven by the privileged expert and the straight-to-goal
-reference on the four tasks, scored by SR / RC / CT / SPL, with top-down plots, a camera
-video and a Markdown results table in the run folder.
+    collect expert demonstrations (train scenes) -> shards -> K-means anchors ->
+    AGDM (BC) pretraining -> closed-loop NavBench-style evaluation on held-out scenes of the
+    BC policy beside the privileged expert and the straight-to-goal reference ->
+    results table (SR / RC / CT / SPL), top-down plots, a camera video.
+
+RAM + PPO finetuning joins the pipeline when it lands. ``--preset gpu`` runs the same at
+full size.
 """
 
 from __future__ import annotations
@@ -11,84 +14,129 @@ from __future__ import annotations
 import dataclasses
 import json
 
-from envs.config import CameraConfig, EnvConfig
+from s2e_jax.data.collect import CollectConfig
+from s2e_jax.data.loader import LoaderConfig
+from s2e_jax.models.config import named
+from s2e_jax.pretrain import PretrainConfig
+
+_DEMO_MODEL = dataclasses.replace(named("tiny"), image_size=32, cnn_widths=(16, 32),
+                                  d_model=64, heads=4, encoder_layers=2, decoder_layers=2,
+                                  context=4, horizon=10, num_anchors=8)
 
 
 @dataclasses.dataclass(frozen=True)
 class DemoConfig:
     name: str = "demo"
     out_dir: str = "runs"
-    tasks: tuple[str, ...] = ("empty", "obstacle", "pedestrian", "both")
-    controllers: tuple[str, ...] = ("expert", "straight")
-    worlds: int = 4
-    steps: int = 200
     seed: int = 0
-    env: EnvConfig = EnvConfig(mode="eval", split="heldout",
-                               camera=CameraConfig(height=32, width=32))
+    collect: CollectConfig = CollectConfig(tasks=("empty", "both"), episodes_per_task=16,
+                                           worlds=16, steps=150)
+    pretrain: PretrainConfig = PretrainConfig(
+        model=_DEMO_MODEL, data=LoaderConfig(batch_size=32, threads=4), steps=300, warmup=30,
+        lr=1e-3, log_every=25, eval_every=150, eval_batches=4, checkpoint_every=150)
+    eval_tasks: tuple[str, ...] = ("empty", "both")
+    controllers: tuple[str, ...] = ("bc", "expert", "straight")
+    eval_episodes: int = 8
+    eval_steps: int = 150
+    eval_split: str = "heldout"
 
 
 def presets() -> dict[str, DemoConfig]:
     base = DemoConfig()
-    return {"default": base,
-            "tiny": dataclasses.replace(base, tasks=("empty",), controllers=("expert",),
-                                        worlds=2, steps=20),
-            "gpu": dataclasses.replace(base, worlds=256, steps=250,
-                                       env=dataclasses.replace(base.env,
-                                                               camera=CameraConfig()))}
+    tiny = dataclasses.replace(
+        base, collect=dataclasses.replace(base.collect, tasks=("empty",), episodes_per_task=2,
+                                          worlds=2, steps=40, min_steps=10),
+        pretrain=dataclasses.replace(base.pretrain, steps=4, log_every=2, eval_every=4,
+                                     eval_batches=1, checkpoint_every=4, warmup=1,
+                                     data=LoaderConfig(batch_size=4, threads=2)),
+        eval_tasks=("empty",), controllers=("bc", "expert"), eval_episodes=2, eval_steps=10)
+    gpu = dataclasses.replace(
+        base, collect=dataclasses.replace(base.collect, tasks=("empty", "obstacle",
+                                                               "pedestrian", "both"),
+                                          episodes_per_task=1024, worlds=512, steps=250),
+        pretrain=dataclasses.replace(base.pretrain, model=named("small"), steps=20_000,
+                                     data=LoaderConfig(batch_size=256)),
+        eval_tasks=("empty", "obstacle", "pedestrian", "both"), eval_episodes=256,
+        eval_steps=250)
+    return {"default": base, "tiny": tiny, "gpu": gpu}
 
 
 def run(cfg: DemoConfig) -> dict:
     import jax
-    import numpy as np
 
-    from envs import expert, rollout, viz
-    from envs.sidewalk import SidewalkEnv
+    from envs import expert, viz
+    from s2e_jax import closed_loop, pretrain
+    from s2e_jax.checkpoint import Checkpointer
+    from s2e_jax.data import collect
     from s2e_jax.run import Run, progress
 
     for c in cfg.controllers:
-        if c not in expert.CONTROLLERS:
-            raise ValueError(f"demo.controllers: unknown {c!r} (known: {list(expert.CONTROLLERS)})")
+        if c != "bc" and c not in expert.CONTROLLERS:
+            raise ValueError(f"controllers: unknown {c!r} (known: bc, "
+                             f"{', '.join(expert.CONTROLLERS)})")
+    model = cfg.pretrain.model
     results: dict[str, dict[str, dict[str, float]]] = {}
     with Run(cfg.out_dir, cfg.name, cfg) as run_:
-        jobs = [(t, c) for t in cfg.tasks for c in cfg.controllers]
-        keys = jax.random.split(jax.random.PRNGKey(cfg.seed), cfg.worlds)
-        envs_by_task = {}
-        for i, (task, ctrl) in enumerate(progress(jobs, desc="demo")):
-            if task not in envs_by_task:
-                envs_by_task[task] = SidewalkEnv(dataclasses.replace(cfg.env, task=task))
-            env = envs_by_task[task]
-            fn = jax.jit(lambda k, env=env, ctrl=ctrl: rollout.episodes(
-                env, expert.CONTROLLERS[ctrl], k, cfg.steps))
-            metrics, traj, state = jax.device_get(fn(keys))
-            summary = rollout.summarize({k: metrics[k] for k in rollout.METRICS})
+        # 1. expert demonstrations -> shards (frames at the model's resolution)
+        data_dir = str(run_.path("data", "sim"))
+        cam = dataclasses.replace(cfg.collect.camera, height=model.image_size,
+                                  width=model.image_size)
+        collect.run(dataclasses.replace(cfg.collect, out=data_dir, camera=cam, seed=cfg.seed,
+                                        overwrite=True))
+        # 2-3. anchors (computed by pretraining when missing) and BC pretraining
+        pcfg = dataclasses.replace(cfg.pretrain, name="pretrain", out_dir=str(run_.dir),
+                                   data=dataclasses.replace(cfg.pretrain.data,
+                                                            sources=(data_dir,)))
+        offline = pretrain.run(pcfg)
+        (pdir,) = [p for p in run_.dir.iterdir() if p.name.startswith("pretrain-")]
+        anchors = pretrain.load_anchors(pcfg)
+        target = jax.eval_shape(lambda: pretrain.init_state(pcfg, anchors))
+        with Checkpointer(pdir / "checkpoints", async_save=False) as ck:
+            params = ck.restore(target).state.params
+        # 4. closed loop on held-out scenes
+        jobs = [(t, c) for t in cfg.eval_tasks for c in cfg.controllers]
+        for i, (task, ctrl) in enumerate(progress(jobs, desc="closed-loop eval")):
+            env_cfg = dataclasses.replace(closed_loop.env_for(model, task, cfg.eval_split),
+                                          episode_steps=cfg.eval_steps)
+            controller = (closed_loop.policy_controller(params, anchors, model, env_cfg,
+                                                        cfg.collect.spacing)
+                          if ctrl == "bc" else expert.CONTROLLERS[ctrl])
+            summary, metrics, traj, state = closed_loop.evaluate(
+                controller, env_cfg, cfg.eval_episodes, cfg.eval_steps, seed=cfg.seed + 1)
             results.setdefault(task, {})[ctrl] = summary
             run_.log(i, {f"{task}/{ctrl}/{k}": v for k, v in summary.items()})
             lay = jax.tree.map(lambda a: a[0], state.info["layout"])
-            n = int(np.argmax(traj["done"][:, 0])) + 1 if traj["done"][:, 0].any() else cfg.steps
+            done = traj["done"][:, 0]
+            n = int(done.argmax()) + 1 if done.any() else cfg.eval_steps
             viz.topdown_png(run_.path(f"topdown_{task}_{ctrl}.png"), lay, traj["xy"][:n, 0],
-                            traj["ped"][:n, 0], title=f"{ctrl} on {task}")
-            if ctrl == "expert" and task == cfg.tasks[-1]:
+                            traj["ped"][:n, 0], title=f"{ctrl} on {task} (held-out)")
+            if ctrl == "bc" and task == cfg.eval_tasks[-1]:
                 viz.rollout_video(run_.path(f"rollout_{task}_{ctrl}.mp4"), lay,
                                   traj["frame"][:n, 0], traj["xy"][:n, 0], traj["yaw"][:n, 0],
                                   traj["ped"][:n, 0])
-        table = results_table(results, cfg)
+        table = results_table(results, cfg, offline)
         run_.path("results.md").write_text(table)
-        run_.path("results.json").write_text(json.dumps(results, indent=2))
+        run_.path("results.json").write_text(json.dumps({"closed_loop": results,
+                                                         "offline": offline}, indent=2))
         print(table)
-        print(f"\ndemo outputs: {run_.dir} (results.md, topdown_*.png, rollout_*.mp4, tb/)")
+        print(f"\ndemo outputs: {run_.dir}\n  results.md, topdown_*.png, rollout_*.mp4, tb/, "
+              f"data/sim (shards + anchors), {pdir.name}/ (checkpoints)")
     return results
 
 
-def results_table(results: dict, cfg: DemoConfig) -> str:
-    """Markdown: one row per controller, SR / RC / CT / SPL (mean +- 95% CI) per task."""
-    cols = ["success", "route_completion", "collisions", "spl"]
-    short = {"success": "SR", "route_completion": "RC", "collisions": "CT", "spl": "SPL"}
-    lines = [f"Closed loop on `{cfg.env.split}` scenes, {cfg.worlds} episodes per task, "
-             f"{cfg.env.camera.height}x{cfg.env.camera.width} camera.", ""]
-    head = "| controller | task | " + " | ".join(short[c] for c in cols) + " |"
-    lines += [head, "|" + "---|" * (len(cols) + 2)]
-    for task, by_ctrl in results.items():
-        for ctrl, s in by_ctrl.items():
-            cells = [f"{s[c]:.2f} ± {s[c + '_ci95']:.2f}" for c in cols]
-            lines.append(f"| {ctrl} | {task} | " + " | ".join(cells) + " |")
+def results_table(results: dict, cfg: DemoConfig, offline: dict) -> str:
+    """Markdown: per task and controller SR / RC / CT / SPL (mean +- 95% CI)."""
+    cols = [("success", "SR"), ("route_completion", "RC"), ("collisions", "CT"), ("spl", "SPL")]
+    m = cfg.pretrain.model
+    lines = [f"Closed loop on `{cfg.eval_split}` scenes, {cfg.eval_episodes} episodes per task, "
+             f"{m.image_size}x{m.image_size} camera. BC = AGDM pretraining, "
+             f"{cfg.pretrain.steps} steps on the collected demonstrations (offline minADE "
+             f"{offline.get('eval/min_ade_m', float('nan')):.3f} m, mAP "
+             f"{offline.get('eval/map', float('nan')):.3f}).", "",
+             "| task | controller | " + " | ".join(s for _, s in cols) + " |",
+             "|" + "---|" * (len(cols) + 2)]
+    for task, by in results.items():
+        for ctrl, s in by.items():
+            cells = [f"{s[c]:.2f} ± {s[c + '_ci95']:.2f}" for c, _ in cols]
+            lines.append(f"| {task} | {ctrl} | " + " | ".join(cells) + " |")
     return "\n".join(lines) + "\n"
