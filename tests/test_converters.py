@@ -414,9 +414,26 @@ def _convert_with_bad_record(tmp_path, monkeypatch, bad: bytes, at: int = 5):
 
     monkeypatch.setattr(shards, "encode_jpeg", encode)
     dst = tmp_path / "bad_record"
-    convert([synthetic(5, "t0"), synthetic(6, "t1")], dst, frames_per_shard=4)
+    convert([synthetic(5, "t0"), synthetic(6, "t1")], dst, frames_per_shard=4,
+            encoding="jpeg")
     monkeypatch.setattr(shards, "encode_jpeg", real)
     return dst
+
+
+def test_raw_records_are_exact_and_checked(tmp_path):
+    t = synthetic(5, "raw")
+    rng = np.random.default_rng(3)
+    t = dataclasses.replace(t, frames=rng.integers(0, 255, t.frames.shape, dtype=np.uint8))
+    dst = tmp_path / "raw"
+    convert([t], dst)                                      # small frames: auto -> raw
+    r = ShardReader(dst)
+    assert r.manifest["encoding"] == "raw"
+    np.testing.assert_array_equal(r.frame(0), t.frames[0])  # bit-exact, no JPEG loss
+    # a raw record of the wrong length names shard and record
+    r._raw, r.manifest["image_size"] = True, [r.manifest["image_size"][0] + 1,
+                                              r.manifest["image_size"][1]]
+    with pytest.raises(ShardError, match=r"frames-00000\.array_record: record 0 has"):
+        r.frame(0)
 
 
 def test_reader_record_not_a_jpeg(tmp_path, monkeypatch):

@@ -2,7 +2,8 @@
 
 A shard folder holds::
 
-    frames-00000.array_record ...   one record per frame: JPEG bytes (group_size 1)
+    frames-00000.array_record ...   one record per frame (group_size 1): JPEG bytes, or raw
+                                     uint8 HxWx3 bytes for small frames (``encoding``)
     index.npz                        trajectory offsets, poses, timestamps, dataset ids, ...
     rejects.jsonl                    quarantined trajectories with their reasons
     MANIFEST.json                    format, counts, datasets, and the sha256 of every file
@@ -63,15 +64,22 @@ def decode_jpeg(data: bytes) -> np.ndarray | None:
     return None if img is None else img[..., ::-1].copy()
 
 
+RAW_MAX_PIXELS = 96 * 96      # "auto": raw records up to this size, JPEG above
+
+
 class ShardWriter:
     """Append trajectories; ``close()`` writes the index and the manifest (last, atomically).
 
     Refuses a folder that already holds a manifest unless ``overwrite``: nothing written
-    before is lost by accident.
+    before is lost by accident. ``encoding``: ``jpeg``, ``raw`` or ``auto`` (raw for frames
+    up to 96x96, where JPEG decoding would dominate the loader, JPEG above).
     """
 
     def __init__(self, dst: str | os.PathLike, *, frames_per_shard: int = 4096,
-                 overwrite: bool = False, jpeg_quality: int = 90):
+                 overwrite: bool = False, jpeg_quality: int = 90, encoding: str = "auto"):
+        if encoding not in ("auto", "jpeg", "raw"):
+            raise ValueError(f"encoding must be auto, jpeg or raw, got {encoding!r}")
+        self.encoding = encoding
         from array_record.python import array_record_module as arm
 
         self._arm = arm
@@ -118,10 +126,14 @@ class ShardWriter:
             self.reject(t.name, reason)
             return False
         self._image_size = tuple(t.frames.shape[1:3])
+        if self.encoding == "auto":
+            h, w = self._image_size
+            self.encoding = "raw" if h * w <= RAW_MAX_PIXELS else "jpeg"
         for frame in t.frames:
             if self._writer is None or self._in_shard >= self.frames_per_shard:
                 self._next_shard()
-            self._writer.write(encode_jpeg(frame, self.quality))
+            self._writer.write(np.ascontiguousarray(frame).tobytes() if self.encoding == "raw"
+                               else encode_jpeg(frame, self.quality))
             self._in_shard += 1
         self._offsets.append(self._offsets[-1] + len(t))
         self._pos.append(t.positions.astype(np.float32))
@@ -163,6 +175,7 @@ class ShardWriter:
         files = self._files + ["index.npz", "rejects.jsonl"]
         manifest = {
             "format": FORMAT, "version": VERSION, "rate_hz": RATE_HZ,
+            "encoding": self.encoding,
             "image_size": list(self._image_size), "num_trajectories": self.accepted,
             "num_frames": int(self._offsets[-1]), "num_rejected": self.rejected,
             "datasets": {n: int(np.sum(np.asarray(self._ds) == i)) for i, n in enumerate(names)},
@@ -185,12 +198,14 @@ class ShardWriter:
 
 def convert(trajectories: Iterable[Trajectory | tuple[str, str]], dst: str | os.PathLike, *,
             max_reject_fraction: float = 0.2, overwrite: bool = False,
-            frames_per_shard: int = 4096, progress=None, extra: dict | None = None) -> dict:
+            frames_per_shard: int = 4096, progress=None, extra: dict | None = None,
+            encoding: str = "auto") -> dict:
     """Resample to 5 Hz, validate and shard. ``trajectories`` yields Trajectory objects or
     ``(name, reason)`` for sources that could not even be read. When all are read, raises
     ConversionError (no manifest written) if the rejected share exceeds
     ``max_reject_fraction``; rejects.jsonl lists the reasons either way."""
-    w = ShardWriter(dst, frames_per_shard=frames_per_shard, overwrite=overwrite)
+    w = ShardWriter(dst, frames_per_shard=frames_per_shard, overwrite=overwrite,
+                    encoding=encoding)
     it = trajectories if progress is None else progress(trajectories)
     for t in it:
         if isinstance(t, tuple):
@@ -245,6 +260,7 @@ class ShardReader:
         self._arm = arm
         self._readers: dict[int, object] = {}
         self._lock = threading.Lock()
+        self._raw = self.manifest.get("encoding", "jpeg") == "raw"
 
     @property
     def num_trajectories(self) -> int:
@@ -275,6 +291,12 @@ class ShardReader:
         except Exception as e:  # noqa: BLE001 - re-raised with the location
             raise ShardError(f"{self.src / self._files[shard]}: cannot read record {rec} "
                              f"({e})") from None
+        if self._raw:
+            h, w = self.manifest["image_size"]
+            if len(data) != h * w * 3:
+                raise ShardError(f"{self.src / self._files[shard]}: record {rec} has "
+                                 f"{len(data)} bytes, a raw {h}x{w}x3 frame needs {h * w * 3}")
+            return np.frombuffer(data, np.uint8).reshape(h, w, 3)
         img = decode_jpeg(data)
         if img is None:
             raise ShardError(f"{self.src / self._files[shard]}: record {rec} is not a "
