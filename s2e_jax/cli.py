@@ -51,6 +51,8 @@ COMMANDS: tuple[Command, ...] = (
             "s2e_jax.data.convert:presets", "s2e_jax.data.convert:run_recon", ("src",)),
     Command("pretrain", "AGDM pretraining of the anchor-GMM policy on shards",
             "s2e_jax.pretrain:presets", "s2e_jax.pretrain:run"),
+    Command("finetune", "RAM + PPO in the sidewalk scenes from an exported BC policy",
+            "s2e_jax.finetune:presets", "s2e_jax.finetune:run"),
     Command("sweep anchors", "pretrain with 1/4/8/16/64 anchors: minADE/mAP table and plot",
             "s2e_jax.sweep:presets", "s2e_jax.sweep:run"),
     Command("export", "single-file policy (flax msgpack + JSON config) from a run (RUN)",

@@ -1,0 +1,233 @@
+"""``s2e finetune``: RAM + PPO in the MJX sidewalk scenes from an exported BC policy.
+
+    s2e finetune policy=runs/pretrain-<stamp>/policy.msgpack envs=1024 iterations=300
+    s2e finetune policy=... mode=decft          # DecFT-RL ablation: RL on the decoder layers
+    s2e finetune scratch=true                   # S2E-PPO: all parameters, random init
+
+One jitted function per iteration: rollout scan (horizon) -> GAE -> update scan
+(epochs x minibatches). The state (params, optimizer, adaptive lr, PRNG, env states) is
+checkpointed for exact resume.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import math
+import pathlib
+from typing import Literal
+
+import jax
+import jax.numpy as jp
+import numpy as np
+
+from envs.config import EnvConfig
+from s2e_jax import distributions as dist
+from s2e_jax import ppo
+from s2e_jax.config import ConfigError
+from s2e_jax.models.config import ModelConfig, named
+
+
+@dataclasses.dataclass(frozen=True)
+class FinetuneConfig:
+    name: str = "finetune"
+    out_dir: str = "runs"
+    policy: str = ""                      # an exported BC policy (s2e export)
+    mode: Literal["ram", "decft", "full"] = "ram"
+    scratch: bool = False                 # S2E-PPO: random init, all parameters train
+    model: ModelConfig = named("small")   # used only with scratch
+    envs: int = 1024
+    iterations: int = 300
+    spacing: float = 0.25                 # waypoint spacing the policy was trained with (m)
+    goal: Literal["point", "image", "both"] = "both"
+    env: EnvConfig = EnvConfig(task="both", mode="train")   # camera follows the model
+    ppo: ppo.PPOConfig = ppo.PPOConfig()
+    seed: int = 0
+    checkpoint_every: int = 25
+    keep: int = 3
+    resume: str = ""
+
+
+def presets() -> dict[str, FinetuneConfig]:
+    base = FinetuneConfig()
+    tiny_model = dataclasses.replace(named("tiny"), num_anchors=4)
+    tiny = dataclasses.replace(base, model=tiny_model, scratch=True, envs=4, iterations=2,
+                               ppo=dataclasses.replace(base.ppo, horizon=4, minibatch=8,
+                                                       epochs=1),
+                               checkpoint_every=1)
+    return {"default": base, "tiny": tiny}
+
+
+def default_anchors(m: int, horizon: int) -> np.ndarray:
+    """A forward fan of ``m`` end points (for training from scratch without data)."""
+    ang = np.linspace(-1.0, 1.0, m) if m > 1 else np.zeros(1)
+    return (horizon * np.stack([np.cos(ang), np.sin(ang)], -1)).astype(np.float32)
+
+
+class Setup:
+    """Everything an iteration needs, built (and checked) before any compile."""
+
+    def __init__(self, cfg: FinetuneConfig):
+        from envs import wrappers
+        from envs.sidewalk import SidewalkEnv
+        from s2e_jax.models.rl import RLPolicy, from_pretrained, trainable_mask
+
+        if cfg.scratch:
+            self.model_cfg, anchors, pre = cfg.model, default_anchors(
+                cfg.model.num_anchors, cfg.model.horizon), None
+        else:
+            if not cfg.policy:
+                raise ConfigError("policy: give an exported policy (s2e export RUN), or "
+                                  "scratch=true")
+            from s2e_jax.export import load_exported
+
+            pre, anchors, self.model_cfg = load_exported(cfg.policy)
+        m = self.model_cfg
+        if (cfg.envs * cfg.ppo.horizon) % cfg.ppo.minibatch:
+            raise ConfigError(f"ppo.minibatch={cfg.ppo.minibatch} must divide envs x horizon "
+                              f"= {cfg.envs * cfg.ppo.horizon}")
+        cam = dataclasses.replace(cfg.env.camera, height=m.image_size, width=m.image_size,
+                                  history=m.context)
+        self.env_cfg = dataclasses.replace(cfg.env, camera=cam, horizon=m.horizon)
+        self.env = wrappers.wrap_for_training(SidewalkEnv(self.env_cfg))
+        self.anchors = jp.asarray(anchors)
+        self.rl = RLPolicy(m)
+        self.mode = "full" if cfg.scratch else cfg.mode
+        obs = {k: jp.zeros((1,) + s, jp.uint8 if k in ("frames", "goal_image") else jp.float32)
+               for k, s in self.env.env.observation_shapes().items() if k != "depth"}
+        params = self.rl.init(jax.random.PRNGKey(cfg.seed), obs, jp.array([3]),
+                              self.anchors)["params"]
+        self.params = params if pre is None else from_pretrained(params, pre)
+        self.mask = trainable_mask(self.params, self.mode)
+        self.goal_mode = {"image": 1, "point": 2, "both": 3}[cfg.goal]
+
+
+def init_state(cfg: FinetuneConfig, s: Setup):
+    train, _, _ = ppo.split(s.params, s.mask)
+    key, k_env = jax.random.split(jax.random.PRNGKey(cfg.seed + 1))
+    ts = ppo.TrainState(params=s.params, opt_state=ppo.optimizer(cfg.ppo).init(train),
+                        lr=jp.asarray(cfg.ppo.lr, jp.float32), rng=key,
+                        iteration=jp.zeros((), jp.int32))
+    env_state = s.env.reset(jax.random.split(k_env, cfg.envs))
+    return ts, env_state
+
+
+def _policy(s: Setup, params, obs, key, cfg: FinetuneConfig):
+    from s2e_jax.models.rl import RLPolicy
+
+    b = obs["frames"].shape[0]
+    goal = jp.full((b,), s.goal_mode)
+    o = dict(frames=obs["frames"], goal_image=obs["goal_image"],
+             goal_point=obs["goal_point"] / cfg.spacing)
+    memory, kmask = s.rl.apply({"params": params}, o, goal, method=RLPolicy.encode)
+    gmm, scale, value = s.rl.apply({"params": params}, memory, kmask, s.anchors,
+                                   method=RLPolicy.heads)
+    shape, mode = dist.sample(gmm, key)
+    logp = ppo.joint_log_prob(gmm, mode, shape)
+    sc = jp.take_along_axis(scale, mode[:, None], -1)[:, 0]
+    waypoints = shape * sc[:, None, None] * cfg.spacing
+    stored = o if s.mode == "full" else jax.lax.stop_gradient(memory)
+    return waypoints, stored, kmask, mode, shape, logp, value
+
+
+def iteration(cfg: FinetuneConfig, s: Setup, ts: ppo.TrainState, env_state):
+    """One PPO iteration -> (train state, env state, metrics)."""
+    from s2e_jax.models.rl import RLPolicy
+
+    pc = cfg.ppo
+    key, k_roll, k_perm = jax.random.split(ts.rng, 3)
+
+    def step(es, k):
+        wp, stored, kmask, mode, shape, logp, value = _policy(s, ts.params, es.obs, k, cfg)
+        nxt = s.env.step(es, wp)
+        tr = ppo.Transition(memory=stored, mask=kmask, mode=mode, shape=shape, logp=logp,
+                            value=value, reward=nxt.reward * pc.reward_scale, done=nxt.done,
+                            truncation=nxt.info["truncation"])
+        fin = nxt.info["final_metrics"]
+        info = {"reward/total": nxt.reward.mean(), "episodes": nxt.done.sum(),
+                **{k: (v * nxt.done).sum() for k, v in fin.items() if k.startswith("episode/")},
+                **{k: v.mean() for k, v in nxt.metrics.items() if k.startswith("reward/")}}
+        return nxt, (tr, info)
+
+    env_state, (traj, infos) = jax.lax.scan(step, env_state,
+                                            jax.random.split(k_roll, pc.horizon))
+    *_, bootstrap = _policy(s, ts.params, env_state.obs, k_roll, cfg)
+    adv, returns = ppo.gae(traj.reward, traj.value, bootstrap, traj.done, traj.truncation,
+                           pc.gamma, pc.gae_lambda)
+
+    n = cfg.envs * pc.horizon
+    flat = jax.tree.map(lambda x: x.reshape((n,) + x.shape[2:]), (traj, adv, returns))
+    n_mb = n // pc.minibatch
+    perms = jax.vmap(lambda k: jax.random.permutation(k, n))(jax.random.split(k_perm,
+                                                                             pc.epochs))
+    idx = perms.reshape(pc.epochs * n_mb, pc.minibatch)
+    train0, frozen, treedef = ppo.split(ts.params, s.mask)
+
+    def loss_fn(train, mb):
+        params = ppo.merge(train, frozen, s.mask, treedef)
+        tr, a, r = mb
+        if s.mode == "full":
+            goal = jp.full((tr.mode.shape[0],), s.goal_mode)
+            memory, kmask = s.rl.apply({"params": params}, tr.memory, goal,
+                                       method=RLPolicy.encode)
+        else:
+            memory, kmask = tr.memory, tr.mask
+        gmm, _, value = s.rl.apply({"params": params}, memory, kmask, s.anchors,
+                                   method=RLPolicy.heads)
+        return ppo.ppo_loss(gmm, value, tr, a, r, pc)
+
+    def update(carry, ix):
+        train, opt_state, lr = carry
+        mb = jax.tree.map(lambda x: x[ix], flat)
+        (loss, m), grads = jax.value_and_grad(loss_fn, has_aux=True)(train, mb)
+        updates, opt_state = ppo.optimizer(pc).update(grads, opt_state, train)
+        train = ppo.adamw_step(train, updates, lr, pc.weight_decay)
+        lr = ppo.adapt_lr(lr, m["ppo/approx_kl"], pc)
+        m["ppo/loss"], m["ppo/lr"] = loss, lr
+        return (train, opt_state, lr), m
+
+    (train, opt_state, lr), ms = jax.lax.scan(update, (train0, ts.opt_state, ts.lr), idx)
+    params = ppo.merge(train, frozen, s.mask, treedef)
+    episodes = jp.maximum(infos["episodes"].sum(), 1.0)
+    metrics = {k: v.mean() for k, v in ms.items()}
+    metrics.update({k: v.mean() for k, v in infos.items() if k.startswith("reward/")})
+    metrics.update({k: v.sum() / episodes for k, v in infos.items()
+                    if k.startswith("episode/")})
+    metrics["episodes"] = infos["episodes"].sum()
+    metrics["ppo/advantage_std"] = adv.std()
+    ts = ppo.TrainState(params=params, opt_state=opt_state, lr=lr, rng=key,
+                        iteration=ts.iteration + 1)
+    return ts, env_state, metrics
+
+
+def run(cfg: FinetuneConfig) -> dict[str, float]:
+    from s2e_jax.checkpoint import Checkpointer
+    from s2e_jax.config import to_dict
+    from s2e_jax.run import Run, progress
+
+    s = Setup(cfg)
+    ts, env_state = init_state(cfg, s)
+    run_dir = pathlib.Path(cfg.resume) if cfg.resume else None
+    last: dict[str, float] = {}
+    with Run(cfg.out_dir, cfg.name, cfg, directory=run_dir) as run_, Checkpointer(
+            run_.checkpoint_dir, max_to_keep=cfg.keep) as ckpt:
+        if ckpt.latest_step() is not None:
+            r = ckpt.restore({"train": ts, "env": env_state})
+            ts, env_state = r.state["train"], r.state["env"]
+            print(f"resumed {run_.dir} at iteration {r.step}")
+        # no donation: the auto-reset cache aliases buffers of the env state
+        it_fn = jax.jit(lambda t, e: iteration(cfg, s, t, e))
+        start = int(ts.iteration)
+        for _ in progress(range(start, cfg.iterations), total=cfg.iterations, initial=start,
+                          desc="finetune"):
+            ts, env_state, metrics = it_fn(ts, env_state)
+            i = int(ts.iteration)
+            metrics = jax.device_get(metrics)
+            metrics["env_steps"] = i * cfg.envs * cfg.ppo.horizon
+            last = run_.log(i, metrics)
+            if not math.isfinite(last["ppo/loss"]):
+                raise FloatingPointError(f"non-finite PPO loss at iteration {i}; last "
+                                         f"checkpoint: {ckpt.latest_step()}")
+            if i % cfg.checkpoint_every == 0 or i == cfg.iterations:
+                ckpt.save(i, {"train": ts, "env": env_state}, config=to_dict(cfg))
+        print(f"finetune done: {run_.dir}")
+    return last

@@ -1,0 +1,142 @@
+"""PPO with a GMM policy and RAM (paper: "Reinforcement Learning with Residual Attention
+Module", appendix "Details of Finetuning"), layered ``lax.scan``s jitted once per iteration.
+
+One iteration: ``rollout`` (scan over the horizon: frozen encoder once per step, sample
+(mode, shape) from the GMM, execute ``shape * scale * spacing`` through the env's PD
+controller) -> ``gae`` (time-major, truncation kept apart from termination) -> ``update``
+(scan over epochs x minibatches of the clipped objective, value loss, entropy bonus with the
+paper's GMM entropy estimate; AdamW with an adaptive learning rate on a KL threshold). Only
+the leaves of ``trainable_mask`` get gradients; the rest is bitwise unchanged.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+from typing import Any, Literal
+
+import jax
+import jax.numpy as jp
+import optax
+from flax import struct
+
+from s2e_jax import distributions as dist
+
+
+@dataclasses.dataclass(frozen=True)
+class PPOConfig:
+    """The paper's finetuning table; ``epochs`` (update passes per rollout) is ours."""
+
+    clip: float = 0.2
+    gae_lambda: float = 0.95
+    gamma: float = 0.99
+    entropy_coef: float = 0.001
+    value_coef: float = 2.0
+    grad_clip: float = 1.5
+    lr: float = 1e-5
+    kl_target: float = 0.01
+    lr_min: float = 1e-6
+    lr_max: float = 1e-3
+    weight_decay: float = 0.01
+    horizon: int = 32
+    minibatch: int = 512
+    epochs: int = 5
+    reward_scale: float = 1.0
+
+
+class Transition(struct.PyTreeNode):
+    """Time-major rollout ``[T, B, ...]``: encoder memory/mask (or obs), action, targets."""
+
+    memory: jax.Array
+    mask: jax.Array
+    mode: jax.Array           # [T, B] sampled mixture component
+    shape: jax.Array          # [T, B, H, 2] sampled trajectory shape
+    logp: jax.Array           # [T, B] log q_m + log N_m(shape)
+    value: jax.Array          # [T, B]
+    reward: jax.Array
+    done: jax.Array
+    truncation: jax.Array
+
+
+def gae(reward, value, bootstrap, done, truncation, gamma: float, lam: float):
+    """Generalised advantage estimation, time-major ``[T, B]`` -> (advantages, returns).
+
+    ``done`` ends an episode (termination or time-out); at a time-out (``truncation``) the
+    step carries no TD error (brax's convention: the next value belongs to a new episode).
+    """
+    values_t1 = jp.concatenate([value[1:], bootstrap[None]], 0)
+    termination = done * (1.0 - truncation)
+    delta = (reward + gamma * (1.0 - termination) * values_t1 - value) * (1.0 - truncation)
+
+    def body(acc, x):
+        d, dn = x
+        acc = d + gamma * lam * (1.0 - dn) * acc
+        return acc, acc
+
+    _, adv = jax.lax.scan(body, jp.zeros_like(bootstrap), (delta, done), reverse=True)
+    return adv, adv + value
+
+
+def joint_log_prob(gmm: dist.GMM, mode: jax.Array, shape: jax.Array) -> jax.Array:
+    """``log q_m + log N_m(shape)`` of the action (mode, shape)."""
+    log_q = jp.take_along_axis(gmm.log_weights(), mode[..., None], -1)[..., 0]
+    return log_q + dist.mode_log_prob(gmm, shape, mode)
+
+
+def ppo_loss(gmm: dist.GMM, value: jax.Array, batch: Transition, adv: jax.Array,
+             returns: jax.Array, cfg: PPOConfig):
+    """Clipped surrogate + value_coef * value loss - entropy_coef * entropy estimate."""
+    logp = joint_log_prob(gmm, batch.mode, batch.shape)
+    log_ratio = logp - batch.logp
+    ratio = jp.exp(log_ratio)
+    adv = (adv - adv.mean()) / (adv.std() + 1e-8)
+    surrogate = jp.minimum(ratio * adv, jp.clip(ratio, 1 - cfg.clip, 1 + cfg.clip) * adv)
+    policy_loss = -surrogate.mean()
+    value_loss = ((value - returns) ** 2).mean()
+    entropy = dist.entropy(gmm).mean()
+    loss = policy_loss + cfg.value_coef * value_loss - cfg.entropy_coef * entropy
+    kl = ((ratio - 1.0) - log_ratio).mean()
+    return loss, {"ppo/policy_loss": policy_loss, "ppo/value_loss": value_loss,
+                  "ppo/entropy": entropy, "ppo/approx_kl": kl,
+                  "ppo/clip_frac": (jp.abs(ratio - 1) > cfg.clip).mean()}
+
+
+def adapt_lr(lr: jax.Array, kl: jax.Array, cfg: PPOConfig) -> jax.Array:
+    """Adaptive schedule on the KL threshold (x/÷1.5 outside [target/2, 2 target])."""
+    lr = jp.where(kl > 2.0 * cfg.kl_target, lr / 1.5, lr)
+    lr = jp.where((kl < 0.5 * cfg.kl_target) & (kl > 0.0), lr * 1.5, lr)
+    return jp.clip(lr, cfg.lr_min, cfg.lr_max)
+
+
+class TrainState(struct.PyTreeNode):
+    params: Any
+    opt_state: Any
+    lr: jax.Array
+    rng: jax.Array
+    iteration: jax.Array
+
+
+def split(params, mask):
+    """(trainable leaves, frozen leaves, treedef) by a boolean mask tree."""
+    leaves, treedef = jax.tree.flatten(params)
+    flags = jax.tree.leaves(mask)
+    train = [x for x, f in zip(leaves, flags, strict=True) if f]
+    frozen = [x for x, f in zip(leaves, flags, strict=True) if not f]
+    return train, frozen, treedef
+
+
+def merge(train, frozen, mask, treedef):
+    it_t, it_f = iter(train), iter(frozen)
+    return jax.tree.unflatten(treedef, [next(it_t) if f else next(it_f)
+                                        for f in jax.tree.leaves(mask)])
+
+
+def optimizer(cfg: PPOConfig) -> optax.GradientTransformation:
+    """Gradient clipping then Adam moments; the (adaptive) AdamW step is applied by hand."""
+    return optax.chain(optax.clip_by_global_norm(cfg.grad_clip), optax.scale_by_adam())
+
+
+def adamw_step(train, updates, lr, wd):
+    return [p - lr * (u + wd * p) for p, u in zip(train, updates, strict=True)]
+
+
+MODES = Literal["ram", "decft", "full"]

@@ -1,0 +1,149 @@
+"""PPO pieces on hand-derived numbers: GAE with truncation, the clipped objective, the
+adaptive learning rate, RAM masking (frozen leaves bitwise unchanged)."""
+
+from __future__ import annotations
+
+import jax
+import jax.numpy as jp
+import numpy as np
+import pytest
+
+from s2e_jax import distributions as dist
+from s2e_jax import ppo
+from s2e_jax.models.config import named
+from s2e_jax.models.rl import RLPolicy, from_pretrained, trainable_mask
+
+
+def _gae_reference(r, v, boot, done, trunc, gamma, lam):
+    """Straightforward per-environment loop, written from the GAE definition."""
+    T, B = r.shape
+    adv = np.zeros((T, B))
+    for b in range(B):
+        acc = 0.0
+        for t in reversed(range(T)):
+            nv = boot[b] if t == T - 1 else v[t + 1, b]
+            if trunc[t, b]:
+                delta = 0.0
+            elif done[t, b]:
+                delta = r[t, b] - v[t, b]
+            else:
+                delta = r[t, b] + gamma * nv - v[t, b]
+            acc = delta + (0.0 if done[t, b] else gamma * lam * acc)
+            adv[t, b] = acc
+    return adv
+
+
+def test_gae_hand_case():
+    # one env, 3 steps, no episode end: A_2 = r2 + g*V3 - V2, A_1 = d1 + g*l*A_2, ...
+    r = jp.array([[1.0], [0.0], [2.0]])
+    v = jp.array([[0.5], [0.4], [0.3]])
+    boot = jp.array([0.2])
+    z = jp.zeros((3, 1))
+    adv, ret = ppo.gae(r, v, boot, z, z, 0.9, 0.5)
+    d2 = 2.0 + 0.9 * 0.2 - 0.3
+    d1 = 0.0 + 0.9 * 0.3 - 0.4
+    d0 = 1.0 + 0.9 * 0.4 - 0.5
+    a2, a1 = d2, d1 + 0.45 * d2
+    a0 = d0 + 0.45 * a1
+    np.testing.assert_allclose(np.asarray(adv)[:, 0], [a0, a1, a2], rtol=1e-6)
+    np.testing.assert_allclose(np.asarray(ret), np.asarray(adv) + np.asarray(v), rtol=1e-6)
+
+
+def test_gae_matches_reference_with_terminations_and_truncations():
+    rng = np.random.default_rng(0)
+    T, B = 12, 5
+    r, v = rng.normal(size=(T, B)), rng.normal(size=(T, B))
+    boot = rng.normal(size=B)
+    done = rng.random((T, B)) < 0.2
+    trunc = done & (rng.random((T, B)) < 0.5)
+    adv, _ = ppo.gae(jp.asarray(r), jp.asarray(v), jp.asarray(boot), jp.asarray(done, float),
+                     jp.asarray(trunc, float), 0.99, 0.95)
+    np.testing.assert_allclose(np.asarray(adv), _gae_reference(r, v, boot, done, trunc,
+                                                               0.99, 0.95), rtol=1e-5,
+                               atol=1e-5)
+
+
+def test_clipped_objective_and_kl():
+    gmm = dist.GMM(logits=jp.zeros((4, 2)), mean=jp.zeros((4, 2, 1, 2)),
+                   log_std=jp.zeros((4, 2, 1, 2)), rho=jp.zeros((4, 2, 1)))
+    mode = jp.zeros(4, jp.int32)
+    shape = jp.zeros((4, 1, 2))
+    logp_new = ppo.joint_log_prob(gmm, mode, shape)
+    # log q = log 1/2, log N(0; 0, I) = -log(2 pi)
+    np.testing.assert_allclose(np.asarray(logp_new), np.log(0.5) - np.log(2 * np.pi),
+                               rtol=1e-6)
+    ratios = jp.array([0.5, 1.0, 1.5, 1.1])
+    batch = ppo.Transition(memory=None, mask=None, mode=mode, shape=shape,
+                           logp=logp_new - jp.log(ratios), value=jp.zeros(4),
+                           reward=jp.zeros(4), done=jp.zeros(4), truncation=jp.zeros(4))
+    adv = jp.array([1.0, -1.0, 1.0, -1.0])
+    cfg = ppo.PPOConfig(value_coef=0.0, entropy_coef=0.0)
+    loss, m = ppo.ppo_loss(gmm, jp.zeros(4), batch, adv, jp.zeros(4), cfg)
+    a = (np.asarray(adv) - 0.0) / (np.asarray(adv).std() + 1e-8)
+    rt = np.asarray(ratios)
+    sur = np.minimum(rt * a, np.clip(rt, 0.8, 1.2) * a)
+    assert float(loss) == pytest.approx(-sur.mean(), rel=1e-5)
+    assert float(m["ppo/approx_kl"]) == pytest.approx(np.mean((rt - 1) - np.log(rt)), rel=1e-5)
+    assert float(m["ppo/clip_frac"]) == pytest.approx(0.5)
+
+
+def test_adaptive_lr():
+    c = ppo.PPOConfig(lr=1e-5, kl_target=0.01)
+    assert float(ppo.adapt_lr(jp.asarray(1e-5), jp.asarray(0.05), c)) == pytest.approx(1e-5 / 1.5)
+    assert float(ppo.adapt_lr(jp.asarray(1e-5), jp.asarray(0.001), c)) == pytest.approx(1.5e-5)
+    assert float(ppo.adapt_lr(jp.asarray(1e-5), jp.asarray(0.01), c)) == pytest.approx(1e-5)
+    assert float(ppo.adapt_lr(jp.asarray(1e-6), jp.asarray(1.0), c)) == pytest.approx(1e-6)
+
+
+@pytest.fixture(scope="module")
+def rl_setup():
+    cfg = named("tiny")
+    s = cfg.image_size
+    obs = dict(frames=jp.zeros((2, cfg.context + 1, s, s, 3), jp.uint8),
+               goal_point=jp.ones((2, 2)), goal_image=jp.zeros((2, s, s, 3), jp.uint8))
+    anchors = jp.array([[4.0, 0.0], [3.0, 2.0], [3.0, -2.0], [1.0, 0.0]])
+    rl = RLPolicy(cfg)
+    params = rl.init(jax.random.PRNGKey(0), obs, jp.array([3, 3]), anchors)["params"]
+    return cfg, rl, params, obs, anchors
+
+
+def test_std_head_starts_at_sigma_one_and_ram_copy(rl_setup):
+    cfg, rl, params, obs, anchors = rl_setup
+    from s2e_jax.models.policy import S2EPolicy
+
+    pre = S2EPolicy(cfg).init(jax.random.PRNGKey(7), obs, anchors, jp.array([3, 3]))["params"]
+    merged = from_pretrained(params, pre)
+    gmm, scale, value = rl.apply({"params": merged}, obs, jp.array([3, 3]), anchors)
+    np.testing.assert_array_equal(np.asarray(gmm.log_std), 0.0)      # sigma = 1
+    np.testing.assert_array_equal(np.asarray(gmm.rho), 0.0)
+    out = S2EPolicy(cfg).apply({"params": pre}, obs, anchors, jp.array([3, 3]))
+    np.testing.assert_array_equal(np.asarray(gmm.mean), np.asarray(out["mean"][-1]))
+    np.testing.assert_array_equal(np.asarray(scale), np.asarray(out["scale"][-1]))
+    ram = merged["base"]["decoder0"]["ram"]["cross_attn"]
+    for a, b in zip(jax.tree.leaves(ram), jax.tree.leaves(pre["decoder0"]["cross_attn"]),
+                    strict=True):
+        np.testing.assert_array_equal(np.asarray(a), np.asarray(b))
+    assert value.shape == (2,)
+
+
+def test_ram_masking_trains_only_ram_std_value(rl_setup):
+    cfg, rl, params, obs, anchors = rl_setup
+    mask = trainable_mask(params, "ram")
+    flat = jax.tree_util.tree_flatten_with_path(mask)[0]
+    trainable = {"/".join(str(getattr(k, "key", k)) for k in p) for p, f in flat if f}
+    assert trainable and all(("ram" in t) or t.startswith(("std_head", "value"))
+                             for t in trainable)
+    assert not any("encoder" in t or "self_attn" in t for t in trainable)
+    # one masked step on a non-zero loss: trainable leaves move, frozen ones keep their bits
+    train, frozen, treedef = ppo.split(params, mask)
+    grads = [jp.ones_like(x) for x in train]
+    opt = ppo.optimizer(ppo.PPOConfig())
+    upd, _ = opt.update(grads, opt.init(train), train)
+    new = ppo.merge(ppo.adamw_step(train, upd, 1e-3, 0.01), frozen, mask, treedef)
+    for (p, f), a, b in zip(flat, jax.tree.leaves(params), jax.tree.leaves(new), strict=True):
+        if f:
+            assert not np.array_equal(np.asarray(a), np.asarray(b)), p
+        else:
+            assert np.asarray(a).tobytes() == np.asarray(b).tobytes(), p
+    with pytest.raises(ValueError, match="finetune mode"):
+        trainable_mask(params, "lora")
