@@ -59,6 +59,16 @@ def _is_key(x) -> bool:
     return dtype is not None and jax.dtypes.issubdtype(dtype, jax.dtypes.prng_key)
 
 
+def _is_empty(x) -> bool:
+    shape = getattr(x, "shape", None)
+    return shape is not None and 0 in tuple(shape)
+
+
+def _strip_empty(tree):
+    """``tree`` with zero-size array leaves replaced by None (an empty subtree)."""
+    return jax.tree.map(lambda x: None if _is_empty(x) else x, tree)
+
+
 def _is_scalar(x) -> bool:
     return isinstance(x, (bool, int, float, np.generic))
 
@@ -192,13 +202,15 @@ class Checkpointer:
         _register_exit_hook()
 
     def save(self, step: int, state, *, config: dict, data_state: dict | None = None) -> None:
+        # orbax refuses zero-size arrays (e.g. an MJX model without actuator activations):
+        # they are left out and rebuilt from the target's shape on restore
         """Start saving ``step`` (asynchronously if enabled); returns once arrays are copied."""
         if self._closed:
             raise CheckpointError(f"Checkpointer for {self.directory} is closed")
         if not isinstance(config, dict) or not (data_state is None or isinstance(data_state, dict)):
             raise CheckpointError("config and data_state must be JSON dicts")
         items = {
-            "state": ocp.args.StandardSave(_key_to_data(state)),
+            "state": ocp.args.StandardSave(_key_to_data(_strip_empty(state))),
             "config": ocp.args.JsonSave(config),
         }
         if data_state is not None:
@@ -228,7 +240,7 @@ class Checkpointer:
         """Restore ``step`` (default: latest) into the shapes/dtypes/shardings of ``target``."""
         step = self._check_step(step)
         default_sharding = jax.sharding.SingleDeviceSharding(jax.devices()[0])
-        abstract = jax.tree.map(lambda x: _abstract(x, default_sharding), target)
+        abstract = jax.tree.map(lambda x: _abstract(x, default_sharding), _strip_empty(target))
         try:
             meta = self._mngr.item_metadata(step)["state"]
         except Exception as e:  # orbax raises many types
@@ -250,12 +262,15 @@ class Checkpointer:
         if has_data:
             items["data_state"] = ocp.args.JsonRestore()
         out = self._mngr.restore(step, args=ocp.args.Composite(**items))
-        leaves = jax.tree.leaves(out["state"])
+        it = iter(jax.tree.leaves(out["state"]))
         t_leaves, treedef = jax.tree.flatten(target)
-        leaves = [
-            jax.random.wrap_key_data(v, impl=t.dtype._impl) if _is_key(t) else v
-            for t, v in zip(t_leaves, leaves, strict=True)
-        ]
+        leaves = []
+        for t in t_leaves:
+            if _is_empty(t):
+                leaves.append(jax.numpy.zeros(t.shape, t.dtype))
+                continue
+            v = next(it)
+            leaves.append(jax.random.wrap_key_data(v, impl=t.dtype._impl) if _is_key(t) else v)
         return Restored(
             step=step,
             state=jax.tree.unflatten(treedef, leaves),

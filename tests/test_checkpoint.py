@@ -271,3 +271,17 @@ def test_restore_without_checkpoint(tmp_path):
             ck.restore({"x": jnp.zeros(2)})
     with pytest.raises(CheckpointError, match="does not exist"):
         read_config(tmp_path / "nowhere")
+
+
+def test_zero_size_leaves_round_trip(tmp_path):
+    """orbax cannot store zero-size arrays; they are rebuilt from the target on restore."""
+    import jax.numpy as jnp
+
+    from s2e_jax.checkpoint import Checkpointer
+
+    state = {"w": jnp.arange(3.0), "act": jnp.zeros((0,)), "nested": {"e": jnp.zeros((2, 0))}}
+    with Checkpointer(tmp_path / "z", async_save=False) as ck:
+        ck.save(1, state, config={"a": 1})
+        r = ck.restore(jax.tree.map(lambda x: jax.ShapeDtypeStruct(x.shape, x.dtype), state))
+    assert r.state["act"].shape == (0,) and r.state["nested"]["e"].shape == (2, 0)
+    np.testing.assert_array_equal(np.asarray(r.state["w"]), np.arange(3.0))

@@ -1,0 +1,83 @@
+"""RAM + PPO end to end at a tiny size: runs, keeps the frozen weights bitwise, resumes exactly."""
+
+from __future__ import annotations
+
+import dataclasses
+
+import jax
+import jax.numpy as jp
+import numpy as np
+import pytest
+
+from s2e_jax import finetune
+from s2e_jax.checkpoint import Checkpointer, export_policy
+from s2e_jax.config import ConfigError, to_dict
+from s2e_jax.models.config import named
+from s2e_jax.models.policy import S2EPolicy
+
+MODEL = dataclasses.replace(named("tiny"), num_anchors=4)
+
+
+@pytest.fixture(scope="module")
+def exported(tmp_path_factory):
+    """A 'pretrained' policy file (random weights) in the export format."""
+    s = MODEL.image_size
+    obs = dict(frames=jp.zeros((1, MODEL.context + 1, s, s, 3), jp.uint8),
+               goal_point=jp.zeros((1, 2)), goal_image=jp.zeros((1, s, s, 3), jp.uint8))
+    anchors = np.array([[4.0, 0.0], [3.0, 2.0], [3.0, -2.0], [1.0, 0.0]], np.float32)
+    params = S2EPolicy(MODEL).init(jax.random.PRNGKey(3), obs, anchors, jp.array([3]))["params"]
+    path = tmp_path_factory.mktemp("pol") / "policy.msgpack"
+    export_policy(path, {"params": jax.device_get(params), "anchors": anchors},
+                  {"model": to_dict(MODEL), "step": 0})
+    return str(path), params
+
+
+def _cfg(policy, out, iterations):
+    base = finetune.presets()["tiny"]
+    return dataclasses.replace(base, policy=policy, scratch=False, mode="ram", out_dir=str(out),
+                               iterations=iterations, checkpoint_every=1)
+
+
+def _final(cfg, run_dir):
+    s = finetune.Setup(cfg)
+    ts, env = finetune.init_state(cfg, s)
+    with Checkpointer(run_dir / "checkpoints", async_save=False) as ck:
+        return ck.restore({"train": ts, "env": env}).state
+
+
+def test_ram_ppo_runs_freezes_and_resumes(exported, tmp_path):
+    policy, pre = exported
+    cfg = _cfg(policy, tmp_path / "a", 2)
+    last = finetune.run(cfg)
+    for k in ("ppo/loss", "ppo/approx_kl", "ppo/entropy", "reward/goal_coarse"):
+        assert np.isfinite(last[k]), k
+    (run_a,) = (tmp_path / "a").iterdir()
+    a = _final(cfg, run_a)
+    # frozen: encoder, self-attention, the original cross-attention, heads -> bitwise equal
+    base = a["train"].params["base"]
+    for name, sub in pre.items():
+        got = base[name]
+        if isinstance(got, dict) and "ram" in got:
+            got = {k: v for k, v in got.items() if k != "ram"}
+        for x, y in zip(jax.tree.leaves(sub), jax.tree.leaves(got), strict=True):
+            assert np.asarray(x).tobytes() == np.asarray(y).tobytes(), name
+    # the RAM gates moved away from zero
+    gate = base["decoder0"]["ram"]["gate_out"]["kernel"]
+    assert np.abs(np.asarray(gate)).max() > 0
+    # stop after one iteration, resume for the second: identical to the straight run
+    cfg_b = _cfg(policy, tmp_path / "b", 1)
+    finetune.run(cfg_b)
+    (run_b,) = (tmp_path / "b").iterdir()
+    finetune.run(dataclasses.replace(cfg_b, iterations=2, resume=str(run_b)))
+    b = _final(cfg_b, run_b)
+    for x, y in zip(jax.tree.leaves(a["train"]), jax.tree.leaves(b["train"]), strict=True):
+        np.testing.assert_array_equal(np.asarray(x), np.asarray(y))
+
+
+def test_bad_inputs(exported, tmp_path):
+    with pytest.raises(ConfigError, match="policy"):
+        finetune.Setup(dataclasses.replace(finetune.presets()["tiny"], scratch=False))
+    with pytest.raises(ConfigError, match="minibatch"):
+        finetune.Setup(dataclasses.replace(_cfg(exported[0], tmp_path, 1),
+                                           ppo=dataclasses.replace(
+                                               finetune.presets()["tiny"].ppo, minibatch=7)))
