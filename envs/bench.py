@@ -51,6 +51,17 @@ def _time(fn, *args, repeats: int) -> tuple[float, float]:
     return first, best
 
 
+def _scanned(env, action, steps: int):
+    """jit of ``steps`` vmapped env steps. It returns the whole state: XLA drops loop-carried
+    values that reach no output (the rendered frames, if only the reward came out)."""
+    step = jax.vmap(env.step)
+
+    def body(c, _):
+        return step(c, action), None
+
+    return jax.jit(lambda s: jax.lax.scan(body, s, None, length=steps)[0])
+
+
 def measure(env, n: int, steps: int, repeats: int, split: bool) -> dict:
     from envs import render as render_lib
 
@@ -59,16 +70,7 @@ def measure(env, n: int, steps: int, repeats: int, split: bool) -> dict:
     jax.block_until_ready(state.reward)
     action = jp.tile(jp.stack([jp.linspace(0.12, 1.2, env.cfg.horizon),
                                jp.zeros(env.cfg.horizon)], -1)[None], (n, 1, 1))
-    step = jax.vmap(env.step)
-
-    @jax.jit
-    def scan(s):
-        def body(c, _):
-            return step(c, action), None
-        # return the whole state: XLA drops loop-carried values that reach no output
-        return jax.lax.scan(body, s, None, length=steps)[0]
-
-    first, best = _time(scan, state, repeats=repeats)
+    first, best = _time(_scanned(env, action, steps), state, repeats=repeats)
     out = {"worlds": n, "nav_steps_per_s": n * steps / best, "compile_s": first - best,
            "seconds_per_scan": best}
     stats = jax.devices()[0].memory_stats() or {}
@@ -84,15 +86,7 @@ def measure(env, n: int, steps: int, repeats: int, split: bool) -> dict:
         blank = jp.zeros((env.cfg.camera.height, env.cfg.camera.width, 3), jp.uint8)
         env.render = lambda *a: (blank, jp.zeros(blank.shape[:2]))
         try:
-            step_p = jax.vmap(env.step)
-
-            @jax.jit
-            def scan_p(s):
-                def body(c, _):
-                    return step_p(c, action), None
-                return jax.lax.scan(body, s, None, length=steps)[0]
-
-            _, best_p = _time(scan_p, state, repeats=repeats)
+            _, best_p = _time(_scanned(env, action, steps), state, repeats=repeats)
         finally:
             env.render = no_render
         cam = jax.vmap(lambda lay, pp, xp, xm: render_lib.render(lay, pp, xp, xm,
