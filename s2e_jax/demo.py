@@ -14,8 +14,10 @@ from __future__ import annotations
 import dataclasses
 import json
 
+from s2e_jax import ppo
 from s2e_jax.data.collect import CollectConfig
 from s2e_jax.data.loader import LoaderConfig
+from s2e_jax.finetune import FinetuneConfig
 from s2e_jax.models.config import named
 from s2e_jax.pretrain import PretrainConfig
 
@@ -34,6 +36,11 @@ class DemoConfig:
     pretrain: PretrainConfig = PretrainConfig(
         model=_DEMO_MODEL, data=LoaderConfig(batch_size=32, threads=4), steps=300, warmup=30,
         lr=1e-3, log_every=25, eval_every=150, eval_batches=4, checkpoint_every=150)
+    # RAM + PPO after BC (controller "full"); 0 iterations skips it (its compile costs
+    # minutes on a CPU)
+    finetune: FinetuneConfig = FinetuneConfig(envs=16, iterations=0,
+                                              ppo=ppo.PPOConfig(horizon=8, minibatch=64,
+                                                                epochs=2))
     eval_tasks: tuple[str, ...] = ("empty", "both")
     controllers: tuple[str, ...] = ("bc", "expert", "straight")
     eval_episodes: int = 8
@@ -56,6 +63,8 @@ def presets() -> dict[str, DemoConfig]:
                                           episodes_per_task=1024, worlds=512, steps=250),
         pretrain=dataclasses.replace(base.pretrain, model=named("small"), steps=20_000,
                                      data=LoaderConfig(batch_size=256)),
+        finetune=dataclasses.replace(base.finetune, envs=1024, iterations=300,
+                                     ppo=ppo.PPOConfig()),
         eval_tasks=("empty", "obstacle", "pedestrian", "both"), eval_episodes=256,
         eval_steps=250)
     return {"default": base, "tiny": tiny, "gpu": gpu}
@@ -93,14 +102,39 @@ def run(cfg: DemoConfig) -> dict:
         target = jax.eval_shape(lambda: pretrain.init_state(pcfg, anchors))
         with Checkpointer(pdir / "checkpoints", async_save=False) as ck:
             params = ck.restore(target).state.params
-        # 4. closed loop on held-out scenes
-        jobs = [(t, c) for t in cfg.eval_tasks for c in cfg.controllers]
+        controllers = list(cfg.controllers)
+        rl_params = None
+        if cfg.finetune.iterations > 0:
+            # 4. RAM + PPO from the exported BC policy
+            from s2e_jax import export, finetune
+
+            policy_file = export.run(export.ExportConfig(run=str(pdir)))
+            fcfg = dataclasses.replace(cfg.finetune, name="finetune", out_dir=str(run_.dir),
+                                       policy=str(policy_file), scratch=False,
+                                       spacing=cfg.collect.spacing)
+            finetune.run(fcfg)
+            (fdir,) = [p for p in run_.dir.iterdir() if p.name.startswith("finetune-")]
+            fs = finetune.Setup(fcfg)
+            ts, env_state = finetune.init_state(fcfg, fs)
+            with Checkpointer(fdir / "checkpoints", async_save=False) as ck:
+                rl_params = ck.restore({"train": ts, "env": env_state}).state["train"].params
+            controllers.append("full")
+        # 5. closed loop on held-out scenes
+        jobs = [(t, c) for t in cfg.eval_tasks for c in controllers]
         for i, (task, ctrl) in enumerate(progress(jobs, desc="closed-loop eval")):
             env_cfg = dataclasses.replace(closed_loop.env_for(model, task, cfg.eval_split),
                                           episode_steps=cfg.eval_steps)
-            controller = (closed_loop.policy_controller(params, anchors, model, env_cfg,
-                                                        cfg.collect.spacing)
-                          if ctrl == "bc" else expert.CONTROLLERS[ctrl])
+            if ctrl == "bc":
+                controller = closed_loop.policy_controller(params, anchors, model, env_cfg,
+                                                           cfg.collect.spacing)
+            elif ctrl == "full":
+                from s2e_jax.models.inference import env_controller, make_rl_policy
+
+                controller = env_controller(make_rl_policy(model, rl_params, anchors,
+                                                           spacing=cfg.collect.spacing),
+                                            env_cfg, model)
+            else:
+                controller = expert.CONTROLLERS[ctrl]
             summary, metrics, traj, state = closed_loop.evaluate(
                 controller, env_cfg, cfg.eval_episodes, cfg.eval_steps, seed=cfg.seed + 1)
             results.setdefault(task, {})[ctrl] = summary

@@ -94,8 +94,8 @@ class Setup:
         self.mode = "full" if cfg.scratch else cfg.mode
         obs = {k: jp.zeros((1,) + s, jp.uint8 if k in ("frames", "goal_image") else jp.float32)
                for k, s in self.env.env.observation_shapes().items() if k != "depth"}
-        params = self.rl.init(jax.random.PRNGKey(cfg.seed), obs, jp.array([3]),
-                              self.anchors)["params"]
+        params = jax.jit(self.rl.init)(jax.random.PRNGKey(cfg.seed), obs, jp.array([3]),
+                                       self.anchors)["params"]
         self.params = params if pre is None else from_pretrained(params, pre)
         self.mask = trainable_mask(self.params, self.mode)
         self.goal_mode = {"image": 1, "point": 2, "both": 3}[cfg.goal]
@@ -107,7 +107,7 @@ def init_state(cfg: FinetuneConfig, s: Setup):
     ts = ppo.TrainState(params=s.params, opt_state=ppo.optimizer(cfg.ppo).init(train),
                         lr=jp.asarray(cfg.ppo.lr, jp.float32), rng=key,
                         iteration=jp.zeros((), jp.int32))
-    env_state = s.env.reset(jax.random.split(k_env, cfg.envs))
+    env_state = jax.jit(s.env.reset)(jax.random.split(k_env, cfg.envs))
     return ts, env_state
 
 

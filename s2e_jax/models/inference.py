@@ -68,3 +68,27 @@ def env_controller(policy: Callable, env_cfg, model_cfg: ModelConfig):
         return policy(obs, key)[0]
 
     return Controller(lambda env, state: jp.zeros(()), act)
+
+
+def make_rl_policy(cfg: ModelConfig, rl_params, anchors: jax.Array, *, spacing: float = 0.25,
+                   goal: str = "both", sample: bool = False) -> Callable:
+    """``policy(obs, rng)`` of a RAM + PPO finetuned policy (``s2e_jax.models.rl``)."""
+    from s2e_jax.models.rl import RLPolicy
+
+    model = RLPolicy(cfg)
+    anchors = jp.asarray(anchors)
+
+    def policy(obs, rng):
+        b = obs["frames"].shape[0]
+        o = dict(frames=obs["frames"], goal_image=obs["goal_image"],
+                 goal_point=obs["goal_point"] / spacing)
+        gmm, scale, _ = model.apply({"params": rl_params}, o, jp.full((b,), GOAL_MODES[goal]),
+                                    anchors)
+        if sample:
+            shape, mode = dist.sample(gmm, rng)
+        else:
+            shape, mode = dist.most_likely(gmm), jp.argmax(gmm.logits, -1)
+        sc = jp.take_along_axis(scale, mode[:, None], -1)
+        return shape * sc[:, :, None] * spacing
+
+    return policy
