@@ -93,7 +93,8 @@ def dummy_obs(m: ModelConfig, batch: int = 1) -> dict:
 def init_state(cfg: PretrainConfig, anchors: jax.Array) -> TrainState:
     model = S2EPolicy(cfg.model)
     k_init, k_run = jax.random.split(jax.random.PRNGKey(cfg.seed))
-    params = model.init(k_init, dummy_obs(cfg.model), anchors, jp.array([3]))["params"]
+    init = jax.jit(model.init)
+    params = init(k_init, dummy_obs(cfg.model), anchors, jp.array([3]))["params"]
     return TrainState(step=jp.zeros((), jp.int32), params=params,
                       opt_state=optimizer(cfg).init(params), rng=k_run)
 
