@@ -142,3 +142,15 @@ def test_config_checks():
         check(dataclasses.replace(CFG, goal_mask_probs=(0.5, 0.5, 0.5, 0.0)))
     with pytest.raises(ValueError, match="known"):
         named("huge")
+
+
+def test_vit_encoder_behind_the_same_interface():
+    cfg = dataclasses.replace(CFG, encoder="vit", vit_patch=2, vit_layers=1)
+    check(cfg)
+    model = S2EPolicy(cfg)
+    params = jax.jit(model.init)(jax.random.PRNGKey(0), _obs(), ANCHORS, jp.array([0, 1, 3]))
+    out = jax.jit(model.apply)(params, _obs(), ANCHORS, jp.array([3, 3, 3]))
+    assert out["mean"].shape == (CFG.decoder_layers, 3, CFG.num_anchors, CFG.horizon, 2)
+    assert "patch_embed" in params["params"]["visual_encoder"]
+    with pytest.raises(ConfigError, match="vit_patch"):
+        check(dataclasses.replace(cfg, vit_patch=3))

@@ -11,9 +11,11 @@ class ModelConfig:
     """The anchor-GMM transformer policy (paper appendix, "Details of Model Architecture")."""
 
     variant: Literal["gmm", "single", "discrete"] = "gmm"   # S2E-BC / -BC-Single / -Discrete
-    encoder: Literal["cnn"] = "cnn"      # one interface; a pretrained ViT can replace it later
+    encoder: Literal["cnn", "vit"] = "cnn"   # one interface (a pretrained ViT can load here)
     image_size: int = 256
     cnn_widths: tuple[int, ...] = (64, 128, 256, 384, 512)
+    vit_patch: int = 16                  # encoder=vit: patch size, feature map image/patch
+    vit_layers: int = 6
     d_model: int = 768
     heads: int = 8
     ff_mult: int = 4                     # feed-forward 4 x d
@@ -52,12 +54,14 @@ def check(cfg: ModelConfig) -> None:
     """Shape constraints, checked before anything is built."""
     from s2e_jax.config import ConfigError
 
-    down = 2 ** len(cfg.cnn_widths)
+    down = 2 ** len(cfg.cnn_widths) if cfg.encoder == "cnn" else cfg.vit_patch
     fmap = cfg.image_size // down
+    what = (f"{len(cfg.cnn_widths)} stride-2 stages" if cfg.encoder == "cnn"
+            else f"model.vit_patch={cfg.vit_patch}")
     if cfg.image_size % down or fmap < cfg.patch_grid or fmap % cfg.patch_grid:
         raise ConfigError(
-            f"model.image_size={cfg.image_size} with {len(cfg.cnn_widths)} stride-2 stages "
-            f"gives a {fmap}x{fmap} feature map; model.patch_grid={cfg.patch_grid} must divide it")
+            f"model.image_size={cfg.image_size} with {what} gives a {fmap}x{fmap} feature "
+            f"map; model.patch_grid={cfg.patch_grid} must divide it")
     if fmap % cfg.goal_grid:
         raise ConfigError(f"model.goal_grid={cfg.goal_grid} must divide the {fmap}x{fmap} map")
     if cfg.d_model % cfg.heads:

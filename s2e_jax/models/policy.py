@@ -44,6 +44,29 @@ class CNNEncoder(nn.Module):
         return x
 
 
+class ViTEncoder(nn.Module):
+    """Frames ``[N, H, W, 3] uint8`` -> patch-token map ``[N, H/p, W/p, d]`` (a plain ViT).
+
+    The slot where a pretrained DINO-style ViT loads: same input, same output layout.
+    """
+
+    cfg: ModelConfig
+
+    @nn.compact
+    def __call__(self, frames: jax.Array) -> jax.Array:
+        c = self.cfg
+        x = frames.astype(_dtype(c)) / 127.5 - 1.0
+        x = nn.Conv(c.d_model, (c.vit_patch, c.vit_patch), strides=(c.vit_patch, c.vit_patch),
+                    dtype=_dtype(c), name="patch_embed")(x)
+        n, h, w, d = x.shape
+        tokens = x.reshape(n, h * w, d)
+        tokens = tokens + self.param("pos_embed", nn.initializers.normal(0.02), (h * w, d))
+        mask = jp.ones((n, h * w), bool)
+        for i in range(c.vit_layers):
+            tokens = EncoderLayer(c, name=f"block{i}")(tokens, mask)
+        return nn.LayerNorm(name="norm")(tokens).reshape(n, h, w, d)
+
+
 def grid_pool(fmap: jax.Array, grid: int) -> jax.Array:
     """Average-pool ``[N, h, w, C]`` to ``[N, grid*grid, C]``."""
     n, h, w, c = fmap.shape
@@ -160,7 +183,7 @@ class S2EPolicy(nn.Module):
 
     def setup(self):
         c = self.cfg
-        self.encoder_cnn = CNNEncoder(c)
+        self.visual_encoder = CNNEncoder(c) if c.encoder == "cnn" else ViTEncoder(c)
         self.frame_proj = nn.Dense(c.d_model, name="frame_proj")
         self.patch_proj = nn.Dense(c.d_model, name="patch_proj")
         self.goal_img_proj = nn.Dense(c.d_model, name="goal_img_proj")
@@ -183,7 +206,7 @@ class S2EPolicy(nn.Module):
         frames = obs["frames"]
         b = frames.shape[0]
         seq = jp.concatenate([frames, obs["goal_image"][:, None]], 1)       # [B, k+2, H, W, 3]
-        fmap = self.encoder_cnn(seq.reshape((-1,) + seq.shape[2:]))
+        fmap = self.visual_encoder(seq.reshape((-1,) + seq.shape[2:]))
         fmap = fmap.reshape((b, c.context + 2) + fmap.shape[1:]).astype(jp.float32)
         past = self.frame_proj(fmap[:, : c.context].mean((2, 3)))           # [B, k, d]
         patches = self.patch_proj(grid_pool(fmap[:, c.context], c.patch_grid))
