@@ -41,6 +41,8 @@ COMMANDS: tuple[Command, ...] = (
             "envs.bench:presets", "envs.bench:run"),
     Command("bench pretrain", "AGDM train step: samples/s and MFU (small, paper)",
             "s2e_jax.bench_pretrain:presets", "s2e_jax.bench_pretrain:run"),
+    Command("bench ppo", "RAM-PPO iteration (rollout with camera + update): env-steps/s",
+            "s2e_jax.bench_ppo:presets", "s2e_jax.bench_ppo:run"),
     Command("bench data", "loader throughput: samples/s on this machine's CPUs",
             "s2e_jax.data.bench:presets", "s2e_jax.data.bench:run"),
     Command("collect", "expert demonstrations from the sidewalk envs, written as shards",

@@ -2,7 +2,7 @@
 
     s2e finetune policy=runs/pretrain-<stamp>/policy.msgpack envs=1024 iterations=300
     s2e finetune policy=... mode=decft          # DecFT-RL ablation: RL on the decoder layers
-    s2e finetune scratch=true                   # S2E-PPO: all parameters, random init
+    s2e finetune scratch=true mode=full         # S2E-PPO: all parameters, random init
 
 One jitted function per iteration: rollout scan (horizon) -> GAE -> update scan
 (epochs x minibatches). The state (params, optimizer, adaptive lr, PRNG, env states) is
@@ -33,7 +33,7 @@ class FinetuneConfig:
     out_dir: str = "runs"
     policy: str = ""                      # an exported BC policy (s2e export)
     mode: Literal["ram", "decft", "full"] = "ram"
-    scratch: bool = False                 # S2E-PPO: random init, all parameters train
+    scratch: bool = False                 # random init (S2E-PPO: with mode=full)
     model: ModelConfig = named("small")   # used only with scratch
     envs: int = 1024
     iterations: int = 300
@@ -50,7 +50,8 @@ class FinetuneConfig:
 def presets() -> dict[str, FinetuneConfig]:
     base = FinetuneConfig()
     tiny_model = dataclasses.replace(named("tiny"), num_anchors=4)
-    tiny = dataclasses.replace(base, model=tiny_model, scratch=True, envs=4, iterations=2,
+    tiny = dataclasses.replace(base, model=tiny_model, scratch=True, mode="full", envs=4,
+                               iterations=2,
                                ppo=dataclasses.replace(base.ppo, horizon=4, minibatch=8,
                                                        epochs=1),
                                checkpoint_every=1)
@@ -91,7 +92,7 @@ class Setup:
         self.env = wrappers.wrap_for_training(SidewalkEnv(self.env_cfg))
         self.anchors = jp.asarray(anchors)
         self.rl = RLPolicy(m)
-        self.mode = "full" if cfg.scratch else cfg.mode
+        self.mode = cfg.mode
         obs = {k: jp.zeros((1,) + s, jp.uint8 if k in ("frames", "goal_image") else jp.float32)
                for k, s in self.env.env.observation_shapes().items() if k != "depth"}
         params = jax.jit(self.rl.init)(jax.random.PRNGKey(cfg.seed), obs, jp.array([3]),
