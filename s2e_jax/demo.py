@@ -5,8 +5,9 @@
     BC policy beside the privileged expert and the straight-to-goal reference ->
     results table (SR / RC / CT / SPL), top-down plots, a camera video.
 
-RAM + PPO finetuning joins the pipeline when it lands. ``--preset gpu`` runs the same at
-full size.
+    -> a few RAM + PPO iterations from the exported BC policy (controller ``full``)
+
+``--preset gpu`` runs the same at full size.
 """
 
 from __future__ import annotations
@@ -36,9 +37,8 @@ class DemoConfig:
     pretrain: PretrainConfig = PretrainConfig(
         model=_DEMO_MODEL, data=LoaderConfig(batch_size=32, threads=4), steps=300, warmup=30,
         lr=1e-3, log_every=25, eval_every=150, eval_batches=4, checkpoint_every=150)
-    # RAM + PPO after BC (controller "full"); 0 iterations skips it (its compile costs
-    # minutes on a CPU)
-    finetune: FinetuneConfig = FinetuneConfig(envs=16, iterations=0,
+    # RAM + PPO after BC (controller "full"); 0 iterations skips it
+    finetune: FinetuneConfig = FinetuneConfig(envs=16, iterations=3,
                                               ppo=ppo.PPOConfig(horizon=8, minibatch=64,
                                                                 epochs=2))
     eval_tasks: tuple[str, ...] = ("empty", "both")
@@ -56,6 +56,8 @@ def presets() -> dict[str, DemoConfig]:
         pretrain=dataclasses.replace(base.pretrain, steps=4, log_every=2, eval_every=4,
                                      eval_batches=1, checkpoint_every=4, warmup=1,
                                      data=LoaderConfig(batch_size=4, threads=2)),
+        finetune=dataclasses.replace(base.finetune, envs=4, iterations=1,
+                                     ppo=ppo.PPOConfig(horizon=4, minibatch=8, epochs=1)),
         eval_tasks=("empty",), controllers=("bc", "expert"), eval_episodes=2, eval_steps=10)
     gpu = dataclasses.replace(
         base, collect=dataclasses.replace(base.collect, tasks=("empty", "obstacle",

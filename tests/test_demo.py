@@ -11,7 +11,7 @@ from s2e_jax import demo
 def test_demo_tiny_end_to_end(tmp_path):
     cfg = dataclasses.replace(demo.presets()["tiny"], out_dir=str(tmp_path))
     results = demo.run(cfg)
-    assert set(results["empty"]) == {"bc", "expert"}
+    assert set(results["empty"]) == {"bc", "expert", "full"}
     (run_dir,) = tmp_path.iterdir()
     table = (run_dir / "results.md").read_text()
     assert "| empty | bc |" in table and "| empty | expert |" in table
@@ -19,5 +19,7 @@ def test_demo_tiny_end_to_end(tmp_path):
     assert 0.0 <= saved["closed_loop"]["empty"]["bc"]["route_completion"] <= 1.0
     assert (run_dir / "data" / "sim" / "MANIFEST.json").is_file()
     assert list(run_dir.glob("pretrain-*/checkpoints"))
+    assert list(run_dir.glob("finetune-*/checkpoints"))
+    assert "| empty | full |" in table
     assert (run_dir / "rollout_empty_bc.mp4").stat().st_size > 0
     assert (run_dir / "topdown_empty_expert.png").stat().st_size > 1000
