@@ -113,12 +113,12 @@ def init_state(cfg: FinetuneConfig, s: Setup):
 
 
 def _policy(s: Setup, params, obs, key, cfg: FinetuneConfig):
+    from s2e_jax.models.inference import model_obs
     from s2e_jax.models.rl import RLPolicy
 
     b = obs["frames"].shape[0]
     goal = jp.full((b,), s.goal_mode)
-    o = dict(frames=obs["frames"], goal_image=obs["goal_image"],
-             goal_point=obs["goal_point"] / cfg.spacing)
+    o = model_obs(obs, cfg.spacing)
     memory, kmask = s.rl.apply({"params": params}, o, goal, method=RLPolicy.encode)
     gmm, scale, value = s.rl.apply({"params": params}, memory, kmask, s.anchors,
                                    method=RLPolicy.heads)

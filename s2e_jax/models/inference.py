@@ -21,31 +21,45 @@ from s2e_jax.models.policy import S2EPolicy
 GOAL_MODES = {"none": 0, "image": 1, "point": 2, "both": 3}
 
 
+def model_obs(obs: dict, spacing: float) -> dict:
+    """Env observation (goal point in metres) -> model input (goal point / spacing)."""
+    return dict(frames=obs["frames"], goal_image=obs["goal_image"],
+                goal_point=obs["goal_point"] / spacing)
+
+
+def gmm_action(gmm: dist.GMM, scale: jax.Array, rng: jax.Array, sample: bool):
+    """(normalised waypoints [B, T, 2] = shape x the mode's scale, mode [B])."""
+    if sample:
+        shape, mode = dist.sample(gmm, rng)
+    else:
+        shape, mode = dist.most_likely(gmm), jp.argmax(gmm.logits, -1)
+    sc = jp.take_along_axis(scale, mode[:, None], -1)
+    return shape * sc[:, :, None], mode
+
+
+def _check_goal(goal: str) -> int:
+    if goal not in GOAL_MODES:
+        raise ValueError(f"goal must be one of {list(GOAL_MODES)}, got {goal!r}")
+    return GOAL_MODES[goal]
+
+
 def make_policy(cfg: ModelConfig, params, anchors: jax.Array, *, spacing: float = 0.25,
                 goal: str = "both", sample: bool = False) -> Callable:
     """``policy(obs, rng) -> [B, T, 2]`` metric waypoints; deterministic unless ``sample``."""
-    if goal not in GOAL_MODES:
-        raise ValueError(f"goal must be one of {list(GOAL_MODES)}, got {goal!r}")
+    goal_mode = _check_goal(goal)
     model = S2EPolicy(cfg)
     anchors = jp.asarray(anchors)
 
     def policy(obs, rng):
         b = obs["frames"].shape[0]
-        o = dict(frames=obs["frames"], goal_image=obs["goal_image"],
-                 goal_point=obs["goal_point"] / spacing)
-        out = model.apply({"params": params}, o, anchors, jp.full((b,), GOAL_MODES[goal]))
+        out = model.apply({"params": params}, model_obs(obs, spacing), anchors,
+                          jp.full((b,), goal_mode))
         if cfg.variant == "discrete":
             traj, probs = losses.predicted_trajectories(out, anchors, "discrete")
             best = jp.argmax(probs, -1)
             wp = jp.take_along_axis(traj, best[:, None, None, None], 1)[:, 0]
         else:
-            gmm = losses.layer_gmm(out, -1)
-            if sample:
-                shape, mode = dist.sample(gmm, rng)
-            else:
-                shape, mode = dist.most_likely(gmm), jp.argmax(gmm.logits, -1)
-            scale = jp.take_along_axis(out["scale"][-1], mode[:, None], -1)
-            wp = shape * scale[:, :, None]
+            wp, _ = gmm_action(losses.layer_gmm(out, -1), out["scale"][-1], rng, sample)
         return wp * spacing
 
     return policy
@@ -75,20 +89,14 @@ def make_rl_policy(cfg: ModelConfig, rl_params, anchors: jax.Array, *, spacing: 
     """``policy(obs, rng)`` of a RAM + PPO finetuned policy (``s2e_jax.models.rl``)."""
     from s2e_jax.models.rl import RLPolicy
 
+    goal_mode = _check_goal(goal)
     model = RLPolicy(cfg)
     anchors = jp.asarray(anchors)
 
     def policy(obs, rng):
         b = obs["frames"].shape[0]
-        o = dict(frames=obs["frames"], goal_image=obs["goal_image"],
-                 goal_point=obs["goal_point"] / spacing)
-        gmm, scale, _ = model.apply({"params": rl_params}, o, jp.full((b,), GOAL_MODES[goal]),
-                                    anchors)
-        if sample:
-            shape, mode = dist.sample(gmm, rng)
-        else:
-            shape, mode = dist.most_likely(gmm), jp.argmax(gmm.logits, -1)
-        sc = jp.take_along_axis(scale, mode[:, None], -1)
-        return shape * sc[:, :, None] * spacing
+        gmm, scale, _ = model.apply({"params": rl_params}, model_obs(obs, spacing),
+                                    jp.full((b,), goal_mode), anchors)
+        return gmm_action(gmm, scale, rng, sample)[0] * spacing
 
     return policy
