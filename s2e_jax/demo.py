@@ -155,8 +155,9 @@ def run(cfg: DemoConfig) -> dict:
         run_.path("results.json").write_text(json.dumps({"closed_loop": results,
                                                          "offline": offline}, indent=2))
         print(table)
+        runs = " ".join(p.name + "/" for p in sorted(run_.dir.glob("*-2*")) if p.is_dir())
         print(f"\ndemo outputs: {run_.dir}\n  results.md, topdown_*.png, rollout_*.mp4, tb/, "
-              f"data/sim (shards + anchors), {pdir.name}/ (checkpoints)")
+              f"data/sim (shards + anchors), runs with checkpoints: {runs}")
     return results
 
 
