@@ -153,7 +153,7 @@ class SidewalkEnv:
         body = jp.array(self.mj_model.cam_pos[self._cam])
         pos = jp.concatenate([layout.goal + yaw_rotate(body[:2], yaw),
                               body[2:] + self.robot.spawn_z])
-        mat = jp.stack([jp.array([s, -c, 0.0]) * 1.0, jp.array([0.0, 0.0, 1.0]),
+        mat = jp.stack([jp.stack([s, -c, 0.0]), jp.array([0.0, 0.0, 1.0]),
                         jp.stack([-c, -s, 0.0])], 1)
         return pos, mat
 

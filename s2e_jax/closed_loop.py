@@ -39,3 +39,12 @@ def policy_controller(params, anchors, model_cfg, env_cfg: EnvConfig, spacing: f
 
     return env_controller(make_policy(model_cfg, params, anchors, spacing=spacing, goal=goal),
                           env_cfg, model_cfg)
+
+
+def rl_controller(rl_params, anchors, model_cfg, env_cfg: EnvConfig, spacing: float,
+                  goal: str = "both"):
+    """The same for a RAM + PPO finetuned policy (``s2e_jax.models.rl``)."""
+    from s2e_jax.models.inference import env_controller, make_rl_policy
+
+    return env_controller(make_rl_policy(model_cfg, rl_params, anchors, spacing=spacing,
+                                         goal=goal), env_cfg, model_cfg)

@@ -130,11 +130,8 @@ def run(cfg: DemoConfig) -> dict:
                 controller = closed_loop.policy_controller(params, anchors, model, env_cfg,
                                                            cfg.collect.spacing)
             elif ctrl == "full":
-                from s2e_jax.models.inference import env_controller, make_rl_policy
-
-                controller = env_controller(make_rl_policy(model, rl_params, anchors,
-                                                           spacing=cfg.collect.spacing),
-                                            env_cfg, model)
+                controller = closed_loop.rl_controller(rl_params, anchors, model, env_cfg,
+                                                       cfg.collect.spacing)
             else:
                 controller = expert.CONTROLLERS[ctrl]
             summary, metrics, traj, state = closed_loop.evaluate(
