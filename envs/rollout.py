@@ -46,7 +46,11 @@ def episodes(env, controller, keys: jax.Array, steps: int, record: bool = True):
 
     Returns ``(metrics {name: [B]}, traj {name: [T, B, ...]}, final state)``.
     """
-    state = jax.vmap(env.reset)(keys)
+    return episodes_from(env, controller, jax.vmap(env.reset)(keys), steps, record)
+
+
+def episodes_from(env, controller, state, steps: int, record: bool = True):
+    """``episodes`` from given initial states ``[B]`` (e.g. ``env.reset_to`` per world)."""
     plan = jax.vmap(lambda st: controller.init(env, st))(state)
 
     def body(carry, _):
@@ -66,7 +70,7 @@ def episodes(env, controller, keys: jax.Array, steps: int, record: bool = True):
             out["frame"] = s.obs["frames"][:, -1]
         return (s, finished), out
 
-    finished = jp.zeros(keys.shape[0], bool)
+    finished = jp.zeros(state.done.shape[0], bool)
     (state, _), traj = jax.lax.scan(body, (state, finished), None, length=steps)
     m = {k: state.metrics[f"episode/{k}"] for k in METRICS}
     m["arrived"] = (state.info["terminal_reason"] == 1).astype(jp.float32)

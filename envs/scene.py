@@ -171,10 +171,25 @@ def _lane_y(key, side, lo, hi, pits, margin=0.55):
     return jp.where(side == 0, ay, -ay)
 
 
-def sample_layout(key: jax.Array, cfg: SceneConfig, task: str, split: str) -> Layout:
-    """Sample one world's layout. Pure and jittable; the same key gives the same layout."""
+def task_index(task: str) -> int:
+    """Index of a task name in ``TASKS`` (a clear error for an unknown name)."""
     if task not in TASKS:
         raise ValueError(f"unknown task {task!r} (known: {', '.join(TASKS)})")
+    return TASKS.index(task)
+
+
+def sample_layout(key: jax.Array, cfg: SceneConfig, task: str | jax.Array, split: str,
+                  route_key: jax.Array | None = None) -> Layout:
+    """Sample one world's layout. Pure and jittable; the same keys give the same layout.
+
+    ``task`` is a name or a (traced) index into ``TASKS``, so one batch can mix tasks.
+    ``route_key``, when given, draws the start/goal route, obstacles and pedestrians apart from
+    the street itself (drawn from ``key``): several routes per scene, and the four tasks of a
+    (scene, route) share the street, the route, and obstacle / pedestrian placements.
+    """
+    task = jp.asarray(task_index(task) if isinstance(task, str) else task)
+    has_obstacles = (task == 1) | (task == 3)
+    has_pedestrians = (task == 2) | (task == 3)
     k = iter(jax.random.split(key, 40))
     half_length = jp.asarray(cfg.street_length / 2)
     road_lo, road_hi = (3.0, 5.0) if split == "train" else (3.5, 6.0)
@@ -194,6 +209,9 @@ def sample_layout(key: jax.Array, cfg: SceneConfig, task: str, split: str) -> La
     pit_on &= jp.abs(pit_x) < half_length - 1.0
 
     # --- start, goal and the reference path ---------------------------------------------
+    palette_key = next(k)
+    if route_key is not None:
+        k = iter(jax.random.split(route_key, 40))
     s_side = jax.random.randint(next(k), (), 0, 2)
     crossing = jax.random.uniform(next(k)) < cfg.crossing_prob
     g_side = jp.where(crossing, 1 - s_side, s_side)
@@ -226,11 +244,11 @@ def sample_layout(key: jax.Array, cfg: SceneConfig, task: str, split: str) -> La
     base = dict(road_half=road_half, walk_lo=walk_lo, walk_hi=walk_hi, facade_y=facade_y,
                 facade_h=facade_h, pit_x=pit_x, pit_on=pit_on, cross_x=cross_x,
                 cross_half=cross_half, half_length=half_length,
-                palette=_palette(next(k), split), start=start, start_yaw=start_yaw, goal=goal,
+                palette=_palette(palette_key, split), start=start, start_yaw=start_yaw, goal=goal,
                 goal_yaw=goal_yaw, path=path, path_len=path_len)
     partial = Layout(**base, **_empty_slots(cfg))
-    obstacles = _obstacles(next(k), partial, cfg, split, task in ("obstacle", "both"))
-    peds = _pedestrians(next(k), partial, cfg, split, task in ("pedestrian", "both"))
+    obstacles = _obstacles(next(k), partial, cfg, split, has_obstacles)
+    peds = _pedestrians(next(k), partial, cfg, split, has_pedestrians)
     return partial.replace(**obstacles, **peds)
 
 

@@ -16,6 +16,7 @@ import numpy as np
 from flax import struct
 from mujoco import mjx
 
+from envs import metrics as metrics_lib
 from envs import render as render_lib
 from envs import scene as scene_lib
 from envs.config import EnvConfig
@@ -162,9 +163,22 @@ class SidewalkEnv:
 
     # -- api ------------------------------------------------------------------------------
     def reset(self, rng: jax.Array) -> State:
-        cfg = self.cfg
+        """A new episode of the configured task in a freshly sampled scene."""
         k_layout, k_next = jax.random.split(rng)
-        layout = scene_lib.sample_layout(k_layout, cfg.scene, cfg.task, cfg.split)
+        layout = scene_lib.sample_layout(k_layout, self.cfg.scene, self.cfg.task, self.cfg.split)
+        return self.reset_layout(layout, k_next)
+
+    def reset_to(self, scene_key: jax.Array, route_key: jax.Array, task: jax.Array,
+                 rng: jax.Array) -> State:
+        """An episode in a given scene (street), route and task index (``TASKS``), e.g. one
+        NavBench-MJX episode; ``rng`` seeds what the episode draws later."""
+        layout = scene_lib.sample_layout(scene_key, self.cfg.scene, task, self.cfg.split,
+                                         route_key=route_key)
+        return self.reset_layout(layout, rng)
+
+    def reset_layout(self, layout: scene_lib.Layout, rng: jax.Array) -> State:
+        cfg = self.cfg
+        k_next = rng
         qpos = self.robot.init_qpos(self.mj_model, layout.start, layout.start_yaw)
         mocap_pos, mocap_quat = self._mocap(layout, layout.ped_pos)
         m = self.mjx_model.replace(geom_size=self._geom_size(layout))
@@ -179,9 +193,8 @@ class SidewalkEnv:
             layout, layout.start, layout.start_yaw), goal_image=goal_rgb)
         zero = jp.zeros(())
         info = dict(layout=layout, ped_pos=layout.ped_pos, ped_vel=layout.ped_vel, rng=k_next,
-                    steps=jp.zeros((), jp.int32), collisions=jp.zeros((), jp.int32),
-                    in_contact=jp.zeros((), bool), progress=zero, travelled=zero,
-                    success=jp.zeros((), bool), terminal_reason=jp.zeros((), jp.int32),
+                    steps=jp.zeros((), jp.int32), **metrics_lib.init(),
+                    terminal_reason=jp.zeros((), jp.int32),
                     last_action=jp.zeros((cfg.horizon, 2)))
         metrics = {f"reward/{k}": zero for k in self.reward_names()}
         metrics.update(self._episode_metrics(info, layout))
@@ -195,13 +208,7 @@ class SidewalkEnv:
                 "collision", "offwalk", "trajectory", "heading")
 
     def _episode_metrics(self, info, layout):
-        rc = jp.clip(info["progress"] / jp.maximum(layout.path_len, 1e-6), 0.0, 1.0)
-        spl = info["success"] * layout.path_len / jp.maximum(
-            jp.maximum(layout.path_len, info["travelled"]), 1e-6)
-        return {"episode/success": info["success"].astype(jp.float32),
-                "episode/route_completion": rc,
-                "episode/collisions": info["collisions"].astype(jp.float32),
-                "episode/spl": spl}
+        return metrics_lib.episode(info, layout.path_len)
 
     def step(self, state: State, action: jax.Array) -> State:
         cfg, rcfg = self.cfg, self.cfg.reward
@@ -235,13 +242,13 @@ class SidewalkEnv:
         xy, yaw = self.robot.pose(data.qpos)
         vel = (xy - xy0) / cfg.control_dt
         to_goal = layout.goal - xy
-        d_goal = jp.linalg.norm(to_goal)
-        arrived = d_goal < cfg.goal_radius
         hit = hit_o | hit_p
-        new_contact = hit & ~info["in_contact"]
-        collisions = info["collisions"] + new_contact.astype(jp.int32)
+        acc, ex = metrics_lib.update({k: info[k] for k in metrics_lib.init()}, xy, xy0, hit,
+                                     layout.path, layout.goal, cfg.goal_radius,
+                                     cfg.max_collisions)
+        d_goal, arrived, new_contact = ex["d_goal"], ex["arrived"], ex["new_contact"]
+        deviation = ex["deviation"]
         off = ~scene_lib.walkable(layout, xy)
-        progress, deviation = scene_lib.path_progress(layout.path, xy)
 
         # nearest obstacle / pedestrian centre
         centres = jp.concatenate([layout.box_pos, layout.round_pos, ped_pos])
@@ -265,7 +272,6 @@ class SidewalkEnv:
 
         train = cfg.mode == "train"
         terminated = arrived | off | (hit & train)
-        success = arrived & (collisions < cfg.max_collisions)
         reason = jp.select([arrived, off, hit & train], [1, 2, 3], 0)
 
         rgb, depth = self.render(layout, ped_pos, data.cam_xpos[self._cam],
@@ -273,10 +279,7 @@ class SidewalkEnv:
         frames = jp.concatenate([state.obs["frames"][1:], rgb[None]])
         obs = dict(frames=frames, depth=depth, goal_point=self._goal_point(layout, xy, yaw),
                    goal_image=state.obs["goal_image"])
-        info = dict(info, ped_pos=ped_pos, ped_vel=ped_vel, steps=info["steps"] + 1,
-                    collisions=collisions, in_contact=hit,
-                    progress=jp.maximum(info["progress"], progress),
-                    travelled=info["travelled"] + jp.linalg.norm(xy - xy0), success=success,
+        info = dict(info, **acc, ped_pos=ped_pos, ped_vel=ped_vel, steps=info["steps"] + 1,
                     terminal_reason=reason, last_action=action)
         metrics = {f"reward/{k}": v for k, v in scaled.items()}
         metrics.update(self._episode_metrics(info, layout))

@@ -57,6 +57,8 @@ COMMANDS: tuple[Command, ...] = (
             "s2e_jax.finetune:presets", "s2e_jax.finetune:run"),
     Command("sweep anchors", "pretrain with 1/4/8/16/64 anchors: minADE/mAP table and plot",
             "s2e_jax.sweep:presets", "s2e_jax.sweep:run"),
+    Command("eval", "NavBench-MJX: policies (--policy FILE|RUN) and references, SR/RC/CT/SPL",
+            "s2e_jax.evaluate:presets", "s2e_jax.evaluate:run"),
     Command("export", "single-file policy (flax msgpack + JSON config) from a run (RUN)",
             "s2e_jax.export:presets", "s2e_jax.export:run", ("run",)),
     Command("anchors", "K-means anchors over shards, with the anchor plot",

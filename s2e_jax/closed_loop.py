@@ -17,7 +17,7 @@ def env_for(model_cfg, task: str, split: str = "heldout") -> EnvConfig:
     """An eval-mode env whose camera matches the model's frames and context."""
     cam = dataclasses.replace(EnvConfig().camera, height=model_cfg.image_size,
                               width=model_cfg.image_size, history=model_cfg.context)
-    return EnvConfig(task=task, split=split, mode="eval", camera=cam)
+    return EnvConfig(task=task, split=split, mode="eval", camera=cam, horizon=model_cfg.horizon)
 
 
 def evaluate(controller, env_cfg: EnvConfig, episodes: int, steps: int, seed: int = 0):

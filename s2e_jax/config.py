@@ -265,9 +265,23 @@ def parse_overrides(args: Sequence[str]) -> list[tuple[str, str]]:
 
 
 def apply_overrides(cfg: T, args: Sequence[str]) -> T:
-    """Apply command-line overrides to ``cfg`` (see :func:`parse_overrides`)."""
+    """Apply command-line overrides to ``cfg`` (see :func:`parse_overrides`).
+
+    A list-valued key given several times collects the values (``--policy a --policy b``).
+    """
+    seen: set[str] = set()
     for k, v in parse_overrides(args):
+        prev = _get(cfg, k) if k in seen else None
         cfg = replace(cfg, k, v)
+        if isinstance(prev, tuple):
+            cfg = replace(cfg, k, prev + _get(cfg, k))
+        seen.add(k)
+    return cfg
+
+
+def _get(cfg: Any, key: str) -> Any:
+    for part in key.split("."):
+        cfg = getattr(cfg, part)
     return cfg
 
 

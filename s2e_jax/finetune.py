@@ -79,9 +79,15 @@ class Setup:
             if not cfg.policy:
                 raise ConfigError("policy: give an exported policy (s2e export RUN), or "
                                   "scratch=true")
-            from s2e_jax.export import load_exported
+            from s2e_jax.export import load_any
 
-            pre, anchors, self.model_cfg = load_exported(cfg.policy)
+            pre, anchors, self.model_cfg, header = load_any(cfg.policy)
+            if header["kind"] != "bc":
+                raise ConfigError(f"policy: {cfg.policy} is a {header['kind']!r} policy; "
+                                  f"finetuning starts from a BC (pretraining) export")
+        if cfg.env.split != "train":
+            raise ConfigError("env.split: finetuning runs in the train scenes; the held-out "
+                              "scenes are reserved for evaluation (NavBench-MJX)")
         m = self.model_cfg
         if (cfg.envs * cfg.ppo.horizon) % cfg.ppo.minibatch:
             raise ConfigError(f"ppo.minibatch={cfg.ppo.minibatch} must divide envs x horizon "

@@ -1,0 +1,436 @@
+"""NavBench-MJX and ``s2e eval``: the paper's closed-loop protocol on our held-out scenes.
+
+The suite (version ``VERSION``) is a fixed set of ``scenes`` held-out streets x ``routes``
+start/goal pairs x the four tasks (empty, obstacle, pedestrian, both). Its keys derive from a
+root of its own (``ROOT_SEED``) and its layouts are drawn from the ``heldout`` distribution
+only (styles, widths and colours never seen in training; training refuses ``split=heldout``).
+The four tasks of a (scene, route) share the street, the route and the placements, so tasks
+differ only in what is switched on. ``assets/navbench/<VERSION>.json`` pins the suite: a test
+regenerates it and fails if the scene generator changed it (then bump ``VERSION``).
+
+Episodes of every task run batched, in evaluation mode (collisions counted, not terminal;
+success = within 1 m of the goal with fewer than 3 collisions), for 250 steps (50 s).
+
+    s2e eval --policy runs/pretrain-<stamp>/policy.msgpack          # + expert/straight/random
+    s2e eval --preset quick --policy bc=A.msgpack --policy full=B.msgpack
+    s2e eval --preset quick references=expert tasks=empty,both
+
+Outputs in the run folder: ``results.md`` (per task: SR, RC, CT, SPL, mean and 95% interval),
+``results.csv``, ``results.json``, ``episodes.jsonl`` (one line per episode), ``sr.png``,
+top-down plots ``topdown/<controller>_<task>_<i>.png`` and optional videos.
+"""
+
+from __future__ import annotations
+
+import csv
+import dataclasses
+import json
+import math
+import pathlib
+from typing import Literal
+
+import numpy as np
+
+from envs.config import TASKS, EnvConfig
+
+VERSION = "navbench-mjx-v1"
+ROOT_SEED = 2_611_000_017      # the suite's own root key; nothing else derives keys from it
+METRICS = ("success", "route_completion", "collisions", "spl")
+LABELS = {"success": "SR", "route_completion": "RC", "collisions": "CT", "spl": "SPL"}
+REFERENCES = ("expert", "straight", "random")
+
+
+@dataclasses.dataclass(frozen=True)
+class NavBenchConfig:
+    scenes: int = 26               # held-out streets
+    routes: int = 4                # start/goal pairs per scene (each run on every task)
+    steps: int = 250               # episode limit: 50 s at 5 Hz
+
+
+@dataclasses.dataclass(frozen=True)
+class EvalConfig:
+    name: str = "eval"
+    out_dir: str = "runs"
+    # exported policy files or run folders (pretraining or finetuning); "label=path" names a row
+    policy: tuple[str, ...] = ()
+    references: tuple[str, ...] = REFERENCES
+    tasks: tuple[str, ...] = TASKS
+    robots: tuple[str, ...] = ("wheeled",)
+    bench: NavBenchConfig = NavBenchConfig()
+    goal: Literal["point", "image", "both"] = "both"
+    spacing: float = 0.0           # waypoint spacing (m); 0 = the one stored with the policy
+    image_size: int = 64           # camera of the references (a policy uses its own)
+    batch: int = 2048              # worlds per jitted call (the suite is run in chunks)
+    plots_per_task: int = 2        # top-down plots per controller and task
+    videos: int = 0                # camera | top-down videos per controller and task
+
+
+def presets() -> dict[str, EvalConfig]:
+    base = EvalConfig()
+    quick = dataclasses.replace(base, bench=NavBenchConfig(scenes=26, routes=1), image_size=32,
+                                batch=104)
+    tiny = dataclasses.replace(base, bench=NavBenchConfig(scenes=2, routes=1, steps=8),
+                               tasks=("empty", "both"), references=("expert", "straight"),
+                               image_size=16, batch=4, plots_per_task=1)
+    return {"default": base, "quick": quick, "tiny": tiny}
+
+
+# ------------------------------------------------------------------------------ the suite
+def suite(bench: NavBenchConfig, tasks: tuple[str, ...] = TASKS) -> dict[str, np.ndarray]:
+    """The episodes: ``scene, route, task [N]`` (task = index into ``TASKS``), ordered by
+    scene, then route, then task, with their ``scene_key, route_key, rng [N, 2]``."""
+    import jax
+
+    from envs.scene import task_index
+
+    idx = [task_index(t) for t in tasks]
+    rows = [(s, r, t) for s in range(bench.scenes) for r in range(bench.routes) for t in idx]
+    scene, route, task = (np.array(c, np.int32) for c in zip(*rows, strict=True))
+    root = jax.random.PRNGKey(ROOT_SEED)
+    k_scene = jax.vmap(lambda s: jax.random.fold_in(jax.random.fold_in(root, 0), s))(scene)
+    k_route = jax.vmap(lambda k, r: jax.random.fold_in(jax.random.fold_in(k, 1), r))(
+        k_scene, route)
+    rng = jax.vmap(lambda k, t: jax.random.fold_in(jax.random.fold_in(k, 2), t))(k_route, task)
+    return {"scene": scene, "route": route, "task": task, "scene_key": np.asarray(k_scene),
+            "route_key": np.asarray(k_route), "rng": np.asarray(rng)}
+
+
+def bench_env(robot: str = "wheeled", image_size: int = 64, history: int = 10,
+              horizon: int = 10) -> EnvConfig:
+    """The env of the suite: held-out split, evaluation mode, the given camera and action
+    horizon (waypoints per action)."""
+    cam = dataclasses.replace(EnvConfig().camera, height=image_size, width=image_size,
+                              history=history)
+    return EnvConfig(robot=robot, split="heldout", mode="eval", camera=cam, horizon=horizon)
+
+
+def layouts(env_cfg: EnvConfig, episodes: dict[str, np.ndarray]):
+    """The suite's layouts ``[N]`` (no physics)."""
+    import jax
+
+    from envs import scene
+
+    fn = jax.jit(jax.vmap(lambda ks, kr, t: scene.sample_layout(
+        ks, env_cfg.scene, t, env_cfg.split, route_key=kr)))
+    return fn(episodes["scene_key"], episodes["route_key"], episodes["task"])
+
+
+def fingerprint(env_cfg: EnvConfig, episodes: dict[str, np.ndarray]) -> list[dict]:
+    """Per episode: route length, crossing, active obstacles and pedestrians (pins the suite)."""
+    import jax
+
+    lay = jax.device_get(layouts(env_cfg, episodes))
+    crossing = np.sign(lay.start[:, 1]) != np.sign(lay.goal[:, 1])
+    return [{"scene": int(episodes["scene"][i]), "route": int(episodes["route"][i]),
+             "task": TASKS[int(episodes["task"][i])],
+             "path_len": round(float(lay.path_len[i]), 2), "crossing": bool(crossing[i]),
+             "obstacles": int(lay.box_on[i].sum() + lay.round_on[i].sum()),
+             "pedestrians": int(lay.ped_on[i].sum())} for i in range(len(episodes["scene"]))]
+
+
+# ------------------------------------------------------------------------------ running
+def run_suite(controller, env_cfg: EnvConfig, episodes: dict[str, np.ndarray], steps: int,
+              batch: int, record: bool = False, progress=None):
+    """Run every episode of ``episodes`` with ``controller``, ``batch`` worlds per call.
+
+    Returns ``(metrics {name: [N]}, traj {xy, yaw, ped, done[, frame]: [T, N, ...]}, layouts)``.
+    One compile: the last chunk is padded to ``batch`` worlds.
+    """
+    import jax
+
+    from envs import rollout
+    from envs.sidewalk import SidewalkEnv
+
+    env = SidewalkEnv(env_cfg)
+
+    def chunk(ks, kr, t, rng):
+        state = jax.vmap(env.reset_to)(ks, kr, t, rng)
+        m, traj, final = rollout.episodes_from(env, controller, state, steps, record=record)
+        m["steps"] = final.info["steps"].astype(np.float32)
+        m["path_len"] = final.info["layout"].path_len
+        m["travelled"] = final.info["travelled"]
+        return m, traj, final.info["layout"]
+
+    fn = jax.jit(chunk)
+    n = len(episodes["scene"])
+    batch = min(batch, n)
+    outs = []
+    starts = range(0, n, batch)
+    for s in (starts if progress is None else progress(starts, desc="episodes")):
+        ix = np.minimum(np.arange(s, s + batch), n - 1)
+        args = (episodes["scene_key"][ix], episodes["route_key"][ix], episodes["task"][ix],
+                episodes["rng"][ix])
+        m, traj, lay = jax.device_get(fn(*args))
+        keep = min(batch, n - s)
+        outs.append((jax.tree.map(lambda a, k=keep: a[:k], m),
+                     jax.tree.map(lambda a, k=keep: a[:, :k], traj),
+                     jax.tree.map(lambda a, k=keep: a[:k], lay)))
+    cat = lambda axis: lambda *xs: np.concatenate(xs, axis)
+    metrics = jax.tree.map(cat(0), *[o[0] for o in outs])
+    traj = jax.tree.map(cat(1), *[o[1] for o in outs])
+    lay = jax.tree.map(cat(0), *[o[2] for o in outs])
+    return metrics, traj, lay
+
+
+# ------------------------------------------------------------------------------ statistics
+def wilson(k: float, n: int, z: float = 1.96) -> tuple[float, float]:
+    """Wilson score interval of a success rate ``k / n``."""
+    if n == 0:
+        return (math.nan, math.nan)
+    p = k / n
+    den = 1 + z * z / n
+    mid = (p + z * z / (2 * n)) / den
+    half = z * math.sqrt(p * (1 - p) / n + z * z / (4 * n * n)) / den
+    return (max(0.0, mid - half), min(1.0, mid + half))
+
+
+def summarize(values: dict[str, np.ndarray]) -> dict[str, dict[str, float]]:
+    """Per metric: ``mean, lo, hi, n``; SR by the Wilson interval, the others mean +- 1.96 SE."""
+    out = {}
+    for k in METRICS:
+        v = np.asarray(values[k], np.float64)
+        n = len(v)
+        mean = float(v.mean()) if n else math.nan
+        if k == "success":
+            lo, hi = wilson(float(v.sum()), n)
+        else:
+            half = 1.96 * float(v.std(ddof=1)) / math.sqrt(n) if n > 1 else 0.0
+            lo, hi = mean - half, mean + half
+        out[k] = {"mean": mean, "lo": lo, "hi": hi, "n": n}
+    return out
+
+
+# ------------------------------------------------------------------------------ controllers
+def policy_entries(specs: tuple[str, ...]) -> list[tuple[str, str]]:
+    """``("label=path" | "path", ...)`` -> ``[(label, path)]`` with unique labels."""
+    from s2e_jax.config import ConfigError
+
+    out = []
+    for spec in specs:
+        label, path = spec.split("=", 1) if "=" in spec and not pathlib.Path(spec).exists() \
+            else ("", spec)
+        if not pathlib.Path(path).exists():
+            raise ConfigError(f"policy: {path} does not exist")
+        p = pathlib.Path(path)
+        label = label or (p.parent.name if p.is_file() else p.name)
+        if label in [lbl for lbl, _ in out] or label in REFERENCES:
+            raise ConfigError(f"policy: the label {label!r} is taken; name it with label=path")
+        out.append((label, path))
+    return out
+
+
+def load_controller(path: str, robot: str, goal: str, spacing: float):
+    """``(controller, env_cfg, header)`` of a BC or RL policy, with an env matching its camera."""
+    from s2e_jax import closed_loop
+    from s2e_jax.export import load_any
+
+    params, anchors, model, header = load_any(path)
+    env_cfg = bench_env(robot, model.image_size, model.context, model.horizon)
+    sp = spacing or header["spacing"]
+    make = closed_loop.rl_controller if header["kind"] == "rl" else closed_loop.policy_controller
+    return make(params, anchors, model, env_cfg, sp, goal), env_cfg, header
+
+
+def check(cfg: EvalConfig) -> None:
+    """Every name in the config, checked before anything is built or compiled."""
+    from envs.robots import ROBOTS
+    from s2e_jax.config import ConfigError
+
+    for t in cfg.tasks:
+        if t not in TASKS:
+            raise ConfigError(f"tasks: unknown task {t!r} (known: {', '.join(TASKS)})")
+    for r in cfg.robots:
+        if r not in ROBOTS:
+            raise ConfigError(f"robots: unknown robot {r!r} (known: {', '.join(ROBOTS)})")
+    for c in cfg.references:
+        if c not in REFERENCES:
+            raise ConfigError(f"references: unknown {c!r} (known: {', '.join(REFERENCES)})")
+    if not cfg.policy and not cfg.references:
+        raise ConfigError("nothing to evaluate: give --policy and/or references")
+    if min(cfg.bench.scenes, cfg.bench.routes, cfg.bench.steps, cfg.batch) < 1:
+        raise ConfigError("bench.scenes, bench.routes, bench.steps and batch must be >= 1")
+
+
+# ------------------------------------------------------------------------------ reports
+def rows_of(results: dict) -> list[dict]:
+    """Flatten ``{controller: {robot: {task: summary}}}`` into CSV rows."""
+    rows = []
+    for ctrl, by_robot in results.items():
+        for robot, by_task in by_robot.items():
+            for task, summ in by_task.items():
+                for k, s in summ.items():
+                    rows.append({"controller": ctrl, "robot": robot, "task": task,
+                                 "metric": LABELS[k], **s})
+    return rows
+
+
+def markdown(results: dict, header: str = "") -> str:
+    """Per task a table of controllers x SR / RC / CT / SPL, then an SR / CT overview."""
+    lines = [header, ""] if header else []
+    robots = sorted({r for by in results.values() for r in by})
+    tasks = [t for t in TASKS if any(t in bt for by in results.values() for bt in by.values())]
+    for robot in robots:
+        for task in tasks:
+            lines += [f"### {task} ({robot})", "",
+                      "| controller | n | " + " | ".join(LABELS[m] for m in METRICS) + " |",
+                      "|---|---|" + "---|" * len(METRICS)]
+            for ctrl, by in results.items():
+                s = by.get(robot, {}).get(task)
+                if s is None:
+                    continue
+                cells = [f"{s[m]['mean']:.2f} [{s[m]['lo']:.2f}, {s[m]['hi']:.2f}]"
+                         for m in METRICS]
+                lines.append(f"| {ctrl} | {s['success']['n']} | " + " | ".join(cells) + " |")
+            lines.append("")
+        lines += [f"### overview ({robot}): SR / CT per task", "",
+                  "| controller | " + " | ".join(tasks) + " |", "|---|" + "---|" * len(tasks)]
+        for ctrl, by in results.items():
+            cells = []
+            for task in tasks:
+                s = by.get(robot, {}).get(task)
+                cells.append("" if s is None else
+                             f"{s['success']['mean']:.2f} / {s['collisions']['mean']:.2f}")
+            lines.append(f"| {ctrl} | " + " | ".join(cells) + " |")
+        lines.append("")
+    return "\n".join(lines)
+
+
+def sr_plot(path, results: dict) -> None:
+    """Grouped bars: SR per task, one bar per controller, with the 95% interval."""
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    robot = sorted({r for by in results.values() for r in by})[0]
+    tasks = [t for t in TASKS if any(t in by.get(robot, {}) for by in results.values())]
+    ctrls = list(results)
+    w = 0.8 / max(len(ctrls), 1)
+    fig, ax = plt.subplots(figsize=(1.6 + 1.5 * len(tasks), 3.2))
+    for j, c in enumerate(ctrls):
+        s = [results[c].get(robot, {}).get(t, {}).get("success") for t in tasks]
+        mean = [x["mean"] if x else 0.0 for x in s]
+        err = [[x["mean"] - x["lo"] if x else 0 for x in s],
+               [x["hi"] - x["mean"] if x else 0 for x in s]]
+        ax.bar(np.arange(len(tasks)) + (j - (len(ctrls) - 1) / 2) * w, mean, w, yerr=err,
+               capsize=2, label=c)
+    ax.set_xticks(np.arange(len(tasks)), tasks)
+    ax.set_ylim(0, 1)
+    ax.set_ylabel("success rate")
+    ax.set_title(f"{VERSION} ({robot})")
+    ax.legend(fontsize=7, ncol=min(len(ctrls), 4))
+    fig.tight_layout()
+    fig.savefig(path, dpi=120)
+    plt.close(fig)
+
+
+# ------------------------------------------------------------------------------ s2e eval
+def run(cfg: EvalConfig) -> dict:
+    """``s2e eval``: every policy and reference on the suite -> tables, JSONL, plots."""
+    from envs import expert, viz
+    from s2e_jax.run import Run, progress
+
+    check(cfg)
+    entries = policy_entries(cfg.policy)
+    episodes = suite(cfg.bench, cfg.tasks)
+    n = len(episodes["scene"])
+    results: dict[str, dict[str, dict[str, dict]]] = {}
+    with Run(cfg.out_dir, cfg.name, cfg) as run_, open(run_.path("episodes.jsonl"), "w") as ej:
+        jobs = [(label, path, robot) for robot in cfg.robots
+                for label, path in entries + [(r, None) for r in cfg.references]]
+        for i, (label, path, robot) in enumerate(jobs):
+            if path is None:
+                controller = expert.CONTROLLERS[label]
+                env_cfg, meta = bench_env(robot, cfg.image_size), {"kind": "reference"}
+            else:
+                controller, env_cfg, meta = load_controller(path, robot, cfg.goal, cfg.spacing)
+            print(f"[{i + 1}/{len(jobs)}] {label} ({meta['kind']}) on {robot}: {n} episodes")
+            metrics, traj, lay = run_suite(controller, env_cfg, episodes, cfg.bench.steps,
+                                           cfg.batch, progress=progress)
+            for j in range(n):
+                ej.write(json.dumps({
+                    "controller": label, "robot": robot, "suite": VERSION,
+                    "task": TASKS[int(episodes["task"][j])], "scene": int(episodes["scene"][j]),
+                    "route": int(episodes["route"][j]),
+                    **{k: float(v[j]) for k, v in metrics.items()}}) + "\n")
+            by_task = results.setdefault(label, {}).setdefault(robot, {})
+            for t in cfg.tasks:
+                sel = episodes["task"] == TASKS.index(t)
+                by_task[t] = summarize({k: metrics[k][sel] for k in METRICS})
+                run_.log(i, {f"{robot}/{t}/{label}/{LABELS[k]}": v["mean"]
+                             for k, v in by_task[t].items()})
+                for q, j in enumerate(np.flatnonzero(sel)[:cfg.plots_per_task]):
+                    _plot(viz, run_.path("topdown", f"{label}_{t}_{q}.png"), lay, traj, j,
+                          f"{label} / {t} / scene {episodes['scene'][j]} route "
+                          f"{episodes['route'][j]}: SR {metrics['success'][j]:.0f} "
+                          f"CT {metrics['collisions'][j]:.0f}")
+            if cfg.videos:
+                _videos(cfg, run_, viz, controller, env_cfg, episodes, label)
+        head = (f"{VERSION}: {cfg.bench.scenes} held-out scenes x {cfg.bench.routes} routes "
+                f"per task, episodes of at most {cfg.bench.steps} steps "
+                f"({cfg.bench.steps / 5:.0f} s at 5 Hz). SR with its Wilson 95% interval; RC, "
+                f"CT, SPL: mean with a normal 95% interval.")
+        table = markdown(results, head)
+        run_.path("results.md").write_text(table)
+        run_.path("results.json").write_text(json.dumps(
+            {"suite": VERSION, "config": dataclasses.asdict(cfg), "results": results}, indent=2))
+        with open(run_.path("results.csv"), "w", newline="") as f:
+            rows = rows_of(results)
+            w = csv.DictWriter(f, fieldnames=list(rows[0]))
+            w.writeheader()
+            w.writerows(rows)
+        sr_plot(run_.path("sr.png"), results)
+        print(table)
+        print(f"eval outputs: {run_.dir} (results.md/.csv/.json, episodes.jsonl, sr.png, "
+              f"topdown/)")
+    return results
+
+
+def _plot(viz, path, lay, traj, j, title):
+    import jax
+
+    done = traj["done"][:, j]
+    t = int(np.argmax(done)) + 1 if done.any() else done.shape[0]
+    viz.topdown_png(path, jax.tree.map(lambda a: a[j], lay), traj["xy"][:t, j],
+                    traj["ped"][:t, j], title=title)
+
+
+def _videos(cfg, run_, viz, controller, env_cfg, episodes, label):
+    """Re-run the first ``videos`` episodes of each task with frames recorded."""
+    import jax
+
+    pick = np.concatenate([np.flatnonzero(episodes["task"] == TASKS.index(t))[:cfg.videos]
+                           for t in cfg.tasks])
+    sub = {k: v[pick] for k, v in episodes.items()}
+    _, traj, lay = run_suite(controller, env_cfg, sub, cfg.bench.steps, len(pick), record=True)
+    for q, j in enumerate(pick):
+        done = traj["done"][:, q]
+        t = int(np.argmax(done)) + 1 if done.any() else done.shape[0]
+        viz.rollout_video(run_.path("videos", f"{label}_{TASKS[episodes['task'][j]]}_"
+                                              f"{episodes['scene'][j]}.mp4"),
+                          jax.tree.map(lambda a, q=q: a[q], lay), traj["frame"][:t, q],
+                          traj["xy"][:t, q], traj["yaw"][:t, q], traj["ped"][:t, q])
+
+
+# ------------------------------------------------------------------------------ the pin
+def pin_path() -> pathlib.Path:
+    from envs import assets_dir
+
+    return pathlib.Path(assets_dir()) / f"{VERSION}.json"
+
+
+def write_pin(path: str | pathlib.Path | None = None) -> pathlib.Path:
+    """Write the suite's fingerprint (run after a deliberate change, with a new ``VERSION``)::
+
+        python -c "from s2e_jax import evaluate; evaluate.write_pin()"
+    """
+    bench = NavBenchConfig()
+    path = pathlib.Path(path or pin_path())
+    body = {"suite": VERSION, "root_seed": ROOT_SEED, "scenes": bench.scenes,
+            "routes": bench.routes, "tasks": list(TASKS), "split": "heldout",
+            "episodes": fingerprint(bench_env(), suite(bench))}
+    eps = body.pop("episodes")
+    head = json.dumps(body)[:-1]
+    path.write_text(head + ', "episodes": [\n' + ",\n".join(json.dumps(e) for e in eps)
+                    + "\n]}\n")
+    return path

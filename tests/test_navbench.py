@@ -1,0 +1,214 @@
+"""NavBench-MJX: metric definitions on hand-made trajectories, the pinned held-out suite,
+its separation from training, and ``s2e eval`` end to end at a tiny size."""
+
+import json
+import math
+
+import jax
+import jax.numpy as jp
+import numpy as np
+import pytest
+
+from envs import metrics
+from envs.config import TASKS, EnvConfig
+from envs.sidewalk import SidewalkEnv
+from s2e_jax import evaluate
+from s2e_jax.config import ConfigError
+
+# a straight 10 m route along +x, the goal at (10, 0)
+PATH = np.stack([np.linspace(0, 10, 11), np.zeros(11)], -1)
+
+
+def _score(xy, hits):
+    return {k.split("/")[1]: float(v) for k, v in
+            metrics.score(PATH, np.asarray(xy, np.float32), np.asarray(hits)).items()}
+
+
+def test_route_completion_is_the_furthest_projection():
+    # forward to x=6 (with a 1 m lateral excursion), then back to x=2: RC = 6 / 10
+    xy = [[0, 0], [2, 1], [4, 1], [6, 0], [4, 0], [2, 0]]
+    m = _score(xy, [False] * 5)
+    assert m["route_completion"] == pytest.approx(0.6)
+    assert m["success"] == 0.0 and m["spl"] == 0.0 and m["collisions"] == 0.0
+
+
+def test_collisions_count_separate_contacts():
+    # contact flags 0 1 1 0 1 0 1 1: three separate contacts
+    xy = [[0.5 * i, 0] for i in range(9)]
+    m = _score(xy, [0, 1, 1, 0, 1, 0, 1, 1])
+    assert m["collisions"] == 3.0
+
+
+def test_success_needs_fewer_than_three_collisions_and_spl_uses_the_travelled_distance():
+    # a detour: (0,0) -> (5,3) -> (10,0) travels 2 * sqrt(34) m; arrival within 1 m
+    xy = [[0, 0], [5, 3], [9.5, 0]]
+    m = _score(xy, [0, 0])
+    travelled = math.sqrt(34) + math.sqrt(4.5**2 + 9)
+    assert m["success"] == 1.0
+    assert m["route_completion"] == pytest.approx(0.95)
+    assert m["spl"] == pytest.approx(10 / travelled, rel=1e-5)
+    # two contacts: still a success; three: not
+    assert _score([[0, 0], [3, 0], [6, 0], [9.5, 0]], [1, 0, 1])["success"] == 1.0
+    three = _score([[0, 0], [2, 0], [4, 0], [6, 0], [8, 0], [9.5, 0]], [1, 0, 1, 0, 1])
+    assert three["collisions"] == 3.0 and three["success"] == 0.0 and three["spl"] == 0.0
+
+
+def test_steps_after_arrival_are_ignored_and_straight_spl_is_one():
+    m = _score([[0, 0], [5, 0], [9.2, 0], [15, 0], [15, 5]], [0, 0, 1, 1])
+    assert m["success"] == 1.0 and m["collisions"] == 0.0
+    assert m["spl"] == pytest.approx(1.0)        # travelled 9.2 m < path length 10 m
+
+
+def test_wilson_interval_by_hand():
+    lo, hi = evaluate.wilson(0, 2)
+    assert lo == 0.0 and hi == pytest.approx(1.96**2 / (2 + 1.96**2), rel=1e-6)
+    lo, hi = evaluate.wilson(5, 10)                      # symmetric around 0.5
+    assert lo + hi == pytest.approx(1.0)
+    half = 1.96 * math.sqrt(0.25 / 10 + 1.96**2 / 400) / (1 + 1.96**2 / 10)
+    assert hi - 0.5 == pytest.approx(half)
+    s = evaluate.summarize({"success": np.array([1.0, 0, 1, 1]), "route_completion":
+                            np.array([1.0, 0.5, 1, 1]), "collisions": np.zeros(4),
+                            "spl": np.array([0.5, 0, 1, 1])})
+    assert s["success"]["mean"] == 0.75 and s["collisions"]["hi"] == 0.0
+    assert s["route_completion"]["hi"] - s["route_completion"]["mean"] == pytest.approx(
+        1.96 * np.std([1, 0.5, 1, 1], ddof=1) / 2)
+
+
+@pytest.fixture(scope="module")
+def suite_layouts():
+    bench = evaluate.NavBenchConfig()
+    eps = evaluate.suite(bench)
+    return eps, jax.device_get(evaluate.layouts(evaluate.bench_env(), eps))
+
+
+def test_suite_matches_its_pinned_version(suite_layouts):
+    eps, _ = suite_layouts
+    pin = json.loads(evaluate.pin_path().read_text())
+    assert pin["suite"] == evaluate.VERSION and pin["root_seed"] == evaluate.ROOT_SEED
+    now = evaluate.fingerprint(evaluate.bench_env(), eps)
+    assert len(now) == len(pin["episodes"]) == 26 * 4 * 4
+    for a, b in zip(now, pin["episodes"], strict=True):
+        assert {k: v for k, v in a.items() if k != "path_len"} == \
+            {k: v for k, v in b.items() if k != "path_len"}, "scene generator changed the suite"
+        assert abs(a["path_len"] - b["path_len"]) < 0.011
+
+
+def test_tasks_of_a_route_share_street_route_and_placements(suite_layouts):
+    eps, lay = suite_layouts
+    assert (eps["task"][:4] == np.arange(4)).all() and (eps["scene"][:4] == 0).all()
+    for i in range(0, 64, 4):                          # one (scene, route) per 4 episodes
+        e, o, p, b = (jax.tree.map(lambda a, j=j: a[j], lay) for j in range(i, i + 4))
+        for x in (o, p, b):
+            np.testing.assert_array_equal(x.path, e.path)
+            np.testing.assert_array_equal(x.walk_hi, e.walk_hi)
+            np.testing.assert_array_equal(x.palette.sidewalk, e.palette.sidewalk)
+        assert not e.box_on.any() and not e.round_on.any() and not e.ped_on.any()
+        assert not o.ped_on.any() and not p.box_on.any() and not p.round_on.any()
+        np.testing.assert_array_equal(o.box_on, b.box_on)
+        np.testing.assert_array_equal(o.box_pos, b.box_pos)
+        np.testing.assert_array_equal(p.ped_on, b.ped_on)
+    # different routes of one scene differ; one street per scene
+    np.testing.assert_array_equal(lay.walk_hi[0], lay.walk_hi[4])
+    assert not np.allclose(lay.start[0], lay.start[4])
+    assert (lay.box_on.sum(-1) + lay.round_on.sum(-1))[1::4].mean() > 5   # obstacle task
+
+
+def test_suite_is_held_out_never_training(suite_layouts):
+    eps, lay = suite_layouts
+    # 1. every suite street has a held-out paving colour; training draws grey concrete of
+    #    [0.66, 0.65, 0.62] +- 0.06 per channel (envs/scene.py), a box no suite street is in
+    lo, hi = np.array([0.60, 0.59, 0.56]) - 1e-4, np.array([0.72, 0.71, 0.68]) + 1e-4
+    in_train_box = lambda c: ((c >= lo) & (c <= hi)).all(-1)
+    assert not in_train_box(lay.palette.sidewalk).any()
+    from envs import scene
+
+    train = jax.device_get(jax.vmap(lambda k: scene._palette(k, "train").sidewalk)(
+        jax.random.split(jax.random.PRNGKey(0), 256)))
+    assert in_train_box(train).all()
+    # 2. the suite's keys come from a root no training path uses
+    keys = {tuple(k) for k in np.asarray(eps["scene_key"])} | {
+        tuple(k) for k in np.asarray(eps["route_key"])}
+    for seed in range(4):   # collect: fold_in(fold_in(seed, task), batch); finetune: seed + 1
+        for t in range(4):
+            for b in range(4):
+                k = jax.random.split(jax.random.fold_in(jax.random.fold_in(
+                    jax.random.PRNGKey(seed), t), b), 64)
+                assert not keys & {tuple(x) for x in np.asarray(k)}
+        k = jax.random.split(jax.random.split(jax.random.PRNGKey(seed + 1))[1], 64)
+        assert not keys & {tuple(x) for x in np.asarray(k)}
+    # 3. training refuses the held-out split
+    from s2e_jax import finetune
+
+    bad = finetune.presets()["tiny"]
+    bad = type(bad)(**{**bad.__dict__, "env": EnvConfig(split="heldout")})
+    with pytest.raises(ConfigError, match="held-out"):
+        finetune.Setup(bad)
+
+
+def test_reset_to_builds_the_suite_episode():
+    env = SidewalkEnv(evaluate.bench_env(image_size=16, history=2))
+    eps = evaluate.suite(evaluate.NavBenchConfig(scenes=1, routes=1))
+    st = jax.jit(jax.vmap(env.reset_to))(eps["scene_key"], eps["route_key"], eps["task"],
+                                         eps["rng"])
+    assert st.obs["frames"].shape == (4, 3, 16, 16, 3)
+    lay = st.info["layout"]
+    np.testing.assert_allclose(st.info["progress"], 0.0)
+    assert int(lay.ped_on[3].sum()) > 0 and int(lay.ped_on[0].sum()) == 0
+    # same start for every task, and a task index out of range is no task of the suite
+    np.testing.assert_array_equal(lay.start[0], lay.start[3])
+    assert TASKS[int(eps["task"][3])] == "both"
+
+
+def test_config_errors_name_the_key(tmp_path):
+    cfg = evaluate.presets()["tiny"]
+    for key, value, match in [("tasks", ("flying",), "tasks: unknown task"),
+                              ("robots", ("hovercraft",), "robots: unknown robot"),
+                              ("references", ("oracle",), "references: unknown")]:
+        with pytest.raises(ConfigError, match=match):
+            evaluate.check(type(cfg)(**{**cfg.__dict__, key: value}))
+    with pytest.raises(ConfigError, match="does not exist"):
+        evaluate.policy_entries((str(tmp_path / "missing.msgpack"),))
+    f = tmp_path / "p.msgpack"
+    f.write_bytes(b"x")
+    with pytest.raises(ConfigError, match="taken"):
+        evaluate.policy_entries((f"a={f}", f"a={f}"))
+    assert evaluate.policy_entries((f"bc={f}", str(f))) == [("bc", str(f)),
+                                                           (tmp_path.name, str(f))]
+
+
+def test_eval_end_to_end_with_an_exported_policy(tmp_path):
+    from s2e_jax.checkpoint import export_policy
+    from s2e_jax.config import to_dict
+    from s2e_jax.finetune import default_anchors
+    from s2e_jax.models.config import named
+    from s2e_jax.models.policy import S2EPolicy
+    from s2e_jax.pretrain import dummy_obs
+
+    model = named("tiny")
+    anchors = jp.asarray(default_anchors(model.num_anchors, model.horizon))
+    params = jax.jit(S2EPolicy(model).init)(jax.random.PRNGKey(0), dummy_obs(model), anchors,
+                                            jp.array([3]))["params"]
+    policy = export_policy(tmp_path / "bc.msgpack", {"params": params, "anchors": anchors},
+                           {"kind": "bc", "spacing": 0.25, "model": to_dict(model)})
+    cfg = evaluate.presets()["tiny"]
+    cfg = type(cfg)(**{**cfg.__dict__, "out_dir": str(tmp_path / "runs"),
+                       "policy": (f"bc={policy}",), "references": ("straight",)})
+    results = evaluate.run(cfg)
+    assert set(results) == {"bc", "straight"}
+    (run,) = (tmp_path / "runs").iterdir()
+    lines = [json.loads(x) for x in (run / "episodes.jsonl").read_text().splitlines()]
+    assert len(lines) == 2 * 2 * 2                   # 2 controllers x 2 scenes x 2 tasks
+    assert {x["task"] for x in lines} == {"empty", "both"}
+    for x in lines:
+        assert 0.0 <= x["route_completion"] <= 1.0 and x["steps"] <= 8
+    csv = (run / "results.csv").read_text().splitlines()
+    assert csv[0].startswith("controller,robot,task,metric,mean,lo,hi,n")
+    assert len(csv) == 1 + 2 * 2 * 4
+    md = (run / "results.md").read_text()
+    assert "| bc | 2 |" in md and "### overview" in md
+    assert (run / "sr.png").stat().st_size > 0
+    assert len(list((run / "topdown").glob("*.png"))) == 4
+    # the per-task summary is the mean of the per-episode lines
+    sr = np.mean([x["route_completion"] for x in lines
+                  if x["controller"] == "bc" and x["task"] == "both"])
+    assert results["bc"]["wheeled"]["both"]["route_completion"]["mean"] == pytest.approx(sr)
