@@ -36,6 +36,8 @@ class PretrainConfig:
     data: LoaderConfig = LoaderConfig(sources=("data/sim",), batch_size=256)
     eval_sources: tuple[str, ...] = ()    # held-out shards; () evaluates on the train sources
     anchors: str = ""
+    # start from an exported BC policy (S2E-SFT); its model config and anchors are used
+    init: str = ""
     steps: int = 20_000
     lr: float = 2e-4
     warmup: int = 500
@@ -112,7 +114,7 @@ def train_step(cfg: PretrainConfig, state: TrainState, batch: dict, anchors: jax
     (_, metrics), grads = jax.value_and_grad(loss_fn, has_aux=True)(state.params)
     updates, opt_state = optimizer(cfg).update(grads, state.opt_state, state.params)
     params = optax.apply_updates(state.params, updates)
-    metrics["train/grad_norm"] = optax.tree_utils.tree_l2_norm(grads)
+    metrics["train/grad_norm"] = optax.tree_utils.tree_norm(grads)
     return TrainState(step=state.step + 1, params=params, opt_state=opt_state, rng=rng), metrics
 
 
@@ -151,6 +153,10 @@ def device_batch(batch: dict, sharding=None) -> dict:
 def load_anchors(cfg: PretrainConfig) -> np.ndarray:
     from s2e_jax.data import anchors as anchors_lib
 
+    if cfg.init and not cfg.anchors:
+        from s2e_jax.export import load_any
+
+        return np.asarray(load_any(cfg.init)[1])
     m = cfg.model.num_anchors
     path = pathlib.Path(cfg.anchors or pathlib.Path(cfg.data.sources[0]) / f"anchors-{m}.npz")
     if not path.is_file():
@@ -163,6 +169,19 @@ def load_anchors(cfg: PretrainConfig) -> np.ndarray:
         raise ConfigError(f"anchors: {path} holds {end.shape[0]} anchors but "
                           f"model.num_anchors={m}")
     return end
+
+
+def _with_init_model(cfg: PretrainConfig) -> PretrainConfig:
+    """The model config of the ``init`` policy (it must be a BC export)."""
+    from s2e_jax.export import load_any
+
+    _, _, model, header = load_any(cfg.init)
+    if header["kind"] != "bc":
+        raise ConfigError(f"init: {cfg.init} is a {header['kind']!r} policy; BC finetuning "
+                          f"starts from a BC (pretraining) export")
+    if model != cfg.model:
+        print(f"init: using the model config of {cfg.init}")
+    return dataclasses.replace(cfg, model=model)
 
 
 def _loader_cfg(cfg: PretrainConfig, sources: tuple[str, ...], seed: int) -> LoaderConfig:
@@ -198,6 +217,8 @@ def run(cfg: PretrainConfig) -> dict[str, float]:
     from s2e_jax.models.config import check
     from s2e_jax.run import Run, progress
 
+    if cfg.init:
+        cfg = _with_init_model(cfg)
     check(cfg.model)
     if cfg.distributed:
         jax.distributed.initialize()
@@ -218,7 +239,13 @@ def run(cfg: PretrainConfig) -> dict[str, float]:
             run_.checkpoint_dir, max_to_keep=cfg.keep,
             keep_every=cfg.keep_every or None) as ckpt:
         batch_sh, repl = shardings(data_mesh())
-        state = jax.device_put(init_state(cfg, anchors), repl)
+        state = init_state(cfg, anchors)
+        if cfg.init:
+            from s2e_jax.checkpoint import load_policy
+
+            tree, _ = load_policy(cfg.init, target={"params": state.params, "anchors": anchors})
+            state = state.replace(params=tree["params"])
+        state = jax.device_put(state, repl)
         anchors = jax.device_put(anchors, repl)
         if ckpt.latest_step() is not None:
             restored = ckpt.restore(state)

@@ -88,3 +88,33 @@ def test_sweep_anchors_table(shards_dir, tmp_path):
     (sweep_dir,) = (tmp_path / "sw").iterdir()
     assert "| 2 |" in (sweep_dir / "anchors.md").read_text()
     assert (sweep_dir / "anchors.png").stat().st_size > 1000
+
+
+def test_sft_collects_with_the_policy_and_starts_from_it(shards_dir, tmp_path):
+    """S2E-SFT: rollouts of an exported policy become shards; BC starts from its weights."""
+    from s2e_jax.data import collect
+    from s2e_jax.models.config import named
+
+    cfg = _cfg(shards_dir, tmp_path / "bc", steps=2, checkpoint_every=2, eval_every=2)
+    pretrain.run(cfg)
+    (run,) = (tmp_path / "bc").iterdir()
+    policy = export_run(ExportConfig(run=str(run), out=str(tmp_path / "bc.msgpack")))
+    # the policy drives (its camera: 16x16, 2 past frames); collisions are dropped
+    base = collect.presets()["tiny"]
+    man = collect.run(dataclasses.replace(base, out=str(tmp_path / "sft"), policy=str(policy),
+                                          steps=12, min_steps=2))
+    assert man["num_trajectories"] + man["num_rejected"] == 2
+    assert man["driver"] == str(policy)
+    # init: the policy's model config (a different one is replaced) and anchors are used; with
+    # lr = 0 the finetuned export equals the policy exactly
+    sft = dataclasses.replace(cfg, out_dir=str(tmp_path / "ft"), init=str(policy), lr=0.0,
+                              model=dataclasses.replace(named("tiny"), d_model=64))
+    pretrain.run(sft)
+    (run_ft,) = (tmp_path / "ft").iterdir()
+    out = export_run(ExportConfig(run=str(run_ft), out=str(tmp_path / "ft.msgpack")))
+    p0, a0, m0 = load_exported(policy)
+    p1, a1, m1 = load_exported(out)
+    assert m1 == m0
+    np.testing.assert_array_equal(a0, a1)
+    for x, y in zip(jax.tree.leaves(p0), jax.tree.leaves(p1), strict=True):
+        np.testing.assert_array_equal(np.asarray(x), np.asarray(y))

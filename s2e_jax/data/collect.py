@@ -31,6 +31,9 @@ class CollectConfig:
     split: Literal["train", "heldout"] = "train"
     camera: CameraConfig = CameraConfig(height=64, width=64)
     frames_per_shard: int = 4096
+    # drive with an exported policy instead of the expert (S2E-SFT: rollouts of the pretrained
+    # policy); the camera then follows the policy's model
+    policy: str = ""
 
 
 def presets() -> dict[str, CollectConfig]:
@@ -49,11 +52,15 @@ def trajectories(cfg: CollectConfig, progress=None):
     from envs.sidewalk import SidewalkEnv
     from s2e_jax.data.record import Trajectory, wrap
 
+    driver = None if not cfg.policy else _policy_driver(cfg)
     for task_id, task in enumerate(cfg.tasks):
-        env = SidewalkEnv(EnvConfig(task=task, split=cfg.split, mode="train",
-                                    camera=cfg.camera))
-        fn = jax.jit(lambda k, env=env: rollout.episodes(env, expert.CONTROLLERS["expert"], k,
-                                                         cfg.steps))
+        if driver is None:
+            env_cfg, controller = (EnvConfig(task=task, split=cfg.split, mode="train",
+                                             camera=cfg.camera), expert.CONTROLLERS["expert"])
+        else:
+            env_cfg, controller = driver(task)
+        env = SidewalkEnv(env_cfg)
+        fn = jax.jit(lambda k, env=env, c=controller: rollout.episodes(env, c, k, cfg.steps))
         n_batches = -(-cfg.episodes_per_task // cfg.worlds)
         batches = range(n_batches) if progress is None else progress(
             range(n_batches), desc=f"collect {task}")
@@ -80,13 +87,29 @@ def trajectories(cfg: CollectConfig, progress=None):
                                  spacing=cfg.spacing, name=name)
 
 
+def _policy_driver(cfg: CollectConfig):
+    """``task -> (env config, controller)`` of an exported policy (most likely trajectory)."""
+    from s2e_jax import closed_loop
+    from s2e_jax.export import load_any
+
+    params, anchors, model, header = load_any(cfg.policy)
+    make = closed_loop.rl_controller if header["kind"] == "rl" else closed_loop.policy_controller
+
+    def driver(task):
+        env_cfg = dataclasses.replace(closed_loop.env_for(model, task, cfg.split), mode="train")
+        return env_cfg, make(params, anchors, model, env_cfg, header["spacing"])
+
+    return driver
+
+
 def run(cfg: CollectConfig) -> dict:
     from s2e_jax.data import shards
     from s2e_jax.run import progress
 
     manifest = shards.convert(trajectories(cfg, progress), cfg.out, max_reject_fraction=1.0,
                               overwrite=cfg.overwrite, frames_per_shard=cfg.frames_per_shard,
-                              extra={"source": "s2e collect", "tasks": list(cfg.tasks)})
+                              extra={"source": "s2e collect", "tasks": list(cfg.tasks),
+                                     "driver": cfg.policy or "expert"})
     print(f"collected {manifest['num_trajectories']} trajectories, {manifest['num_frames']} "
           f"frames ({manifest['num_rejected']} episodes dropped) -> {cfg.out}")
     return manifest
