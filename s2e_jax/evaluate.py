@@ -24,6 +24,7 @@ from __future__ import annotations
 
 import csv
 import dataclasses
+import functools
 import json
 import math
 import pathlib
@@ -129,29 +130,61 @@ def fingerprint(env_cfg: EnvConfig, episodes: dict[str, np.ndarray]) -> list[dic
 
 
 # ------------------------------------------------------------------------------ running
-def run_suite(controller, env_cfg: EnvConfig, episodes: dict[str, np.ndarray], steps: int,
-              batch: int, record: bool = False, progress=None):
-    """Run every episode of ``episodes`` with ``controller``, ``batch`` worlds per call.
+@dataclasses.dataclass(frozen=True)
+class Driver:
+    """What drives the robot: a reference (``kind`` = its name) or a policy (``bc`` | ``rl``)
+    with its weights; the weights are an argument of the compiled suite function, so policies
+    of one model config share one compile."""
 
-    Returns ``(metrics {name: [N]}, traj {xy, yaw, ped, done[, frame]: [T, N, ...]}, layouts)``.
-    One compile: the last chunk is padded to ``batch`` worlds.
-    """
+    kind: str
+    env_cfg: EnvConfig
+    model: object = None           # ModelConfig of a policy
+    spacing: float = 0.25
+    goal: str = "both"
+    weights: object = None         # {"params", "anchors"} of a policy
+
+
+def _controller(d: Driver, weights):
+    from envs import expert
+    from s2e_jax import closed_loop
+
+    if d.kind in REFERENCES:
+        return expert.CONTROLLERS[d.kind]
+    make = closed_loop.rl_controller if d.kind == "rl" else closed_loop.policy_controller
+    return make(weights["params"], weights["anchors"], d.model, d.env_cfg, d.spacing, d.goal)
+
+
+@functools.lru_cache(maxsize=16)
+def _suite_fn(d: Driver, steps: int, record: bool):
     import jax
 
     from envs import rollout
     from envs.sidewalk import SidewalkEnv
 
-    env = SidewalkEnv(env_cfg)
+    env = SidewalkEnv(d.env_cfg)
 
-    def chunk(ks, kr, t, rng):
+    def chunk(weights, ks, kr, t, rng):
         state = jax.vmap(env.reset_to)(ks, kr, t, rng)
-        m, traj, final = rollout.episodes_from(env, controller, state, steps, record=record)
+        m, traj, final = rollout.episodes_from(env, _controller(d, weights), state, steps,
+                                               record=record)
         m["steps"] = final.info["steps"].astype(np.float32)
         m["path_len"] = final.info["layout"].path_len
         m["travelled"] = final.info["travelled"]
         return m, traj, final.info["layout"]
 
-    fn = jax.jit(chunk)
+    return jax.jit(chunk)
+
+
+def run_suite(driver: Driver, episodes: dict[str, np.ndarray], steps: int, batch: int,
+              record: bool = False, progress=None):
+    """Run every episode of ``episodes`` with ``driver``, ``batch`` worlds per call.
+
+    Returns ``(metrics {name: [N]}, traj {xy, yaw, ped, done[, frame]: [T, N, ...]}, layouts)``.
+    One compile per (driver kind, model, env, steps, batch): the last chunk is padded.
+    """
+    import jax
+
+    fn = _suite_fn(dataclasses.replace(driver, weights=None), steps, record)
     n = len(episodes["scene"])
     batch = min(batch, n)
     outs = []
@@ -160,7 +193,7 @@ def run_suite(controller, env_cfg: EnvConfig, episodes: dict[str, np.ndarray], s
         ix = np.minimum(np.arange(s, s + batch), n - 1)
         args = (episodes["scene_key"][ix], episodes["route_key"][ix], episodes["task"][ix],
                 episodes["rng"][ix])
-        m, traj, lay = jax.device_get(fn(*args))
+        m, traj, lay = jax.device_get(fn(driver.weights, *args))
         keep = min(batch, n - s)
         outs.append((jax.tree.map(lambda a, k=keep: a[:k], m),
                      jax.tree.map(lambda a, k=keep: a[:, :k], traj),
@@ -219,16 +252,17 @@ def policy_entries(specs: tuple[str, ...]) -> list[tuple[str, str]]:
     return out
 
 
-def load_controller(path: str, robot: str, goal: str, spacing: float):
-    """``(controller, env_cfg, header)`` of a BC or RL policy, with an env matching its camera."""
-    from s2e_jax import closed_loop
+def load_driver(path: str, robot: str, goal: str, spacing: float) -> tuple[Driver, dict]:
+    """``(driver, header)`` of a BC or RL policy, with an env matching its camera and horizon."""
+    import jax.numpy as jp
+
     from s2e_jax.export import load_any
 
     params, anchors, model, header = load_any(path)
     env_cfg = bench_env(robot, model.image_size, model.context, model.horizon)
-    sp = spacing or header["spacing"]
-    make = closed_loop.rl_controller if header["kind"] == "rl" else closed_loop.policy_controller
-    return make(params, anchors, model, env_cfg, sp, goal), env_cfg, header
+    weights = {"params": params, "anchors": jp.asarray(anchors)}
+    return Driver(kind=header["kind"], env_cfg=env_cfg, model=model,
+                  spacing=spacing or header["spacing"], goal=goal, weights=weights), header
 
 
 def check(cfg: EvalConfig) -> None:
@@ -327,7 +361,7 @@ def sr_plot(path, results: dict) -> None:
 # ------------------------------------------------------------------------------ s2e eval
 def run(cfg: EvalConfig) -> dict:
     """``s2e eval``: every policy and reference on the suite -> tables, JSONL, plots."""
-    from envs import expert, viz
+    from envs import viz
     from s2e_jax.run import Run, progress
 
     check(cfg)
@@ -340,13 +374,12 @@ def run(cfg: EvalConfig) -> dict:
                 for label, path in entries + [(r, None) for r in cfg.references]]
         for i, (label, path, robot) in enumerate(jobs):
             if path is None:
-                controller = expert.CONTROLLERS[label]
-                env_cfg, meta = bench_env(robot, cfg.image_size), {"kind": "reference"}
+                driver = Driver(kind=label, env_cfg=bench_env(robot, cfg.image_size))
             else:
-                controller, env_cfg, meta = load_controller(path, robot, cfg.goal, cfg.spacing)
-            print(f"[{i + 1}/{len(jobs)}] {label} ({meta['kind']}) on {robot}: {n} episodes")
-            metrics, traj, lay = run_suite(controller, env_cfg, episodes, cfg.bench.steps,
-                                           cfg.batch, progress=progress)
+                driver, _ = load_driver(path, robot, cfg.goal, cfg.spacing)
+            print(f"[{i + 1}/{len(jobs)}] {label} ({driver.kind}) on {robot}: {n} episodes")
+            metrics, traj, lay = run_suite(driver, episodes, cfg.bench.steps, cfg.batch,
+                                           progress=progress)
             for j in range(n):
                 ej.write(json.dumps({
                     "controller": label, "robot": robot, "suite": VERSION,
@@ -365,7 +398,7 @@ def run(cfg: EvalConfig) -> dict:
                           f"{episodes['route'][j]}: SR {metrics['success'][j]:.0f} "
                           f"CT {metrics['collisions'][j]:.0f}")
             if cfg.videos:
-                _videos(cfg, run_, viz, controller, env_cfg, episodes, label)
+                _videos(cfg, run_, viz, driver, episodes, label)
         head = (f"{VERSION}: {cfg.bench.scenes} held-out scenes x {cfg.bench.routes} routes "
                 f"per task, episodes of at most {cfg.bench.steps} steps "
                 f"({cfg.bench.steps / 5:.0f} s at 5 Hz). SR with its Wilson 95% interval; RC, "
@@ -395,14 +428,14 @@ def _plot(viz, path, lay, traj, j, title):
                     traj["ped"][:t, j], title=title)
 
 
-def _videos(cfg, run_, viz, controller, env_cfg, episodes, label):
+def _videos(cfg, run_, viz, driver, episodes, label):
     """Re-run the first ``videos`` episodes of each task with frames recorded."""
     import jax
 
     pick = np.concatenate([np.flatnonzero(episodes["task"] == TASKS.index(t))[:cfg.videos]
                            for t in cfg.tasks])
     sub = {k: v[pick] for k, v in episodes.items()}
-    _, traj, lay = run_suite(controller, env_cfg, sub, cfg.bench.steps, len(pick), record=True)
+    _, traj, lay = run_suite(driver, sub, cfg.bench.steps, len(pick), record=True)
     for q, j in enumerate(pick):
         done = traj["done"][:, q]
         t = int(np.argmax(done)) + 1 if done.any() else done.shape[0]

@@ -14,6 +14,7 @@ from __future__ import annotations
 import dataclasses
 import math
 import pathlib
+import time
 from typing import Literal
 
 import jax
@@ -45,6 +46,7 @@ class FinetuneConfig:
     checkpoint_every: int = 25
     keep: int = 3
     resume: str = ""
+    max_minutes: float = 0.0              # stop (with a checkpoint) after this wall clock; 0: off
 
 
 def presets() -> dict[str, FinetuneConfig]:
@@ -224,17 +226,23 @@ def run(cfg: FinetuneConfig) -> dict[str, float]:
         # no donation: the auto-reset cache aliases buffers of the env state
         it_fn = jax.jit(lambda t, e: iteration(cfg, s, t, e))
         start = int(ts.iteration)
+        t0 = time.monotonic()
         for _ in progress(range(start, cfg.iterations), total=cfg.iterations, initial=start,
                           desc="finetune"):
             ts, env_state, metrics = it_fn(ts, env_state)
             i = int(ts.iteration)
             metrics = jax.device_get(metrics)
             metrics["env_steps"] = i * cfg.envs * cfg.ppo.horizon
+            metrics["wall_s"] = time.monotonic() - t0
             last = run_.log(i, metrics)
             if not math.isfinite(last["ppo/loss"]):
                 raise FloatingPointError(f"non-finite PPO loss at iteration {i}; last "
                                          f"checkpoint: {ckpt.latest_step()}")
-            if i % cfg.checkpoint_every == 0 or i == cfg.iterations:
+            out_of_time = cfg.max_minutes > 0 and metrics["wall_s"] > 60 * cfg.max_minutes
+            if i % cfg.checkpoint_every == 0 or i == cfg.iterations or out_of_time:
                 ckpt.save(i, {"train": ts, "env": env_state}, config=to_dict(cfg))
+            if out_of_time:
+                print(f"finetune: max_minutes={cfg.max_minutes} reached at iteration {i}")
+                break
         print(f"finetune done: {run_.dir}")
     return last

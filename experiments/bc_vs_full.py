@@ -1,0 +1,171 @@
+"""BC vs Full (BC + RAM-PPO) on the four NavBench-MJX tasks, with the ablations beside them.
+
+From one exported BC policy (``s2e export RUN``), each method trains for ``minutes`` of wall
+clock (compile included) in the train scenes, then every method and the references run on
+the held-out suite:
+
+- ``full``: RAM + PPO (only the RAM branches, the std head and the value net train);
+- ``decft``: DecFT-RL, RL directly on the action-decoder layers from the pretrained weights;
+- ``ppo-scratch``: S2E-PPO, PPO on all parameters from a random init (same model config);
+- ``sft``: S2E-SFT, rollouts of the BC policy in the train scenes (collisions dropped), then
+  BC finetuning from its weights on them.
+
+Launch on the GPU machine (one H100/H200, `small` policy)::
+
+    python3 -m experiments.bc_vs_full policy=runs/pretrain-<stamp>/policy.msgpack \\
+        minutes=5 methods=full,decft,ppo-scratch,sft
+
+Local mode (a CPU, minutes; e.g. with the demo's BC policy)::
+
+    python3 -m experiments.bc_vs_full --preset local \\
+        policy=runs/demo-<stamp>/pretrain-<stamp>/policy.msgpack
+
+Outputs (``runs/bc-vs-full-<stamp>/``): one run folder per method (TensorBoard, checkpoints),
+``curves.png`` (training success rate and return against env steps and wall clock),
+the NavBench-MJX eval folder (tables, per-episode JSONL, plots) and ``summary.md``.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import json
+import pathlib
+import sys
+
+from s2e_jax import evaluate, ppo
+from s2e_jax.finetune import FinetuneConfig
+
+METHODS = ("full", "decft", "ppo-scratch", "sft")
+
+
+@dataclasses.dataclass(frozen=True)
+class BCvsFullConfig:
+    name: str = "bc-vs-full"
+    out_dir: str = "runs"
+    policy: str = ""                         # the exported BC policy every method starts from
+    methods: tuple[str, ...] = ("full", "decft", "ppo-scratch")
+    minutes: float = 5.0                     # wall clock per RL method (compile included)
+    finetune: FinetuneConfig = FinetuneConfig(envs=1024, iterations=100_000,
+                                              checkpoint_every=50)
+    sft_episodes: int = 256                  # per task, rollouts of the BC policy
+    sft_steps: int = 2000
+    sft_lr: float = 5e-5
+    eval: evaluate.EvalConfig = evaluate.EvalConfig()
+
+
+def presets() -> dict[str, BCvsFullConfig]:
+    base = BCvsFullConfig()
+    local = dataclasses.replace(
+        base, minutes=1.0, sft_episodes=4, sft_steps=20,
+        finetune=dataclasses.replace(base.finetune, envs=16, checkpoint_every=10,
+                                     ppo=ppo.PPOConfig(horizon=8, minibatch=64, epochs=2)),
+        eval=evaluate.presets()["quick"])
+    return {"default": base, "local": local}
+
+
+def curves(path, runs: dict[str, pathlib.Path]) -> None:
+    """Training success rate and mean step reward vs env steps (top) and wall clock (bottom)."""
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    fig, axes = plt.subplots(2, 2, figsize=(9, 6))
+    for label, run in runs.items():
+        rows = [json.loads(x) for x in (run / "metrics.jsonl").read_text().splitlines()]
+        rows = [r for r in rows if "env_steps" in r]
+        if not rows:
+            continue
+        for col, key in enumerate(("episode/success", "reward/total")):
+            y = [float(r.get(key, "nan")) for r in rows]
+            axes[0, col].plot([r["env_steps"] for r in rows], y, label=label)
+            axes[1, col].plot([r["wall_s"] / 60 for r in rows], y, label=label)
+            axes[0, col].set_title(key + " (train scenes)")
+            axes[1, col].set_xlabel("wall clock [min]")
+        axes[0, 0].set_xlabel("env steps")
+    axes[0, 0].legend(fontsize=8)
+    fig.tight_layout()
+    fig.savefig(path, dpi=110)
+    plt.close(fig)
+
+
+def _sft(cfg: BCvsFullConfig, root: pathlib.Path) -> pathlib.Path:
+    from s2e_jax import export, pretrain
+    from s2e_jax.data import collect
+    from s2e_jax.data.loader import LoaderConfig
+
+    data = root / "sft-data"
+    worlds = min(cfg.sft_episodes, 512)
+    collect.run(collect.CollectConfig(out=str(data), overwrite=True, policy=cfg.policy,
+                                      episodes_per_task=cfg.sft_episodes, worlds=worlds,
+                                      seed=1))
+    base = pretrain.PretrainConfig()
+    pcfg = dataclasses.replace(
+        base, name="sft", out_dir=str(root), init=cfg.policy, lr=cfg.sft_lr,
+        steps=cfg.sft_steps, warmup=min(100, cfg.sft_steps // 10),
+        data=LoaderConfig(sources=(str(data),), batch_size=min(256, 16 * cfg.sft_episodes),
+                          workers=8 if cfg.sft_steps > 100 else 0),
+        eval_every=max(cfg.sft_steps // 2, 1), checkpoint_every=max(cfg.sft_steps // 2, 1),
+        eval_batches=2, log_every=max(cfg.sft_steps // 20, 1))
+    pretrain.run(pcfg)
+    (run,) = [p for p in root.iterdir() if p.name.startswith("sft-")]
+    return export.run(export.ExportConfig(run=str(run)))
+
+
+def run(cfg: BCvsFullConfig) -> dict:
+    from s2e_jax import finetune
+    from s2e_jax.config import ConfigError
+    from s2e_jax.export import load_any
+    from s2e_jax.run import Run
+
+    if not cfg.policy:
+        raise ConfigError("policy: give the exported BC policy (s2e export RUN)")
+    for m in cfg.methods:
+        if m not in METHODS:
+            raise ConfigError(f"methods: unknown {m!r} (known: {', '.join(METHODS)})")
+    evaluate.check(cfg.eval)
+    _, _, model, _ = load_any(cfg.policy)
+    with Run(cfg.out_dir, cfg.name, cfg) as run_:
+        root = run_.dir
+        runs, entries = {}, [f"bc={cfg.policy}"]
+        for m in cfg.methods:
+            if m == "sft":
+                entries.append(f"sft={_sft(cfg, root)}")
+                continue
+            mode, scratch = {"full": ("ram", False), "decft": ("decft", False),
+                             "ppo-scratch": ("full", True)}[m]
+            fcfg = dataclasses.replace(cfg.finetune, name=m, out_dir=str(root),
+                                       policy="" if scratch else cfg.policy, mode=mode,
+                                       scratch=scratch, model=model, max_minutes=cfg.minutes)
+            finetune.run(fcfg)
+            (runs[m],) = [p for p in root.iterdir() if p.name.startswith(f"{m}-")]
+            entries.append(f"{m}={runs[m]}")
+        if runs:
+            curves(run_.path("curves.png"), runs)
+        ecfg = dataclasses.replace(cfg.eval, out_dir=str(root), name="navbench",
+                                   policy=tuple(entries))
+        results = evaluate.run(ecfg)
+        from experiments.navbench import table
+
+        md = (f"BC vs Full from `{cfg.policy}`, {cfg.minutes} min per RL method "
+              f"({cfg.finetune.envs} worlds).\n\n" + table(results, ecfg.tasks))
+        run_.path("summary.md").write_text(md)
+        print(md)
+        print(f"bc-vs-full outputs: {root}")
+    return results
+
+
+def main(argv=None) -> dict:
+    from s2e_jax import config as config_lib
+
+    args = list(sys.argv[1:] if argv is None else argv)
+    preset = "default"
+    if "--preset" in args:
+        i = args.index("--preset")
+        preset = args[i + 1]
+        del args[i:i + 2]
+    return run(config_lib.apply_overrides(presets()[preset], args))
+
+
+if __name__ == "__main__":
+    main()
