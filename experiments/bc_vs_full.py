@@ -94,7 +94,7 @@ def _sft(cfg: BCvsFullConfig, root: pathlib.Path) -> pathlib.Path:
     from s2e_jax.data import collect
     from s2e_jax.data.loader import LoaderConfig
 
-    data = root / "sft-data"
+    data = root / "data-sft"
     worlds = min(cfg.sft_episodes, 512)
     collect.run(collect.CollectConfig(out=str(data), overwrite=True, policy=cfg.policy,
                                       episodes_per_task=cfg.sft_episodes, worlds=worlds,
