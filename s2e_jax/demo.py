@@ -1,13 +1,12 @@
 """``s2e demo``: the README's main job, the pipeline at a small size (a CPU, minutes).
 
     collect expert demonstrations (train scenes) -> shards -> K-means anchors ->
-    AGDM (BC) pretraining -> closed-loop NavBench-style evaluation on held-out scenes of the
-    BC policy beside the privileged expert and the straight-to-goal reference ->
-    results table (SR / RC / CT / SPL), top-down plots, a camera video.
+    AGDM (BC) pretraining -> a few RAM + PPO iterations from the exported BC policy ->
+    a NavBench-MJX subset (held-out scenes) for BC, BC + RAM-PPO ("full"), the privileged
+    expert and the straight-to-goal reference -> results table (SR / RC / CT / SPL with 95%
+    intervals), top-down plots, a camera video.
 
-    -> a few RAM + PPO iterations from the exported BC policy (controller ``full``)
-
-``--preset gpu`` runs the same at full size.
+``--preset gpu`` runs the same at full size (the whole suite).
 """
 
 from __future__ import annotations
@@ -15,6 +14,9 @@ from __future__ import annotations
 import dataclasses
 import json
 
+import numpy as np
+
+from envs.config import TASKS
 from s2e_jax import ppo
 from s2e_jax.data.collect import CollectConfig
 from s2e_jax.data.loader import LoaderConfig
@@ -43,9 +45,9 @@ class DemoConfig:
                                                                 epochs=2))
     eval_tasks: tuple[str, ...] = ("empty", "both")
     controllers: tuple[str, ...] = ("bc", "expert", "straight")
-    eval_episodes: int = 8
+    eval_scenes: int = 8              # NavBench-MJX subset: its first scenes ...
+    eval_routes: int = 1              # ... and routes, on every eval task
     eval_steps: int = 150
-    eval_split: str = "heldout"
 
 
 def presets() -> dict[str, DemoConfig]:
@@ -58,7 +60,7 @@ def presets() -> dict[str, DemoConfig]:
                                      data=LoaderConfig(batch_size=4, threads=2)),
         finetune=dataclasses.replace(base.finetune, envs=4, iterations=1,
                                      ppo=ppo.PPOConfig(horizon=4, minibatch=8, epochs=1)),
-        eval_tasks=("empty",), controllers=("bc", "expert"), eval_episodes=2, eval_steps=10)
+        eval_tasks=("empty",), controllers=("bc", "expert"), eval_scenes=2, eval_steps=10)
     gpu = dataclasses.replace(
         base, collect=dataclasses.replace(base.collect, tasks=("empty", "obstacle",
                                                                "pedestrian", "both"),
@@ -67,7 +69,7 @@ def presets() -> dict[str, DemoConfig]:
                                      data=LoaderConfig(batch_size=256)),
         finetune=dataclasses.replace(base.finetune, envs=1024, iterations=300,
                                      ppo=ppo.PPOConfig()),
-        eval_tasks=("empty", "obstacle", "pedestrian", "both"), eval_episodes=256,
+        eval_tasks=("empty", "obstacle", "pedestrian", "both"), eval_scenes=26, eval_routes=4,
         eval_steps=250)
     return {"default": base, "tiny": tiny, "gpu": gpu}
 
@@ -76,7 +78,7 @@ def run(cfg: DemoConfig) -> dict:
     import jax
 
     from envs import expert, viz
-    from s2e_jax import closed_loop, pretrain
+    from s2e_jax import pretrain
     from s2e_jax.checkpoint import Checkpointer
     from s2e_jax.data import collect
     from s2e_jax.run import Run, progress
@@ -121,32 +123,46 @@ def run(cfg: DemoConfig) -> dict:
             with Checkpointer(fdir / "checkpoints", async_save=False) as ck:
                 rl_params = ck.restore({"train": ts, "env": env_state}).state["train"].params
             controllers.append("full")
-        # 5. closed loop on held-out scenes
-        jobs = [(t, c) for t in cfg.eval_tasks for c in controllers]
-        for i, (task, ctrl) in enumerate(progress(jobs, desc="closed-loop eval")):
-            env_cfg = dataclasses.replace(closed_loop.env_for(model, task, cfg.eval_split),
-                                          episode_steps=cfg.eval_steps)
-            if ctrl == "bc":
-                controller = closed_loop.policy_controller(params, anchors, model, env_cfg,
-                                                           cfg.collect.spacing)
-            elif ctrl == "full":
-                controller = closed_loop.rl_controller(rl_params, anchors, model, env_cfg,
-                                                       cfg.collect.spacing)
-            else:
-                controller = expert.CONTROLLERS[ctrl]
-            summary, metrics, traj, state = closed_loop.evaluate(
-                controller, env_cfg, cfg.eval_episodes, cfg.eval_steps, seed=cfg.seed + 1)
-            results.setdefault(task, {})[ctrl] = summary
-            run_.log(i, {f"{task}/{ctrl}/{k}": v for k, v in summary.items()})
-            lay = jax.tree.map(lambda a: a[0], state.info["layout"])
-            done = traj["done"][:, 0]
-            n = int(done.argmax()) + 1 if done.any() else cfg.eval_steps
-            viz.topdown_png(run_.path(f"topdown_{task}_{ctrl}.png"), lay, traj["xy"][:n, 0],
-                            traj["ped"][:n, 0], title=f"{ctrl} on {task} (held-out)")
-            if ctrl == "bc" and task == cfg.eval_tasks[-1]:
-                viz.rollout_video(run_.path(f"rollout_{task}_{ctrl}.mp4"), lay,
-                                  traj["frame"][:n, 0], traj["xy"][:n, 0], traj["yaw"][:n, 0],
-                                  traj["ped"][:n, 0])
+        # 5. a NavBench-MJX subset (held-out scenes), every task in one batch per controller
+        import jax.numpy as jp
+
+        from s2e_jax import evaluate
+
+        bench = evaluate.NavBenchConfig(scenes=cfg.eval_scenes, routes=cfg.eval_routes,
+                                        steps=cfg.eval_steps)
+        episodes = evaluate.suite(bench, cfg.eval_tasks)
+        env_cfg = evaluate.bench_env("wheeled", model.image_size, model.context, model.horizon)
+        policy = dict(env_cfg=env_cfg, model=model, spacing=cfg.collect.spacing)
+        drivers = {c: evaluate.Driver(kind=c, env_cfg=env_cfg) for c in controllers}
+        if "bc" in drivers:
+            drivers["bc"] = evaluate.Driver(kind="bc", **policy, weights={
+                "params": params, "anchors": jp.asarray(anchors)})
+        if "full" in drivers:
+            drivers["full"] = evaluate.Driver(kind="rl", **policy, weights={
+                "params": rl_params, "anchors": jp.asarray(anchors)})
+        results: dict = {}
+        for i, (ctrl, driver) in enumerate(progress(list(drivers.items()),
+                                                    desc="NavBench-MJX subset")):
+            metrics, traj, lay = evaluate.run_suite(driver, episodes, bench.steps,
+                                                    len(episodes["scene"]),
+                                                    record=ctrl == "bc")
+            for task in cfg.eval_tasks:
+                sel = np.flatnonzero(episodes["task"] == TASKS.index(task))
+                s = evaluate.summarize({k: metrics[k][sel] for k in evaluate.METRICS})
+                results.setdefault(ctrl, {}).setdefault("wheeled", {})[task] = s
+                run_.log(i, {f"{task}/{ctrl}/{evaluate.LABELS[k]}": v["mean"]
+                             for k, v in s.items()})
+                j = sel[0]
+                done = traj["done"][:, j]
+                n = int(done.argmax()) + 1 if done.any() else cfg.eval_steps
+                one = jax.tree.map(lambda a, j=j: a[j], lay)
+                viz.topdown_png(run_.path(f"topdown_{task}_{ctrl}.png"), one,
+                                traj["xy"][:n, j], traj["ped"][:n, j],
+                                title=f"{ctrl} on {task} (held-out)")
+                if ctrl == "bc" and task == cfg.eval_tasks[-1]:
+                    viz.rollout_video(run_.path(f"rollout_{task}_{ctrl}.mp4"), one,
+                                      traj["frame"][:n, j], traj["xy"][:n, j],
+                                      traj["yaw"][:n, j], traj["ped"][:n, j])
         table = results_table(results, cfg, offline)
         run_.path("results.md").write_text(table)
         run_.path("results.json").write_text(json.dumps({"closed_loop": results,
@@ -159,18 +175,15 @@ def run(cfg: DemoConfig) -> dict:
 
 
 def results_table(results: dict, cfg: DemoConfig, offline: dict) -> str:
-    """Markdown: per task and controller SR / RC / CT / SPL (mean +- 95% CI)."""
-    cols = [("success", "SR"), ("route_completion", "RC"), ("collisions", "CT"), ("spl", "SPL")]
+    """Markdown: per task and controller SR / RC / CT / SPL (mean and 95% interval)."""
+    from s2e_jax import evaluate
+
     m = cfg.pretrain.model
-    lines = [f"Closed loop on `{cfg.eval_split}` scenes, {cfg.eval_episodes} episodes per task, "
-             f"{m.image_size}x{m.image_size} camera. BC = AGDM pretraining, "
-             f"{cfg.pretrain.steps} steps on the collected demonstrations (offline minADE "
-             f"{offline.get('eval/min_ade_m', float('nan')):.3f} m, mAP "
-             f"{offline.get('eval/map', float('nan')):.3f}).", "",
-             "| task | controller | " + " | ".join(s for _, s in cols) + " |",
-             "|" + "---|" * (len(cols) + 2)]
-    for task, by in results.items():
-        for ctrl, s in by.items():
-            cells = [f"{s[c]:.2f} ± {s[c + '_ci95']:.2f}" for c, _ in cols]
-            lines.append(f"| {task} | {ctrl} | " + " | ".join(cells) + " |")
-    return "\n".join(lines) + "\n"
+    head = (f"{evaluate.VERSION} subset: {cfg.eval_scenes} held-out scenes x "
+            f"{cfg.eval_routes} route(s) per task, {cfg.eval_steps}-step episodes, "
+            f"{m.image_size}x{m.image_size} camera. bc = AGDM pretraining, "
+            f"{cfg.pretrain.steps} steps on the collected demonstrations (offline minADE "
+            f"{offline.get('eval/min_ade_m', float('nan')):.3f} m, mAP "
+            f"{offline.get('eval/map', float('nan')):.3f}); full = bc + "
+            f"{cfg.finetune.iterations} RAM-PPO iterations.")
+    return evaluate.markdown(results, head)

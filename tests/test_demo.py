@@ -11,15 +11,16 @@ from s2e_jax import demo
 def test_demo_tiny_end_to_end(tmp_path):
     cfg = dataclasses.replace(demo.presets()["tiny"], out_dir=str(tmp_path))
     results = demo.run(cfg)
-    assert set(results["empty"]) == {"bc", "expert", "full"}
+    assert set(results) == {"bc", "expert", "full"}
     (run_dir,) = tmp_path.iterdir()
     table = (run_dir / "results.md").read_text()
-    assert "| empty | bc |" in table and "| empty | expert |" in table
+    assert "### empty (wheeled)" in table and "| bc | 2 |" in table and "| expert | 2 |" in table
     saved = json.loads((run_dir / "results.json").read_text())
-    assert 0.0 <= saved["closed_loop"]["empty"]["bc"]["route_completion"] <= 1.0
+    rc = saved["closed_loop"]["bc"]["wheeled"]["empty"]["route_completion"]
+    assert 0.0 <= rc["lo"] <= rc["mean"] <= rc["hi"] <= 1.0
     assert (run_dir / "data" / "sim" / "MANIFEST.json").is_file()
     assert list(run_dir.glob("pretrain-*/checkpoints"))
     assert list(run_dir.glob("finetune-*/checkpoints"))
-    assert "| empty | full |" in table
+    assert "| full | 2 |" in table
     assert (run_dir / "rollout_empty_bc.mp4").stat().st_size > 0
     assert (run_dir / "topdown_empty_expert.png").stat().st_size > 1000
