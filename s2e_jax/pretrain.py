@@ -51,7 +51,12 @@ class PretrainConfig:
     keep_every: int = 0                   # also keep every K-th step (0: off)
     seed: int = 0
     resume: str = ""                      # a run folder to continue
-    distributed: bool = False             # jax.distributed.initialize() (several hosts)
+    # several processes / hosts: jax.distributed.initialize(coordinator, num_processes,
+    # process_id); empty / 0 / -1 leave a value to JAX's auto-detection (SLURM, TPU, ...)
+    distributed: bool = False
+    coordinator: str = ""                 # host:port of process 0
+    num_processes: int = 0
+    process_id: int = -1
 
 
 def presets() -> dict[str, PretrainConfig]:
@@ -129,6 +134,16 @@ def eval_step(cfg: PretrainConfig, params, batch: dict, anchors: jax.Array):
 
 
 _KEYS = ("frames", "goal_point", "goal_image", "waypoints", "velocity_scale")
+
+
+def initialize_distributed(coordinator: str = "", num_processes: int = 0,
+                           process_id: int = -1) -> None:
+    """``jax.distributed.initialize`` (CPU processes talk through gloo collectives)."""
+    if jax.config.jax_platforms in ("cpu",) or (jax.config.jax_platforms or "").startswith(
+            "cpu"):
+        jax.config.update("jax_cpu_collectives_implementation", "gloo")
+    jax.distributed.initialize(coordinator or None, num_processes or None,
+                               process_id if process_id >= 0 else None)
 
 
 def data_mesh() -> jax.sharding.Mesh:
@@ -221,7 +236,7 @@ def run(cfg: PretrainConfig) -> dict[str, float]:
         cfg = _with_init_model(cfg)
     check(cfg.model)
     if cfg.distributed:
-        jax.distributed.initialize()
+        initialize_distributed(cfg.coordinator, cfg.num_processes, cfg.process_id)
     if cfg.data.batch_size % jax.device_count():
         raise ConfigError(f"data.batch_size={cfg.data.batch_size} must be a multiple of the "
                           f"{jax.device_count()} devices")

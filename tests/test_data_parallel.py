@@ -47,3 +47,60 @@ def test_four_devices_match_one():
                        timeout=600)
     assert r.returncode == 0, r.stderr[-3000:]
     assert "OK" in r.stdout
+
+
+WORKER = r"""
+import sys, jax, jax.numpy as jp, numpy as np
+from s2e_jax import pretrain
+pid = int(sys.argv[1])
+pretrain.initialize_distributed(sys.argv[2], 2, pid)
+assert jax.process_count() == 2 and jax.device_count() == 4 and jax.local_device_count() == 2
+cfg = pretrain.presets()["tiny"]
+m = cfg.model
+rng = np.random.default_rng(0)      # the same global batch in both processes
+B = 8
+batch = dict(
+    frames=rng.integers(0, 255, (B, m.context + 1, m.image_size, m.image_size, 3), dtype=np.uint8),
+    goal_point=rng.normal(size=(B, 2)).astype(np.float32),
+    goal_image=rng.integers(0, 255, (B, m.image_size, m.image_size, 3), dtype=np.uint8),
+    waypoints=np.cumsum(rng.normal(1.0, 0.3, (B, m.horizon, 2)), 1).astype(np.float32),
+    velocity_scale=rng.uniform(0.5, 1.5, B).astype(np.float32))
+anchors = jp.asarray(rng.normal(size=(m.num_anchors, 2)) * 2, jp.float32)
+state = pretrain.init_state(cfg, anchors)
+step = jax.jit(lambda s, b, a: pretrain.train_step(cfg, s, b, a))
+# reference: the whole batch on one local device of this process
+one = jax.local_devices()[0]
+s1, m1 = step(jax.device_put(state, one), jax.device_put(pretrain.device_batch(batch), one),
+              jax.device_put(anchors, one))
+# data parallel over both processes: each feeds its half of the batch
+batch_sh, repl = pretrain.shardings(pretrain.data_mesh())
+local = {k: v[pid * B // 2:(pid + 1) * B // 2] for k, v in batch.items()}
+db = pretrain.device_batch(local, batch_sh)
+assert db["frames"].shape[0] == B and len(db["frames"].sharding.device_set) == 4
+s2, m2 = step(jax.device_put(state, repl), db, jax.device_put(anchors, repl))
+loss2 = float(np.asarray(m2["loss/total"].addressable_data(0)))
+np.testing.assert_allclose(float(m1["loss/total"]), loss2, rtol=1e-5)
+for a, b in zip(jax.tree.leaves(s1.params), jax.tree.leaves(s2.params), strict=True):
+    np.testing.assert_allclose(np.asarray(a), np.asarray(b.addressable_data(0)), rtol=1e-4,
+                               atol=1e-6)
+print("OK", pid, float(m1["loss/total"]), loss2)
+jax.distributed.shutdown()
+"""
+
+
+def test_two_processes_over_loopback_match_one_device():
+    """The multi-host path: jax.distributed over localhost, 2 processes x 2 CPU devices."""
+    import socket
+
+    with socket.socket() as s:
+        s.bind(("127.0.0.1", 0))
+        port = s.getsockname()[1]
+    env = dict(os.environ, XLA_FLAGS="--xla_force_host_platform_device_count=2",
+               JAX_PLATFORMS="cpu", PYTHONPATH=str(ROOT))
+    procs = [subprocess.Popen([sys.executable, "-c", WORKER, str(i), f"127.0.0.1:{port}"],
+                              env=env, stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
+             for i in range(2)]
+    outs = [p.communicate(timeout=600) for p in procs]
+    for p, (out, err) in zip(procs, outs, strict=True):
+        assert p.returncode == 0, err[-3000:]
+        assert "OK" in out
