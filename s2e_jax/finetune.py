@@ -110,6 +110,20 @@ class Setup:
         self.goal_mode = {"image": 1, "point": 2, "both": 3}[cfg.goal]
 
 
+def place(cfg: FinetuneConfig, ts: ppo.TrainState, env_state):
+    """Shard the worlds over every device (mesh axis ``data``), replicate the train state."""
+    from s2e_jax.pretrain import data_mesh, shardings
+
+    if cfg.envs % jax.device_count():
+        raise ConfigError(f"envs={cfg.envs} must be a multiple of the {jax.device_count()} "
+                          f"devices")
+    world_sh, repl = shardings(data_mesh())
+    env_state = jax.tree.map(
+        lambda x: jax.device_put(x, world_sh if x.ndim and x.shape[0] == cfg.envs else repl),
+        env_state)
+    return jax.device_put(ts, repl), env_state
+
+
 def init_state(cfg: FinetuneConfig, s: Setup):
     train, _, _ = ppo.split(s.params, s.mask)
     key, k_env = jax.random.split(jax.random.PRNGKey(cfg.seed + 1))
@@ -214,7 +228,7 @@ def run(cfg: FinetuneConfig) -> dict[str, float]:
     from s2e_jax.run import Run, progress
 
     s = Setup(cfg)
-    ts, env_state = init_state(cfg, s)
+    ts, env_state = place(cfg, *init_state(cfg, s))
     run_dir = pathlib.Path(cfg.resume) if cfg.resume else None
     last: dict[str, float] = {}
     with Run(cfg.out_dir, cfg.name, cfg, directory=run_dir) as run_, Checkpointer(
@@ -223,8 +237,12 @@ def run(cfg: FinetuneConfig) -> dict[str, float]:
             r = ckpt.restore({"train": ts, "env": env_state})
             ts, env_state = r.state["train"], r.state["env"]
             print(f"resumed {run_.dir} at iteration {r.step}")
-        # no donation: the auto-reset cache aliases buffers of the env state
-        it_fn = jax.jit(lambda t, e: iteration(cfg, s, t, e))
+        # no donation: the auto-reset cache aliases buffers of the env state; outputs keep
+        # the inputs' placement (worlds sharded, train state replicated)
+        shard_of = lambda tree: jax.tree.map(lambda x: x.sharding, tree)
+        it_fn = jax.jit(lambda t, e: iteration(cfg, s, t, e),
+                        out_shardings=(shard_of(ts), shard_of(env_state),
+                                       jax.tree.map(lambda x: x.sharding, ts.lr)))
         start = int(ts.iteration)
         t0 = time.monotonic()
         for _ in progress(range(start, cfg.iterations), total=cfg.iterations, initial=start,

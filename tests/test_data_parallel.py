@@ -104,3 +104,50 @@ def test_two_processes_over_loopback_match_one_device():
     for p, (out, err) in zip(procs, outs, strict=True):
         assert p.returncode == 0, err[-3000:]
         assert "OK" in out
+
+
+PPO_SCRIPT = r"""
+import dataclasses, jax, numpy as np
+assert jax.device_count() == 4, jax.devices()
+from s2e_jax import finetune
+cfg = dataclasses.replace(finetune.presets()["tiny"], envs=8)
+s = finetune.Setup(cfg)
+ts, env_state = finetune.init_state(cfg, s)
+fn = lambda t, e: finetune.iteration(cfg, s, t, e)
+one = jax.devices()[0]
+t1, e1, m1 = jax.jit(fn)(*jax.device_put((ts, env_state), one))
+ts4, es4 = finetune.place(cfg, ts, env_state)
+assert len(es4.obs["frames"].sharding.device_set) == 4
+t4, e4, m4 = jax.jit(fn)(ts4, es4)
+for k in m1:
+    np.testing.assert_allclose(np.asarray(m1[k]), np.asarray(m4[k]), rtol=2e-4, atol=1e-5,
+                               err_msg=k)
+# Adam moves every parameter by up to lr per update, also those whose exact gradient is zero
+# (attention key biases, biases before a norm) where it amplifies float noise; so: parameters
+# within that bound, and the update direction the same wherever the update is substantial.
+updates = cfg.ppo.epochs * (cfg.envs * cfg.ppo.horizon // cfg.ppo.minibatch)
+bound = 2 * cfg.ppo.lr * updates
+leaves = zip(jax.tree.leaves(ts.params), jax.tree.leaves(t1.params), jax.tree.leaves(t4.params),
+             strict=True)
+moved = 0
+for p0, a, b in leaves:
+    p0, a, b = (np.asarray(x, np.float64).ravel() for x in (p0, a, b))
+    np.testing.assert_allclose(a, b, rtol=0, atol=bound)
+    d1, d4 = a - p0, b - p0
+    if np.linalg.norm(d1) > 0.25 * cfg.ppo.lr * updates * np.sqrt(d1.size):
+        moved += 1
+        assert d1 @ d4 / (np.linalg.norm(d1) * np.linalg.norm(d4)) > 0.98
+assert moved > 10, moved
+np.testing.assert_allclose(np.asarray(e1.obs["frames"]), np.asarray(e4.obs["frames"]))
+print("OK", float(m1["ppo/loss"]), float(m4["ppo/loss"]))
+"""
+
+
+def test_ppo_iteration_on_four_devices_matches_one():
+    """RAM-PPO: worlds sharded over 4 fake CPU devices, the same iteration as on one."""
+    env = dict(os.environ, XLA_FLAGS="--xla_force_host_platform_device_count=4",
+               JAX_PLATFORMS="cpu", PYTHONPATH=str(ROOT))
+    r = subprocess.run([sys.executable, "-c", PPO_SCRIPT], env=env, capture_output=True,
+                       text=True, timeout=900)
+    assert r.returncode == 0, r.stderr[-3000:]
+    assert "OK" in r.stdout
