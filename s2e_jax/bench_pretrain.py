@@ -1,8 +1,10 @@
 """``s2e bench pretrain``: samples/s and model FLOPs utilisation of the AGDM train step.
 
 The jitted step (forward, backward, AdamW) runs on a synthetic device batch (no loader), so
-this measures the model; ``s2e bench data`` measures the input side. FLOPs per step come from
-XLA's cost analysis of the compiled step; MFU = FLOPs / step time / the card's peak.
+this measures the model; ``s2e bench data`` measures the input side. Model FLOPs per step are
+counted from the jaxpr (``s2e_jax/flops.py``: matmuls and convolutions of the forward pass,
+x 3 for forward + backward); MFU = model FLOPs / step time / the card's peak. XLA's cost
+analysis of the compiled step is reported beside it (on GPU it misses most convolution work).
 """
 
 from __future__ import annotations
@@ -64,10 +66,26 @@ def measure(model_name: str, batch: int, dtype: str, steps: int, peak: float) ->
     jax.block_until_ready(m)
     dt = (time.perf_counter() - t0) / steps
     n_params = sum(x.size for x in jax.tree.leaves(state.params))
+    model_flops = 3 * forward_flops(model, batch)
     return {"model": model_name, "dtype": dtype, "batch": batch, "params_m": n_params / 1e6,
-            "step_s": dt, "samples_per_s": batch / dt, "flops_per_step": flops,
-            "mfu": flops / dt / (peak * 1e12), "compile_s": compile_s,
+            "step_s": dt, "samples_per_s": batch / dt, "model_flops_per_step": model_flops,
+            "mfu": model_flops / dt / (peak * 1e12), "xla_flops_per_step": flops,
+            "xla_mfu": flops / dt / (peak * 1e12), "compile_s": compile_s,
             "device": jax.devices()[0].device_kind}
+
+
+def forward_flops(model, batch: int) -> float:
+    """Matmul + conv FLOPs of the policy's training forward pass on ``batch`` samples."""
+    from s2e_jax import flops
+    from s2e_jax.models.policy import S2EPolicy
+    from s2e_jax.pretrain import dummy_obs
+
+    net = S2EPolicy(model)
+    obs = dummy_obs(model, batch)
+    anchors = jp.zeros((model.num_anchors, 2))
+    goal = jp.full((batch,), 3)
+    params = jax.eval_shape(lambda: net.init(jax.random.PRNGKey(0), obs, anchors, goal))
+    return flops.count(lambda p, o: net.apply(p, o, anchors, goal), params, obs)
 
 
 def run(cfg: BenchPretrainConfig) -> list[dict]:
