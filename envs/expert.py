@@ -12,12 +12,14 @@ from typing import Any, NamedTuple
 
 import jax
 import jax.numpy as jp
+import numpy as np
 
 from envs import scene as scene_lib
 from envs.sidewalk import SidewalkEnv, State, yaw_rotate
 
-_V = jp.array([0.0, 0.35, 0.7, 1.05, 1.4])
-_W = jp.linspace(-1.4, 1.4, 13)
+# numpy, not jax: a module first imported inside a trace must not create arrays there
+_V = np.array([0.0, 0.35, 0.7, 1.05, 1.4], np.float32)
+_W = np.linspace(-1.4, 1.4, 13, dtype=np.float32)
 
 
 def _arcs(horizon: int, dt: float) -> jax.Array:

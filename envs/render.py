@@ -13,11 +13,12 @@ import math
 
 import jax
 import jax.numpy as jp
+import numpy as np
 
 from envs.config import CameraConfig
 from envs.scene import PED_HEIGHT, PED_RADIUS, PIT, Layout
 
-_SUN = jp.array([0.35, 0.25, 0.90]) / jp.linalg.norm(jp.array([0.35, 0.25, 0.90]))
+_SUN = np.array([0.35, 0.25, 0.90], np.float32) / np.linalg.norm([0.35, 0.25, 0.90])
 _FAR = 1e3
 
 

@@ -32,7 +32,9 @@ from typing import Literal
 
 import numpy as np
 
+from envs import expert
 from envs.config import TASKS, EnvConfig
+from s2e_jax import closed_loop
 
 VERSION = "navbench-mjx-v1"
 ROOT_SEED = 2_611_000_017      # the suite's own root key; nothing else derives keys from it
@@ -145,9 +147,6 @@ class Driver:
 
 
 def _controller(d: Driver, weights):
-    from envs import expert
-    from s2e_jax import closed_loop
-
     if d.kind in REFERENCES:
         return expert.CONTROLLERS[d.kind]
     make = closed_loop.rl_controller if d.kind == "rl" else closed_loop.policy_controller
@@ -218,7 +217,8 @@ def wilson(k: float, n: int, z: float = 1.96) -> tuple[float, float]:
 
 
 def summarize(values: dict[str, np.ndarray]) -> dict[str, dict[str, float]]:
-    """Per metric: ``mean, lo, hi, n``; SR by the Wilson interval, the others mean +- 1.96 SE."""
+    """Per metric: ``mean, lo, hi, n``; SR by the Wilson interval, the others mean +- 1.96 SE
+    (clipped to the metric's range)."""
     out = {}
     for k in METRICS:
         v = np.asarray(values[k], np.float64)
@@ -226,9 +226,10 @@ def summarize(values: dict[str, np.ndarray]) -> dict[str, dict[str, float]]:
         mean = float(v.mean()) if n else math.nan
         if k == "success":
             lo, hi = wilson(float(v.sum()), n)
-        else:
+        else:   # a normal interval, clipped to the metric's range (CT >= 0, RC, SPL <= 1)
             half = 1.96 * float(v.std(ddof=1)) / math.sqrt(n) if n > 1 else 0.0
-            lo, hi = mean - half, mean + half
+            lo, hi = max(mean - half, 0.0), mean + half
+            hi = hi if k == "collisions" else min(hi, 1.0)
         out[k] = {"mean": mean, "lo": lo, "hi": hi, "n": n}
     return out
 

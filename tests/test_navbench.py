@@ -70,8 +70,9 @@ def test_wilson_interval_by_hand():
                             np.array([1.0, 0.5, 1, 1]), "collisions": np.zeros(4),
                             "spl": np.array([0.5, 0, 1, 1])})
     assert s["success"]["mean"] == 0.75 and s["collisions"]["hi"] == 0.0
-    assert s["route_completion"]["hi"] - s["route_completion"]["mean"] == pytest.approx(
-        1.96 * np.std([1, 0.5, 1, 1], ddof=1) / 2)
+    half = 1.96 * np.std([1, 0.5, 1, 1], ddof=1) / 2
+    assert s["route_completion"]["lo"] == pytest.approx(0.875 - half)
+    assert s["route_completion"]["hi"] == 1.0                      # clipped to the range
 
 
 @pytest.fixture(scope="module")
