@@ -53,10 +53,15 @@ def main(argv=None) -> dict:
     p.add_argument("--preset", default="default", choices=list(evaluate.presets()))
     p.add_argument("--results", default="", help="append the table to this Markdown file")
     p.add_argument("--name", default="navbench")
-    args = p.parse_args(argv)
+    args, rest = p.parse_known_args(argv)
+    entries = list(args.entries) + rest
+    bad = [e for e in entries if "=" not in e]
+    if bad:
+        p.error(f"expected label=path or key=value, got {bad}")
     keys = {f.name for f in dataclasses.fields(evaluate.EvalConfig)}
-    policies = [e for e in args.entries if e.split("=", 1)[0] not in keys]
-    overrides = [e for e in args.entries if e.split("=", 1)[0] in keys]
+    head = lambda e: e.split("=", 1)[0].split(".")[0]
+    policies = [e for e in entries if head(e) not in keys]
+    overrides = [e for e in entries if head(e) in keys]
     cfg = config_lib.apply_overrides(evaluate.presets()[args.preset], overrides)
     cfg = dataclasses.replace(cfg, name=args.name, policy=tuple(policies))
     results = evaluate.run(cfg)

@@ -61,11 +61,13 @@ class PretrainConfig:
 
 def presets() -> dict[str, PretrainConfig]:
     base = PretrainConfig()
+    # the `small` family trains on the sim datasets: their 64x64 frames live on the device
+    sim = dataclasses.replace(base, data=dataclasses.replace(base.data, frames="index"))
     single = dataclasses.replace(base.model, variant="single", num_anchors=1)
     return {
-        "small": base,                                                    # S2E-BC
-        "bc-single": dataclasses.replace(base, name="pretrain-single", model=single),
-        "discrete": dataclasses.replace(base, name="pretrain-discrete",
+        "small": sim,                                                      # S2E-BC
+        "bc-single": dataclasses.replace(sim, name="pretrain-single", model=single),
+        "discrete": dataclasses.replace(sim, name="pretrain-discrete",
                                         model=dataclasses.replace(base.model,
                                                                   variant="discrete")),
         "paper": dataclasses.replace(base, model=named("paper"), steps=200_000),
@@ -158,11 +160,40 @@ def shardings(mesh: jax.sharding.Mesh):
     return NamedSharding(mesh, PartitionSpec("data")), NamedSharding(mesh, PartitionSpec())
 
 
-def device_batch(batch: dict, sharding=None) -> dict:
-    """This process's numpy batch -> global arrays (split along the mesh's data axis)."""
+def device_batch(batch: dict, sharding=None, table: jax.Array | None = None) -> dict:
+    """This process's numpy batch -> global arrays (split along the mesh's data axis).
+
+    A batch of frame indices (loader ``frames="index"``) gathers its frames and goal images
+    from ``table`` (the loader's frame table, on the device).
+    """
+    keys = _KEYS if "frames" in batch else ("frame_index", "goal_index") + tuple(
+        k for k in _KEYS if k not in ("frames", "goal_image"))
     if sharding is None:
-        return {k: jp.asarray(batch[k]) for k in _KEYS}
-    return {k: jax.make_array_from_process_local_data(sharding, batch[k]) for k in _KEYS}
+        out = {k: jp.asarray(batch[k]) for k in keys}
+    else:
+        out = {k: jax.make_array_from_process_local_data(sharding, batch[k]) for k in keys}
+    if "frame_index" in out:
+        if table is None:
+            raise ValueError("a batch of frame indices needs the frame table")
+        out["frames"] = _gather(table, out.pop("frame_index"))
+        out["goal_image"] = _gather(table, out.pop("goal_index"))
+    return out
+
+
+def _check_table_fits(loader) -> None:
+    """data.frames=index keeps every frame on each device: refuse when that cannot fit."""
+    h, w = loader.image_size
+    need = loader.num_frames * h * w * 3
+    limit = (jax.local_devices()[0].memory_stats() or {}).get("bytes_limit")
+    if limit and need > 0.5 * limit:
+        raise ConfigError(f"data.frames=index: the frame table needs {need / 2**30:.1f} GiB "
+                          f"per device, more than half of its {limit / 2**30:.1f} GiB; use "
+                          f"data.frames=decode")
+
+
+@jax.jit
+def _gather(table: jax.Array, index: jax.Array) -> jax.Array:
+    return jp.take(table, index, axis=0)
 
 
 def load_anchors(cfg: PretrainConfig) -> np.ndarray:
@@ -205,11 +236,12 @@ def _loader_cfg(cfg: PretrainConfig, sources: tuple[str, ...], seed: int) -> Loa
 
 
 def evaluate(cfg, params, loader, anchors, eval_fn, batches: int,
-             sharding=None) -> dict[str, float]:
+             sharding=None, table=None) -> dict[str, float]:
     ade, fde, loss, trajs, probs, gts = [], [], [], [], [], []
     for _ in range(batches):
         b = next(loader)
-        traj, prob, l_ = jax.device_get(eval_fn(params, device_batch(b, sharding), anchors))
+        traj, prob, l_ = jax.device_get(eval_fn(params, device_batch(b, sharding, table),
+                                                anchors))
         a, f = losses.min_ade_fde(jp.asarray(traj), jp.asarray(prob), jp.asarray(b["waypoints"]))
         ade.append(np.asarray(a) * b["spacing"])
         fde.append(np.asarray(f) * b["spacing"])
@@ -268,13 +300,19 @@ def run(cfg: PretrainConfig) -> dict[str, float]:
             if restored.data_state:
                 loader.set_state(restored.data_state)
             print(f"resumed {run_.dir} at step {restored.step}")
+        table = eval_table = None
+        if cfg.data.frames == "index":      # every frame on the device once, gathered per batch
+            _check_table_fits(loader)
+            table = jax.device_put(loader.frame_table(), repl)
+            eval_table = table if not cfg.eval_sources else jax.device_put(
+                eval_loader.frame_table(), repl)
         step_fn = jax.jit(lambda s, b, a: train_step(cfg, s, b, a), donate_argnums=0)
         eval_fn = jax.jit(lambda p, b, a: eval_step(cfg, p, b, a))
         start = int(state.step)
         last: dict[str, float] = {}
         for _ in progress(range(start, cfg.steps), total=cfg.steps, initial=start,
                           desc="pretrain"):
-            state, metrics = step_fn(state, device_batch(next(loader), batch_sh), anchors)
+            state, metrics = step_fn(state, device_batch(next(loader), batch_sh, table), anchors)
             step = int(state.step)
             if step % cfg.log_every == 0 or step == cfg.steps:
                 last = run_.log(step, jax.device_get(metrics))
@@ -284,7 +322,8 @@ def run(cfg: PretrainConfig) -> dict[str, float]:
                         f"{ckpt.latest_step()} in {run_.checkpoint_dir}")
             if step % cfg.eval_every == 0 or step == cfg.steps:
                 last.update(run_.log(step, evaluate(cfg, state.params, eval_loader, anchors,
-                                                    eval_fn, cfg.eval_batches, batch_sh)))
+                                                    eval_fn, cfg.eval_batches, batch_sh,
+                                                    eval_table)))
             if step % cfg.checkpoint_every == 0 or step == cfg.steps:
                 ckpt.save(step, state, config=to_dict(cfg), data_state=loader.get_state())
         print(f"pretrain done: {run_.dir}")

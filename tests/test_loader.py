@@ -254,3 +254,23 @@ def test_errors_name_the_problem(data, tmp_path):
 def test_benchmark_reports_throughput(data):
     r = benchmark(LoaderConfig(sources=(data["many"],), batch_size=8), batches=2)
     assert r["samples_per_s"] > 0 and r["batch_size"] == 8 and r["batches"] == 2
+
+
+def test_index_mode_gathers_the_same_frames(data):
+    """frames="index": row indices into the frame table give exactly the decoded frames."""
+    srcs = (data["line"], data["many"], data["up"])
+    dec = make_loader(LoaderConfig(sources=srcs, batch_size=16, seed=3))
+    idx = make_loader(LoaderConfig(sources=srcs, batch_size=16, seed=3, frames="index"))
+    table = idx.frame_table()
+    assert table.shape == (25 + 6 * 20 + 22, 16, 16, 3)
+    for _ in range(3):
+        a, b = next(dec), next(idx)
+        assert "frames" not in b and b["frame_index"].dtype == np.int32
+        np.testing.assert_array_equal(table[b["frame_index"]], a["frames"])
+        np.testing.assert_array_equal(table[b["goal_index"]], a["goal_image"])
+        for k in ("waypoints", "goal_point", "sample_index", "source_id"):
+            np.testing.assert_array_equal(a[k], b[k])
+    spec = idx.element_spec()
+    assert spec.keys() == b.keys()
+    for k, (shape, dtype) in spec.items():
+        assert (b[k].shape, b[k].dtype) == (shape, dtype), k

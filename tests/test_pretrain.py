@@ -118,3 +118,21 @@ def test_sft_collects_with_the_policy_and_starts_from_it(shards_dir, tmp_path):
     np.testing.assert_array_equal(a0, a1)
     for x, y in zip(jax.tree.leaves(p0), jax.tree.leaves(p1), strict=True):
         np.testing.assert_array_equal(np.asarray(x), np.asarray(y))
+
+
+def test_index_mode_step_matches_decoded_frames(shards_dir):
+    """The frame table on the device gives the same batch and the same loss as decoding."""
+    from s2e_jax.data.loader import make_loader
+
+    cfg = pretrain.presets()["tiny"]
+    lc = dataclasses.replace(cfg.data, sources=(shards_dir,), context=cfg.model.context,
+                             horizon=cfg.model.horizon)
+    dec = pretrain.device_batch(next(make_loader(lc)))
+    loader = make_loader(dataclasses.replace(lc, frames="index"))
+    table = jax.numpy.asarray(loader.frame_table())
+    idx = pretrain.device_batch(next(loader), table=table)
+    assert dec.keys() == idx.keys()
+    for k in dec:
+        np.testing.assert_array_equal(np.asarray(dec[k]), np.asarray(idx[k]), err_msg=k)
+    with pytest.raises(ValueError, match="frame table"):
+        pretrain.device_batch(next(loader))

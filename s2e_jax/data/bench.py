@@ -25,6 +25,7 @@ class BenchDataConfig:
     steps: int = 100
     batches: int = 20
     workers: tuple[int, ...] = (0, 2)  # grain worker processes to compare
+    modes: tuple[str, ...] = ("decode", "index")   # loader.frames settings to compare
 
 
 def presets() -> dict[str, BenchDataConfig]:
@@ -64,11 +65,11 @@ def run(cfg: BenchDataConfig) -> list[dict]:
             src = synthetic(str(run_.path("synthetic")), cfg.trajectories, cfg.steps,
                             cfg.image_size)
             loader = dataclasses.replace(loader, sources=(src,))
-        for w in cfg.workers:
-            row = benchmark(dataclasses.replace(loader, workers=w), cfg.batches)
-            row.update(cpus=os.cpu_count(), image_size=cfg.image_size)
+        for i, (mode, w) in enumerate((m, w) for m in cfg.modes for w in cfg.workers):
+            row = benchmark(dataclasses.replace(loader, workers=w, frames=mode), cfg.batches)
+            row.update(cpus=os.cpu_count(), image_size=cfg.image_size, frames=mode)
             rows.append(row)
-            run_.log(w, {f"bench/{k}": v for k, v in row.items()})
+            run_.log(i, {f"bench/{k}": v for k, v in row.items() if k != "frames"})
             print(json.dumps(row), flush=True)
         run_.path("bench_data.json").write_text(json.dumps(rows, indent=2))
     return rows

@@ -24,6 +24,8 @@ Sample (numpy, decoded before batching; a batch stacks them along a leading axis
     frames          [context+1, H, W, 3] uint8   past frames then the current, oldest first;
                                                   padded at a trajectory start with frame 0
     goal_image      [H, W, 3] uint8              frame at the goal index
+      (with ``frames="index"`` instead: frame_index [context+1] int32 and goal_index []
+       int32, rows of ``Loader.frame_table()``)
     goal_point      [2] float32                  goal position, current robot frame / spacing
     waypoints       [horizon, 2] float32         next positions, current robot frame / spacing
     velocity_scale  [] float32                   mean_k ||w_k - w_{k-1}||, w_0 = 0
@@ -41,7 +43,7 @@ import json
 import math
 import time
 from collections.abc import Iterator
-from typing import Any
+from typing import Any, Literal
 
 import numpy as np
 
@@ -69,6 +71,11 @@ class LoaderConfig:
     threads: int = 16                      # decode threads per process (grain ReadOptions)
     verify: bool = False                   # sha256 every shard file on open (slow when large;
                                            # sizes and the manifest are always checked)
+    # "decode": samples carry their frames; "index": samples carry row indices into
+    # ``Loader.frame_table()`` (every frame of every source, decoded once) and the consumer
+    # gathers them, e.g. from a device-resident copy (pretraining does): no per-sample reads,
+    # and worker processes ship indices instead of frames
+    frames: Literal["decode", "index"] = "decode"
 
 
 # ---------------------------------------------------------------------------------------------
@@ -79,8 +86,9 @@ class _Source:
     """A shard folder's sample positions and the decoding of one sample."""
 
     def __init__(self, path: str, source_id: int, cfg: LoaderConfig, reader: ShardReader,
-                 dataset_ids: np.ndarray):
+                 dataset_ids: np.ndarray, frame_base: int = 0):
         self.path = path
+        self.frame_base = frame_base          # this source's first row in the frame table
         self.source_id = source_id
         self.reader = reader
         ix = self.reader.index
@@ -117,21 +125,11 @@ class _Source:
         a, n = int(self.offsets[traj]), int(self.offsets[traj + 1] - self.offsets[traj])
         g = min(t + self.goal_offset(index, epoch), n - 1)
         past = np.clip(np.arange(t - cfg.context, t + 1), 0, None)
-        cache: dict[int, np.ndarray] = {}
-
-        def frame(i: int) -> np.ndarray:
-            if i not in cache:
-                cache[i] = self.reader.frame(a + i)
-            return cache[i]
-
-        frames = np.stack([frame(int(i)) for i in past])
         pos, yaw, sp = self.positions[a:a + n], float(self.yaw[a + t]), float(self.spacing[traj])
         way = to_robot_frame(pos[t + 1:t + 1 + cfg.horizon], pos[t], yaw) / sp
         goal = to_robot_frame(pos[g], pos[t], yaw) / sp
         steps = np.diff(np.concatenate([np.zeros((1, 2)), way]), axis=0)
-        return {
-            "frames": frames,
-            "goal_image": frame(g),
+        out = {
             "goal_point": goal.astype(np.float32),
             "waypoints": way.astype(np.float32),
             "velocity_scale": np.float32(np.linalg.norm(steps, axis=-1).mean()),
@@ -141,6 +139,21 @@ class _Source:
             "sample_index": np.int32(index),
             "goal_offset": np.int32(g - t),
         }
+        if cfg.frames == "index":
+            base = self.frame_base + a
+            out["frame_index"] = (base + past).astype(np.int32)
+            out["goal_index"] = np.int32(base + g)
+            return out
+        cache: dict[int, np.ndarray] = {}
+
+        def frame(i: int) -> np.ndarray:
+            if i not in cache:
+                cache[i] = self.reader.frame(a + i)
+            return cache[i]
+
+        out["frames"] = np.stack([frame(int(i)) for i in past])
+        out["goal_image"] = frame(g)
+        return out
 
 
 class _Decode:
@@ -226,9 +239,12 @@ class Loader:
             names += [str(n) for n in r.index["dataset_names"] if str(n) not in names]
         self.dataset_names = tuple(names)
         self.sources: list[_Source] = []
+        base = 0
         for s, (path, r) in enumerate(zip(cfg.sources, readers, strict=True)):
             ids = np.asarray([names.index(str(n)) for n in r.index["dataset_names"]], np.int32)
-            self.sources.append(_Source(path, s, cfg, r, ids))
+            self.sources.append(_Source(path, s, cfg, r, ids, frame_base=base))
+            base += r.num_frames
+        self.num_frames = base
         sizes = {src.image_size for src in self.sources}
         if len(sizes) > 1:
             raise ValueError("sources: frame sizes differ: " + ", ".join(
@@ -317,6 +333,16 @@ class Loader:
     def __exit__(self, *exc) -> None:
         self.close()
 
+    def frame_table(self) -> np.ndarray:
+        """Every frame of every source, decoded: ``[num_frames, H, W, 3] uint8``, rows in the
+        order of ``frame_index`` / ``goal_index`` (``frames="index"``)."""
+        h, w = self.image_size
+        table = np.empty((self.num_frames, h, w, 3), np.uint8)
+        for src in self.sources:
+            for i in range(src.reader.num_frames):
+                table[src.frame_base + i] = src.reader.frame(i)
+        return table
+
     # -- shapes ---------------------------------------------------------------------------------
 
     def element_spec(self) -> dict[str, tuple[tuple[int, ...], np.dtype]]:
@@ -327,6 +353,9 @@ class Loader:
                 "velocity_scale": ((), np.float32), "dataset_id": ((), np.int32),
                 "spacing": ((), np.float32), "source_id": ((), np.int32),
                 "sample_index": ((), np.int32), "goal_offset": ((), np.int32)}
+        if c.frames == "index":
+            del spec["frames"], spec["goal_image"]
+            spec.update(frame_index=((c.context + 1,), np.int32), goal_index=((), np.int32))
         return {k: ((b, *shape), np.dtype(dt)) for k, (shape, dt) in spec.items()}
 
 
