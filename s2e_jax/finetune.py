@@ -20,6 +20,7 @@ from typing import Literal
 import jax
 import jax.numpy as jp
 import numpy as np
+import optax
 
 from envs.config import EnvConfig
 from s2e_jax import distributions as dist
@@ -184,6 +185,10 @@ def iteration(cfg: FinetuneConfig, s: Setup, ts: ppo.TrainState, env_state):
                                                                              pc.epochs))
     idx = perms.reshape(pc.epochs * n_mb, pc.minibatch)
     train0, frozen, treedef = ppo.split(ts.params, s.mask)
+    # which trainable leaves are the critic's (for the gradient-norm diagnostics)
+    with_path = jax.tree_util.tree_flatten_with_path(ts.params)[0]
+    critic = [getattr(path[0], "key", None) == "value"
+              for (path, _), f in zip(with_path, jax.tree.leaves(s.mask), strict=True) if f]
 
     def loss_fn(train, mb):
         params = ppo.merge(train, frozen, s.mask, treedef)
@@ -202,6 +207,9 @@ def iteration(cfg: FinetuneConfig, s: Setup, ts: ppo.TrainState, env_state):
         train, opt_state, lr = carry
         mb = jax.tree.map(lambda x: x[ix], flat)
         (loss, m), grads = jax.value_and_grad(loss_fn, has_aux=True)(train, mb)
+        pairs = list(zip(grads, critic, strict=True))
+        m["ppo/grad_norm_value"] = optax.global_norm([g for g, c in pairs if c])
+        m["ppo/grad_norm_policy"] = optax.global_norm([g for g, c in pairs if not c])
         updates, opt_state = ppo.optimizer(pc).update(grads, opt_state, train)
         train = ppo.adamw_step(train, updates, lr, pc.weight_decay)
         lr = ppo.adapt_lr(lr, m["ppo/approx_kl"], pc)
