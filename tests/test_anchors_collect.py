@@ -101,5 +101,6 @@ def test_bench_data_tiny(tmp_path):
     from s2e_jax.data import bench
 
     cfg = dataclasses.replace(bench.presets()["tiny"], out_dir=str(tmp_path))
-    (row,) = bench.run(cfg)
-    assert row["samples_per_s"] > 0 and row["batch_size"] == 8
+    rows = bench.run(cfg)
+    assert [r["frames"] for r in rows] == ["decode", "index"]
+    assert all(r["samples_per_s"] > 0 and r["batch_size"] == 8 for r in rows)
