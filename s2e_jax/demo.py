@@ -165,12 +165,13 @@ def run(cfg: DemoConfig) -> dict:
                                       traj["yaw"][:n, j], traj["ped"][:n, j])
         table = results_table(results, cfg, offline)
         run_.path("results.md").write_text(table)
+        evaluate.sr_plot(run_.path("sr.png"), results)
         run_.path("results.json").write_text(json.dumps({"closed_loop": results,
                                                          "offline": offline}, indent=2))
         print(table)
         runs = " ".join(p.name + "/" for p in sorted(run_.dir.glob("*-2*")) if p.is_dir())
-        print(f"\ndemo outputs: {run_.dir}\n  results.md, topdown_*.png, rollout_*.mp4, tb/, "
-              f"data/sim (shards + anchors), runs with checkpoints: {runs}")
+        print(f"\ndemo outputs: {run_.dir}\n  results.md, sr.png, topdown_*.png, rollout_*.mp4, "
+              f"tb/, data/sim (shards + anchors), runs with checkpoints: {runs}")
     return results
 
 

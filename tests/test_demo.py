@@ -23,4 +23,5 @@ def test_demo_tiny_end_to_end(tmp_path):
     assert list(run_dir.glob("finetune-*/checkpoints"))
     assert "| full | 2 |" in table
     assert (run_dir / "rollout_empty_bc.mp4").stat().st_size > 0
+    assert (run_dir / "sr.png").stat().st_size > 1000
     assert (run_dir / "topdown_empty_expert.png").stat().st_size > 1000
