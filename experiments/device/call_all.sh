@@ -1,5 +1,5 @@
 #!/bin/bash
-# One device call (2026-12-13): loader throughput on the machine's CPUs, expert data on the
+# One device call (prepared 2026-12-13, not run yet: no device time left): loader throughput on the machine's CPUs, expert data on the
 # GPU, `small` BC pretraining, then BC vs Full (RAM-PPO) and NavBench-MJX; each stage
 # time-boxed so the whole fits one 10-minute call.
 set -x
