@@ -1,36 +1,28 @@
-"""Closed-loop evaluation of a policy (or a built-in controller) in the sidewalk envs.
+"""A policy in the closed loop: an exported BC or RL policy as an ``envs`` controller.
 
-Episodes run batched in evaluation mode (collisions counted, not terminal; success = within
-1 m of the goal with fewer than 3 collisions) and are scored by SR / RC / CT / SPL.
+Used by NavBench-MJX (``s2e_jax/evaluate.py``), the demo and ``s2e collect policy=...``.
 """
 
 from __future__ import annotations
 
 import dataclasses
 
-import jax
-
 from envs.config import EnvConfig
 
 
+def eval_env(image_size: int = 64, history: int = 10, horizon: int = 10, *,
+             robot: str = "wheeled", task: str = "both", split: str = "heldout") -> EnvConfig:
+    """An eval-mode env with the given camera and action horizon (waypoints per action)."""
+    cam = dataclasses.replace(EnvConfig().camera, height=image_size, width=image_size,
+                              history=history)
+    return EnvConfig(robot=robot, task=task, split=split, mode="eval", camera=cam,
+                     horizon=horizon)
+
+
 def env_for(model_cfg, task: str, split: str = "heldout") -> EnvConfig:
-    """An eval-mode env whose camera matches the model's frames and context."""
-    cam = dataclasses.replace(EnvConfig().camera, height=model_cfg.image_size,
-                              width=model_cfg.image_size, history=model_cfg.context)
-    return EnvConfig(task=task, split=split, mode="eval", camera=cam, horizon=model_cfg.horizon)
-
-
-def evaluate(controller, env_cfg: EnvConfig, episodes: int, steps: int, seed: int = 0):
-    """``(summary {metric: mean, metric_ci95}, per-episode metrics, trajectories, state)``."""
-    from envs import rollout
-    from envs.sidewalk import SidewalkEnv
-
-    env = SidewalkEnv(env_cfg)
-    keys = jax.random.split(jax.random.PRNGKey(seed), episodes)
-    fn = jax.jit(lambda k: rollout.episodes(env, controller, k, steps))
-    metrics, traj, state = jax.device_get(fn(keys))
-    summary = rollout.summarize({k: metrics[k] for k in rollout.METRICS})
-    return summary, metrics, traj, state
+    """An eval-mode env whose camera and horizon match the model's frames and context."""
+    return eval_env(model_cfg.image_size, model_cfg.context, model_cfg.horizon, task=task,
+                    split=split)
 
 
 def policy_controller(params, anchors, model_cfg, env_cfg: EnvConfig, spacing: float,
@@ -48,3 +40,10 @@ def rl_controller(rl_params, anchors, model_cfg, env_cfg: EnvConfig, spacing: fl
 
     return env_controller(make_rl_policy(model_cfg, rl_params, anchors, spacing=spacing,
                                          goal=goal), env_cfg, model_cfg)
+
+
+def controller(kind: str, params, anchors, model_cfg, env_cfg: EnvConfig, spacing: float,
+               goal: str = "both"):
+    """The controller of an exported policy of ``kind`` ``bc`` or ``rl`` (``load_any``)."""
+    make = rl_controller if kind == "rl" else policy_controller
+    return make(params, anchors, model_cfg, env_cfg, spacing, goal)

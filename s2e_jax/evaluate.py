@@ -102,9 +102,7 @@ def bench_env(robot: str = "wheeled", image_size: int = 64, history: int = 10,
               horizon: int = 10) -> EnvConfig:
     """The env of the suite: held-out split, evaluation mode, the given camera and action
     horizon (waypoints per action)."""
-    cam = dataclasses.replace(EnvConfig().camera, height=image_size, width=image_size,
-                              history=history)
-    return EnvConfig(robot=robot, split="heldout", mode="eval", camera=cam, horizon=horizon)
+    return closed_loop.eval_env(image_size, history, horizon, robot=robot, split="heldout")
 
 
 def layouts(env_cfg: EnvConfig, episodes: dict[str, np.ndarray]):
@@ -149,8 +147,8 @@ class Driver:
 def _controller(d: Driver, weights):
     if d.kind in REFERENCES:
         return expert.CONTROLLERS[d.kind]
-    make = closed_loop.rl_controller if d.kind == "rl" else closed_loop.policy_controller
-    return make(weights["params"], weights["anchors"], d.model, d.env_cfg, d.spacing, d.goal)
+    return closed_loop.controller(d.kind, weights["params"], weights["anchors"], d.model,
+                                  d.env_cfg, d.spacing, d.goal)
 
 
 @functools.lru_cache(maxsize=16)

@@ -250,7 +250,7 @@ def run(cfg: FinetuneConfig) -> dict[str, float]:
         shard_of = lambda tree: jax.tree.map(lambda x: x.sharding, tree)
         it_fn = jax.jit(lambda t, e: iteration(cfg, s, t, e),
                         out_shardings=(shard_of(ts), shard_of(env_state),
-                                       jax.tree.map(lambda x: x.sharding, ts.lr)))
+                                       ts.lr.sharding))   # metrics: replicated
         start = int(ts.iteration)
         t0 = time.monotonic()
         for _ in progress(range(start, cfg.iterations), total=cfg.iterations, initial=start,

@@ -9,9 +9,9 @@ import sys
 
 ROOT = pathlib.Path(__file__).resolve().parents[1]
 
-SCRIPT = r"""
-import dataclasses, jax, jax.numpy as jp, numpy as np
-assert jax.device_count() == 4, jax.devices()
+# a tiny model, a fixed random batch (the same in every process), its state and jitted step
+SETUP = r"""
+import dataclasses, sys, jax, jax.numpy as jp, numpy as np
 from s2e_jax import pretrain
 cfg = pretrain.presets()["tiny"]
 m = cfg.model
@@ -26,6 +26,10 @@ batch = dict(
 anchors = jp.asarray(rng.normal(size=(m.num_anchors, 2)) * 2, jp.float32)
 state = pretrain.init_state(cfg, anchors)
 step = jax.jit(lambda s, b, a: pretrain.train_step(cfg, s, b, a))
+"""
+
+SCRIPT = r"""
+assert jax.device_count() == 4, jax.devices()
 one = jax.devices()[0]
 s1, m1 = step(jax.device_put(state, one), jax.device_put(pretrain.device_batch(batch), one),
               jax.device_put(anchors, one))
@@ -43,31 +47,22 @@ print("OK", float(m1["loss/total"]), float(m4["loss/total"]))
 def test_four_devices_match_one():
     env = dict(os.environ, XLA_FLAGS="--xla_force_host_platform_device_count=4",
                JAX_PLATFORMS="cpu", PYTHONPATH=str(ROOT))
-    r = subprocess.run([sys.executable, "-c", SCRIPT], env=env, capture_output=True, text=True,
-                       timeout=600)
+    r = subprocess.run([sys.executable, "-c", SETUP + SCRIPT], env=env, capture_output=True,
+                       text=True, timeout=600)
     assert r.returncode == 0, r.stderr[-3000:]
     assert "OK" in r.stdout
 
 
-WORKER = r"""
-import sys, jax, jax.numpy as jp, numpy as np
+# before any computation: join the two-process group
+JOIN = r"""
+import sys
 from s2e_jax import pretrain
 pid = int(sys.argv[1])
 pretrain.initialize_distributed(sys.argv[2], 2, pid)
+"""
+
+WORKER = r"""
 assert jax.process_count() == 2 and jax.device_count() == 4 and jax.local_device_count() == 2
-cfg = pretrain.presets()["tiny"]
-m = cfg.model
-rng = np.random.default_rng(0)      # the same global batch in both processes
-B = 8
-batch = dict(
-    frames=rng.integers(0, 255, (B, m.context + 1, m.image_size, m.image_size, 3), dtype=np.uint8),
-    goal_point=rng.normal(size=(B, 2)).astype(np.float32),
-    goal_image=rng.integers(0, 255, (B, m.image_size, m.image_size, 3), dtype=np.uint8),
-    waypoints=np.cumsum(rng.normal(1.0, 0.3, (B, m.horizon, 2)), 1).astype(np.float32),
-    velocity_scale=rng.uniform(0.5, 1.5, B).astype(np.float32))
-anchors = jp.asarray(rng.normal(size=(m.num_anchors, 2)) * 2, jp.float32)
-state = pretrain.init_state(cfg, anchors)
-step = jax.jit(lambda s, b, a: pretrain.train_step(cfg, s, b, a))
 # reference: the whole batch on one local device of this process
 one = jax.local_devices()[0]
 s1, m1 = step(jax.device_put(state, one), jax.device_put(pretrain.device_batch(batch), one),
@@ -97,7 +92,8 @@ def test_two_processes_over_loopback_match_one_device():
         port = s.getsockname()[1]
     env = dict(os.environ, XLA_FLAGS="--xla_force_host_platform_device_count=2",
                JAX_PLATFORMS="cpu", PYTHONPATH=str(ROOT))
-    procs = [subprocess.Popen([sys.executable, "-c", WORKER, str(i), f"127.0.0.1:{port}"],
+    code = JOIN + SETUP + WORKER
+    procs = [subprocess.Popen([sys.executable, "-c", code, str(i), f"127.0.0.1:{port}"],
                               env=env, stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
              for i in range(2)]
     outs = [p.communicate(timeout=600) for p in procs]

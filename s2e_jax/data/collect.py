@@ -93,11 +93,11 @@ def _policy_driver(cfg: CollectConfig):
     from s2e_jax.export import load_any
 
     params, anchors, model, header = load_any(cfg.policy)
-    make = closed_loop.rl_controller if header["kind"] == "rl" else closed_loop.policy_controller
 
     def driver(task):
         env_cfg = dataclasses.replace(closed_loop.env_for(model, task, cfg.split), mode="train")
-        return env_cfg, make(params, anchors, model, env_cfg, header["spacing"])
+        return env_cfg, closed_loop.controller(header["kind"], params, anchors, model, env_cfg,
+                                               header["spacing"])
 
     return driver
 
