@@ -81,3 +81,27 @@ def test_bad_inputs(exported, tmp_path):
         finetune.Setup(dataclasses.replace(_cfg(exported[0], tmp_path, 1),
                                            ppo=dataclasses.replace(
                                                finetune.presets()["tiny"].ppo, minibatch=7)))
+
+
+def test_time_box_checkpoints_and_the_run_exports_as_an_rl_policy(exported, tmp_path):
+    """max_minutes stops after the iteration that passes it, with a checkpoint; s2e export of
+    the finetuning run gives an ``rl`` policy holding the checkpointed parameters."""
+    import json
+
+    from s2e_jax.export import ExportConfig, load_any
+    from s2e_jax.export import run as export_run
+
+    policy, _ = exported
+    cfg = dataclasses.replace(_cfg(policy, tmp_path, 50), checkpoint_every=100,
+                              max_minutes=1e-6)
+    finetune.run(cfg)
+    (run,) = tmp_path.iterdir()
+    rows = [json.loads(x) for x in (run / "metrics.jsonl").read_text().splitlines()]
+    assert [r["step"] for r in rows] == [1] and rows[0]["wall_s"] > 0
+    state = _final(cfg, run)
+    assert int(state["train"].iteration) == 1
+    params, _, model, header = load_any(export_run(ExportConfig(run=str(run))))
+    assert header["kind"] == "rl" and header["spacing"] == cfg.spacing and model == MODEL
+    for x, y in zip(jax.tree.leaves(state["train"].params), jax.tree.leaves(params),
+                    strict=True):
+        np.testing.assert_array_equal(np.asarray(x), np.asarray(y))
