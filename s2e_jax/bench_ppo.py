@@ -24,6 +24,7 @@ class BenchPPOConfig:
     model: str = "small"
     worlds: tuple[int, ...] = (1024, 4096, 8192)
     iterations: int = 3
+    split_timing: bool = True        # also time the rollout + GAE alone (one more compile)
     finetune: FinetuneConfig = FinetuneConfig(mode="ram")   # random init, RAM trains
 
 
@@ -37,28 +38,55 @@ def presets() -> dict[str, BenchPPOConfig]:
             "tiny": tiny}
 
 
-def measure(cfg: BenchPPOConfig, n: int) -> dict:
-    from s2e_jax import finetune
+def _oom(e: Exception) -> bool:
+    return "RESOURCE_EXHAUSTED" in str(e) or "out of memory" in str(e).lower()
 
-    mb = min(cfg.finetune.ppo.minibatch, n * cfg.finetune.ppo.horizon)
+
+def measure(cfg: BenchPPOConfig, n: int) -> dict:
+    """One row: the iteration (and, with ``split_timing``, the rollout + GAE alone) at ``n``
+    worlds; an out-of-memory compile or run gives a row with ``error``."""
+    from s2e_jax import finetune, ppo
+
+    pc = cfg.finetune.ppo
+    mb = ppo.minibatch_size(pc, n) if pc.minibatches > 0 else min(pc.minibatch, n * pc.horizon)
     fcfg = dataclasses.replace(cfg.finetune, scratch=True, model=named(cfg.model), envs=n,
-                               ppo=dataclasses.replace(cfg.finetune.ppo, minibatch=mb))
+                               ppo=dataclasses.replace(pc, minibatch=mb))
+    row = {"model": cfg.model, "worlds": n, "minibatch": mb,
+           "updates_per_iteration": pc.epochs * (n * pc.horizon // mb),
+           "device": jax.devices()[0].device_kind}
     s = finetune.Setup(fcfg)
     ts, env_state = finetune.init_state(fcfg, s)
-    fn = jax.jit(lambda t, e: finetune.iteration(fcfg, s, t, e))
-    t0 = time.perf_counter()
-    ts, env_state, m = fn(ts, env_state)
-    jax.block_until_ready(m)
-    first = time.perf_counter() - t0
-    t0 = time.perf_counter()
-    for _ in range(cfg.iterations):
+    try:
+        t0 = time.perf_counter()
+        fn = jax.jit(lambda t, e: finetune.iteration(fcfg, s, t, e)).lower(
+            ts, env_state).compile()
+        row["compile_s"] = time.perf_counter() - t0
+        mem = fn.memory_analysis()
+        if mem is not None:
+            row["temp_bytes_per_world"] = mem.temp_size_in_bytes / n
         ts, env_state, m = fn(ts, env_state)
-    jax.block_until_ready(m)
-    dt = (time.perf_counter() - t0) / cfg.iterations
-    steps = n * fcfg.ppo.horizon
-    row = {"model": cfg.model, "worlds": n, "env_steps_per_s": steps / dt,
-           "seconds_per_iteration": dt, "compile_s": first - dt,
-           "device": jax.devices()[0].device_kind}
+        jax.block_until_ready(m)
+        t0 = time.perf_counter()
+        for _ in range(cfg.iterations):
+            ts, env_state, m = fn(ts, env_state)
+        jax.block_until_ready(m)
+        dt = (time.perf_counter() - t0) / cfg.iterations
+        if cfg.split_timing:
+            roll = jax.jit(lambda t, e: finetune.rollout(fcfg, s, t, e)[:3])
+            jax.block_until_ready(roll(ts, env_state))
+            t0 = time.perf_counter()
+            for _ in range(cfg.iterations):
+                out = roll(ts, env_state)
+            jax.block_until_ready(out)
+            del out
+            row["rollout_s"] = (time.perf_counter() - t0) / cfg.iterations
+            row["update_s"] = dt - row["rollout_s"]
+    except Exception as e:   # XlaRuntimeError, a JaxRuntimeError in newer jax
+        if not _oom(e):
+            raise
+        jax.clear_caches()
+        return {**row, "error": "out of memory"}
+    row.update(env_steps_per_s=n * pc.horizon / dt, seconds_per_iteration=dt)
     stats = jax.devices()[0].memory_stats() or {}
     if "peak_bytes_in_use" in stats:
         row["peak_mem_bytes_per_world"] = stats["peak_bytes_in_use"] / n
@@ -73,7 +101,8 @@ def run(cfg: BenchPPOConfig) -> list[dict]:
         for n in progress(cfg.worlds, desc="bench ppo"):
             row = measure(cfg, n)
             rows.append(row)
-            run_.log(n, {f"bench/{k}": v for k, v in row.items() if k not in ("model", "device")})
+            run_.log(n, {f"bench/{k}": v for k, v in row.items()
+                         if isinstance(v, (int, float))})
             print(json.dumps(row), flush=True)
         run_.path("bench_ppo.json").write_text(json.dumps(rows, indent=2))
     return rows

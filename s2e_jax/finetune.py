@@ -92,9 +92,13 @@ class Setup:
             raise ConfigError("env.split: finetuning runs in the train scenes; the held-out "
                               "scenes are reserved for evaluation (NavBench-MJX)")
         m = self.model_cfg
-        if (cfg.envs * cfg.ppo.horizon) % cfg.ppo.minibatch:
+        n = cfg.envs * cfg.ppo.horizon
+        if cfg.ppo.minibatches > 0 and n % cfg.ppo.minibatches:
+            raise ConfigError(f"ppo.minibatches={cfg.ppo.minibatches} must divide envs x "
+                              f"horizon = {n}")
+        if cfg.ppo.minibatches <= 0 and n % cfg.ppo.minibatch:
             raise ConfigError(f"ppo.minibatch={cfg.ppo.minibatch} must divide envs x horizon "
-                              f"= {cfg.envs * cfg.ppo.horizon}")
+                              f"= {n}")
         cam = dataclasses.replace(cfg.env.camera, height=m.image_size, width=m.image_size,
                                   history=m.context)
         self.env_cfg = dataclasses.replace(cfg.env, camera=cam, horizon=m.horizon)
@@ -153,10 +157,9 @@ def _policy(s: Setup, params, obs, key, cfg: FinetuneConfig):
     return waypoints, stored, kmask, mode, shape, logp, value
 
 
-def iteration(cfg: FinetuneConfig, s: Setup, ts: ppo.TrainState, env_state):
-    """One PPO iteration -> (train state, env state, metrics)."""
-    from s2e_jax.models.rl import RLPolicy
-
+def rollout(cfg: FinetuneConfig, s: Setup, ts: ppo.TrainState, env_state):
+    """``ppo.horizon`` steps in every world, then GAE -> (env state, (trajectory, advantages,
+    returns) flattened to ``[envs x horizon, ...]``, per-step infos ``[T]``, next rng)."""
     pc = cfg.ppo
     key, k_roll, k_perm = jax.random.split(ts.rng, 3)
 
@@ -177,13 +180,22 @@ def iteration(cfg: FinetuneConfig, s: Setup, ts: ppo.TrainState, env_state):
     *_, bootstrap = _policy(s, ts.params, env_state.obs, k_roll, cfg)
     adv, returns = ppo.gae(traj.reward, traj.value, bootstrap, traj.done, traj.truncation,
                            pc.gamma, pc.gae_lambda)
-
+    infos["ppo/advantage_std"] = adv.std()
     n = cfg.envs * pc.horizon
     flat = jax.tree.map(lambda x: x.reshape((n,) + x.shape[2:]), (traj, adv, returns))
-    n_mb = n // pc.minibatch
+    return env_state, flat, infos, (key, k_perm)
+
+
+def update(cfg: FinetuneConfig, s: Setup, ts: ppo.TrainState, flat, k_perm):
+    """Epochs x minibatches of PPO updates (one ``lax.scan``) -> (train, opt, lr, metrics)."""
+    from s2e_jax.models.rl import RLPolicy
+
+    pc = cfg.ppo
+    n = cfg.envs * pc.horizon
+    mb_size = ppo.minibatch_size(pc, cfg.envs)
     perms = jax.vmap(lambda k: jax.random.permutation(k, n))(jax.random.split(k_perm,
                                                                              pc.epochs))
-    idx = perms.reshape(pc.epochs * n_mb, pc.minibatch)
+    idx = perms.reshape(pc.epochs * (n // mb_size), mb_size)
     train0, frozen, treedef = ppo.split(ts.params, s.mask)
     # which trainable leaves are the critic's (for the gradient-norm diagnostics)
     with_path = jax.tree_util.tree_flatten_with_path(ts.params)[0]
@@ -203,7 +215,7 @@ def iteration(cfg: FinetuneConfig, s: Setup, ts: ppo.TrainState, env_state):
                                    method=RLPolicy.heads)
         return ppo.ppo_loss(gmm, value, tr, a, r, pc)
 
-    def update(carry, ix):
+    def body(carry, ix):
         train, opt_state, lr = carry
         mb = jax.tree.map(lambda x: x[ix], flat)
         (loss, m), grads = jax.value_and_grad(loss_fn, has_aux=True)(train, mb)
@@ -216,15 +228,21 @@ def iteration(cfg: FinetuneConfig, s: Setup, ts: ppo.TrainState, env_state):
         m["ppo/loss"], m["ppo/lr"] = loss, lr
         return (train, opt_state, lr), m
 
-    (train, opt_state, lr), ms = jax.lax.scan(update, (train0, ts.opt_state, ts.lr), idx)
+    (train, opt_state, lr), ms = jax.lax.scan(body, (train0, ts.opt_state, ts.lr), idx)
     params = ppo.merge(train, frozen, s.mask, treedef)
+    return params, opt_state, lr, {k: v.mean() for k, v in ms.items()}
+
+
+def iteration(cfg: FinetuneConfig, s: Setup, ts: ppo.TrainState, env_state):
+    """One PPO iteration (``rollout`` then ``update``) -> (train state, env state, metrics)."""
+    env_state, flat, infos, (key, k_perm) = rollout(cfg, s, ts, env_state)
+    params, opt_state, lr, metrics = update(cfg, s, ts, flat, k_perm)
     episodes = jp.maximum(infos["episodes"].sum(), 1.0)
-    metrics = {k: v.mean() for k, v in ms.items()}
     metrics.update({k: v.mean() for k, v in infos.items() if k.startswith("reward/")})
     metrics.update({k: v.sum() / episodes for k, v in infos.items()
                     if k.startswith("episode/")})
     metrics["episodes"] = infos["episodes"].sum()
-    metrics["ppo/advantage_std"] = adv.std()
+    metrics["ppo/advantage_std"] = infos["ppo/advantage_std"]
     ts = ppo.TrainState(params=params, opt_state=opt_state, lr=lr, rng=key,
                         iteration=ts.iteration + 1)
     return ts, env_state, metrics

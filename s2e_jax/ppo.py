@@ -39,8 +39,17 @@ class PPOConfig:
     weight_decay: float = 0.01
     horizon: int = 32
     minibatch: int = 512
+    # >0: this many minibatches per epoch, their size envs x horizon / minibatches (the
+    # paper's 64 envs x 32 steps / 512 = 4; keeps the update count when the worlds scale)
+    minibatches: int = 0
     epochs: int = 5
     reward_scale: float = 1.0
+
+
+def minibatch_size(cfg: PPOConfig, envs: int) -> int:
+    """Samples per minibatch: ``cfg.minibatch``, or envs x horizon / ``cfg.minibatches``."""
+    n = envs * cfg.horizon
+    return n // cfg.minibatches if cfg.minibatches > 0 else cfg.minibatch
 
 
 class Transition(struct.PyTreeNode):

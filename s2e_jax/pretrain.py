@@ -13,6 +13,7 @@ from __future__ import annotations
 import dataclasses
 import math
 import pathlib
+import time
 from typing import Any
 
 import jax
@@ -51,6 +52,7 @@ class PretrainConfig:
     keep_every: int = 0                   # also keep every K-th step (0: off)
     seed: int = 0
     resume: str = ""                      # a run folder to continue
+    max_minutes: float = 0.0              # stop (eval + checkpoint) after this wall clock; 0: off
     # several processes / hosts: jax.distributed.initialize(coordinator, num_processes,
     # process_id); empty / 0 / -1 leave a value to JAX's auto-detection (SLURM, TPU, ...)
     distributed: bool = False
@@ -310,21 +312,34 @@ def run(cfg: PretrainConfig) -> dict[str, float]:
         eval_fn = jax.jit(lambda p, b, a: eval_step(cfg, p, b, a))
         start = int(state.step)
         last: dict[str, float] = {}
-        for _ in progress(range(start, cfg.steps), total=cfg.steps, initial=start,
-                          desc="pretrain"):
+        t0 = t_log = time.monotonic()
+        for step in progress(range(start + 1, cfg.steps + 1), total=cfg.steps, initial=start,
+                             desc="pretrain"):
+            # the step counter stays on the host: no per-step sync, the loader runs ahead
             state, metrics = step_fn(state, device_batch(next(loader), batch_sh, table), anchors)
-            step = int(state.step)
-            if step % cfg.log_every == 0 or step == cfg.steps:
-                last = run_.log(step, jax.device_get(metrics))
+            now = time.monotonic()
+            out_of_time = cfg.max_minutes > 0 and now - t0 > 60 * cfg.max_minutes
+            final = step == cfg.steps or out_of_time
+            if step % cfg.log_every == 0 or final:
+                metrics = jax.device_get(metrics)
+                now = time.monotonic()
+                metrics["wall_s"] = now - t0
+                metrics["samples_per_s"] = ((step - max(start, step - cfg.log_every))
+                                            * cfg.data.batch_size / max(now - t_log, 1e-9))
+                t_log = now
+                last = run_.log(step, metrics)
                 if not math.isfinite(last["loss/total"]):
                     raise FloatingPointError(
                         f"non-finite loss at step {step}; last checkpoint: step "
                         f"{ckpt.latest_step()} in {run_.checkpoint_dir}")
-            if step % cfg.eval_every == 0 or step == cfg.steps:
+            if step % cfg.eval_every == 0 or final:
                 last.update(run_.log(step, evaluate(cfg, state.params, eval_loader, anchors,
                                                     eval_fn, cfg.eval_batches, batch_sh,
                                                     eval_table)))
-            if step % cfg.checkpoint_every == 0 or step == cfg.steps:
+            if step % cfg.checkpoint_every == 0 or final:
                 ckpt.save(step, state, config=to_dict(cfg), data_state=loader.get_state())
+            if out_of_time:
+                print(f"pretrain: max_minutes={cfg.max_minutes} reached at step {step}")
+                break
         print(f"pretrain done: {run_.dir}")
         return last

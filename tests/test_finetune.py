@@ -81,6 +81,20 @@ def test_bad_inputs(exported, tmp_path):
         finetune.Setup(dataclasses.replace(_cfg(exported[0], tmp_path, 1),
                                            ppo=dataclasses.replace(
                                                finetune.presets()["tiny"].ppo, minibatch=7)))
+    with pytest.raises(ConfigError, match="minibatches=3"):
+        finetune.Setup(dataclasses.replace(_cfg(exported[0], tmp_path, 1),
+                                           ppo=dataclasses.replace(
+                                               finetune.presets()["tiny"].ppo, minibatches=3)))
+
+
+def test_minibatch_count_sets_the_size():
+    """minibatches=k splits envs x horizon samples into k minibatches (the paper's 64 envs x
+    32 steps / 512 = 4), whatever the world count; 0 keeps the fixed size."""
+    from s2e_jax.ppo import PPOConfig, minibatch_size
+
+    assert minibatch_size(PPOConfig(minibatches=4), 64) == 512
+    assert minibatch_size(PPOConfig(minibatches=4), 4096) == 32768
+    assert minibatch_size(PPOConfig(minibatch=512), 4096) == 512
 
 
 def test_time_box_checkpoints_and_the_run_exports_as_an_rl_policy(exported, tmp_path):
