@@ -343,8 +343,9 @@ def sr_plot(path, results: dict) -> None:
     for j, c in enumerate(ctrls):
         s = [results[c].get(robot, {}).get(t, {}).get("success") for t in tasks]
         mean = [x["mean"] if x else 0.0 for x in s]
-        err = [[x["mean"] - x["lo"] if x else 0 for x in s],
-               [x["hi"] - x["mean"] if x else 0 for x in s]]
+        # clipped intervals can sit a rounding error inside the mean: bars need err >= 0
+        err = [[max(x["mean"] - x["lo"], 0.0) if x else 0 for x in s],
+               [max(x["hi"] - x["mean"], 0.0) if x else 0 for x in s]]
         ax.bar(np.arange(len(tasks)) + (j - (len(ctrls) - 1) / 2) * w, mean, w, yerr=err,
                capsize=2, label=c)
     ax.set_xticks(np.arange(len(tasks)), tasks)

@@ -48,6 +48,9 @@ class FinetuneConfig:
     keep: int = 3
     resume: str = ""
     max_minutes: float = 0.0              # stop (with a checkpoint) after this wall clock; 0: off
+    # log sigma of the reinitialised std head (paper: 0, sigma = 1 in normalised waypoint
+    # units); lower keeps the sampled trajectories near the BC policy's at the start
+    init_log_std: float = 0.0
 
 
 def presets() -> dict[str, FinetuneConfig]:
@@ -111,6 +114,10 @@ class Setup:
         params = jax.jit(self.rl.init)(jax.random.PRNGKey(cfg.seed), obs, jp.array([3]),
                                        self.anchors)["params"]
         self.params = params if pre is None else from_pretrained(params, pre)
+        if cfg.init_log_std:     # the std head's bias: log sigma of the exploration at init
+            head = dict(self.params["std_head"])
+            head["bias"] = jp.full_like(head["bias"], cfg.init_log_std)
+            self.params = dict(self.params, std_head=head)
         self.mask = trainable_mask(self.params, self.mode)
         self.goal_mode = {"image": 1, "point": 2, "both": 3}[cfg.goal]
 
