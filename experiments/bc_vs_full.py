@@ -45,8 +45,13 @@ class BCvsFullConfig:
     policy: str = ""                         # the exported BC policy every method starts from
     methods: tuple[str, ...] = ("full", "decft", "ppo-scratch")
     minutes: float = 5.0                     # wall clock per RL method (compile included)
-    finetune: FinetuneConfig = FinetuneConfig(envs=1024, iterations=100_000,
-                                              checkpoint_every=50)
+    # measured on the GPU (RESULTS.md, 2026-12-13): with the paper's sigma = 1 at init the
+    # sampled trajectories almost never arrive and RAM-PPO learns to stand still; sigma 0.14
+    # keeps them near BC's and training success rises. Rewards x 0.01 keep the critic's
+    # targets near 1; 4 minibatches per epoch as the paper's 64 envs x 32 / 512.
+    finetune: FinetuneConfig = FinetuneConfig(
+        envs=2048, iterations=100_000, checkpoint_every=50, init_log_std=-2.0,
+        ppo=ppo.PPOConfig(minibatches=4, reward_scale=0.01))
     sft_episodes: int = 256                  # per task, rollouts of the BC policy
     sft_steps: int = 2000
     sft_lr: float = 5e-5
@@ -58,7 +63,8 @@ def presets() -> dict[str, BCvsFullConfig]:
     local = dataclasses.replace(
         base, minutes=1.0, sft_episodes=4, sft_steps=20,
         finetune=dataclasses.replace(base.finetune, envs=16, checkpoint_every=10,
-                                     ppo=ppo.PPOConfig(horizon=8, minibatch=64, epochs=2)),
+                                     ppo=ppo.PPOConfig(horizon=8, minibatches=2, epochs=2,
+                                                       reward_scale=0.01)),
         eval=evaluate.presets()["quick"])
     return {"default": base, "local": local}
 

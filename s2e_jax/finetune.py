@@ -258,14 +258,14 @@ def iteration(cfg: FinetuneConfig, s: Setup, ts: ppo.TrainState, env_state):
 def run(cfg: FinetuneConfig) -> dict[str, float]:
     from s2e_jax.checkpoint import Checkpointer
     from s2e_jax.config import to_dict
-    from s2e_jax.run import Run, progress
+    from s2e_jax.run import Run, StopSignal, progress
 
     s = Setup(cfg)
     ts, env_state = place(cfg, *init_state(cfg, s))
     run_dir = pathlib.Path(cfg.resume) if cfg.resume else None
     last: dict[str, float] = {}
     with Run(cfg.out_dir, cfg.name, cfg, directory=run_dir) as run_, Checkpointer(
-            run_.checkpoint_dir, max_to_keep=cfg.keep) as ckpt:
+            run_.checkpoint_dir, max_to_keep=cfg.keep) as ckpt, StopSignal() as stop:
         if ckpt.latest_step() is not None:
             r = ckpt.restore({"train": ts, "env": env_state})
             ts, env_state = r.state["train"], r.state["env"]
@@ -289,11 +289,13 @@ def run(cfg: FinetuneConfig) -> dict[str, float]:
             if not math.isfinite(last["ppo/loss"]):
                 raise FloatingPointError(f"non-finite PPO loss at iteration {i}; last "
                                          f"checkpoint: {ckpt.latest_step()}")
-            out_of_time = cfg.max_minutes > 0 and metrics["wall_s"] > 60 * cfg.max_minutes
+            out_of_time = (cfg.max_minutes > 0 and metrics["wall_s"] > 60 * cfg.max_minutes
+                           ) or bool(stop.requested)
             if i % cfg.checkpoint_every == 0 or i == cfg.iterations or out_of_time:
                 ckpt.save(i, {"train": ts, "env": env_state}, config=to_dict(cfg))
             if out_of_time:
-                print(f"finetune: max_minutes={cfg.max_minutes} reached at iteration {i}")
+                why = stop.requested or f"max_minutes={cfg.max_minutes} reached"
+                print(f"finetune: {why} at iteration {i}; checkpoint saved")
                 break
         print(f"finetune done: {run_.dir}")
     return last

@@ -64,7 +64,10 @@ class PretrainConfig:
 def presets() -> dict[str, PretrainConfig]:
     base = PretrainConfig()
     # the `small` family trains on the sim datasets: their 64x64 frames live on the device
-    sim = dataclasses.replace(base, data=dataclasses.replace(base.data, frames="index"))
+    # and 8 grain workers: on the H100 machine (16 CPUs) 0 workers fed 3.2k samples/s to a
+    # step that takes 12.6k/s; 8 workers 31k/s (BENCHMARKS.md)
+    sim = dataclasses.replace(base, data=dataclasses.replace(base.data, frames="index",
+                                                             workers=8))
     single = dataclasses.replace(base.model, variant="single", num_anchors=1)
     return {
         "small": sim,                                                      # S2E-BC
@@ -264,7 +267,7 @@ def run(cfg: PretrainConfig) -> dict[str, float]:
     from s2e_jax.config import to_dict
     from s2e_jax.data.loader import make_loader
     from s2e_jax.models.config import check
-    from s2e_jax.run import Run, progress
+    from s2e_jax.run import Run, StopSignal, progress
 
     if cfg.init:
         cfg = _with_init_model(cfg)
@@ -286,7 +289,7 @@ def run(cfg: PretrainConfig) -> dict[str, float]:
     run_dir = pathlib.Path(cfg.resume) if cfg.resume else None
     with Run(cfg.out_dir, cfg.name, cfg, directory=run_dir) as run_, Checkpointer(
             run_.checkpoint_dir, max_to_keep=cfg.keep,
-            keep_every=cfg.keep_every or None) as ckpt:
+            keep_every=cfg.keep_every or None) as ckpt, StopSignal() as stop:
         batch_sh, repl = shardings(data_mesh())
         state = init_state(cfg, anchors)
         if cfg.init:
@@ -318,7 +321,8 @@ def run(cfg: PretrainConfig) -> dict[str, float]:
             # the step counter stays on the host: no per-step sync, the loader runs ahead
             state, metrics = step_fn(state, device_batch(next(loader), batch_sh, table), anchors)
             now = time.monotonic()
-            out_of_time = cfg.max_minutes > 0 and now - t0 > 60 * cfg.max_minutes
+            out_of_time = (cfg.max_minutes > 0 and now - t0 > 60 * cfg.max_minutes) or bool(
+                stop.requested)
             final = step == cfg.steps or out_of_time
             if step % cfg.log_every == 0 or final:
                 metrics = jax.device_get(metrics)
@@ -339,7 +343,8 @@ def run(cfg: PretrainConfig) -> dict[str, float]:
             if step % cfg.checkpoint_every == 0 or final:
                 ckpt.save(step, state, config=to_dict(cfg), data_state=loader.get_state())
             if out_of_time:
-                print(f"pretrain: max_minutes={cfg.max_minutes} reached at step {step}")
+                why = stop.requested or f"max_minutes={cfg.max_minutes} reached"
+                print(f"pretrain: {why} at step {step}; checkpoint saved")
                 break
         print(f"pretrain done: {run_.dir}")
         return last

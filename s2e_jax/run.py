@@ -32,6 +32,43 @@ def progress(iterable: Iterable | None = None, *, total: int | None = None, desc
     return tqdm(iterable, total=total, desc=desc, disable=quiet(), dynamic_ncols=True, **kwargs)
 
 
+class StopSignal:
+    """``with StopSignal() as stop:`` SIGTERM / SIGINT (``timeout``, a scheduler's pre-emption,
+    Ctrl-C) set ``stop.requested`` instead of killing the process, so a training loop can
+    save a checkpoint and return; a second signal is not caught. Off the main thread (where
+    Python cannot install handlers) it does nothing."""
+
+    SIGNALS = ("SIGTERM", "SIGINT")
+
+    def __init__(self):
+        self.requested: str = ""
+        self._old: dict = {}
+
+    def _handle(self, signum, _frame):
+        import signal
+
+        self.requested = signal.Signals(signum).name
+        for sig, old in self._old.items():      # a second signal acts as before
+            signal.signal(sig, old)
+
+    def __enter__(self) -> StopSignal:
+        import signal
+        import threading
+
+        if threading.current_thread() is threading.main_thread():
+            for name in self.SIGNALS:
+                sig = getattr(signal, name)
+                self._old[sig] = signal.signal(sig, self._handle)
+        return self
+
+    def __exit__(self, *exc) -> None:
+        import signal
+
+        for sig, old in self._old.items():
+            signal.signal(sig, old)
+        self._old = {}
+
+
 def _scalar(v: Any) -> float | None:
     try:
         a = np.asarray(v)

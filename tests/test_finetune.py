@@ -119,3 +119,42 @@ def test_time_box_checkpoints_and_the_run_exports_as_an_rl_policy(exported, tmp_
     for x, y in zip(jax.tree.leaves(state["train"].params), jax.tree.leaves(params),
                     strict=True):
         np.testing.assert_array_equal(np.asarray(x), np.asarray(y))
+
+
+def test_sigterm_stops_with_a_checkpoint(exported, tmp_path, monkeypatch):
+    """A SIGTERM (``timeout``, pre-emption) that arrives mid-run ends it after the current
+    iteration with a checkpoint, instead of killing it with the work unsaved."""
+    import os
+    import signal
+
+    policy, _ = exported
+    traced, sent = finetune.iteration, []
+
+    def iteration_then_sigterm(*a, **k):     # runs while the first iteration is traced
+        if not sent:                         # once: a second signal is not caught
+            sent.append(os.kill(os.getpid(), signal.SIGTERM))
+        return traced(*a, **k)
+
+    monkeypatch.setattr(finetune, "iteration", iteration_then_sigterm)
+    before = signal.getsignal(signal.SIGTERM)
+    cfg = dataclasses.replace(_cfg(policy, tmp_path, 50), checkpoint_every=100)
+    finetune.run(cfg)
+    assert signal.getsignal(signal.SIGTERM) == before     # the handler is put back
+    (run,) = tmp_path.iterdir()
+    assert int(_final(cfg, run)["train"].iteration) == 1
+
+
+def test_init_log_std_sets_the_exploration_sigma(exported, tmp_path):
+    """init_log_std writes the std head's bias: every mode's log sigma equals it at init."""
+    from s2e_jax.models.rl import RLPolicy
+
+    cfg = dataclasses.replace(_cfg(exported[0], tmp_path, 1), init_log_std=-1.5)
+    s = finetune.Setup(cfg)
+    np.testing.assert_array_equal(np.asarray(s.params["std_head"]["bias"]), -1.5)
+    ts, env = finetune.init_state(cfg, s)
+    obs = jax.tree.map(lambda x: x[:1], {k: v for k, v in env.obs.items() if k != "depth"})
+    from s2e_jax.models.inference import model_obs
+
+    gmm, _, _ = s.rl.apply({"params": s.params}, model_obs(obs, cfg.spacing), jp.array([3]),
+                           s.anchors, method=RLPolicy.__call__)
+    np.testing.assert_allclose(np.asarray(gmm.log_std), -1.5, atol=1e-6)

@@ -189,3 +189,19 @@ def test_progress_total_manual_update(monkeypatch):
         bar.update(4)
         assert bar.n == 4 and bar.total == 10 and not bar.disable
     assert "manual" in buf.getvalue()
+
+
+def test_stop_signal_records_the_first_signal_and_restores_handlers():
+    import os
+    import signal
+
+    from s2e_jax.run import StopSignal
+
+    before = signal.getsignal(signal.SIGTERM), signal.getsignal(signal.SIGINT)
+    with StopSignal() as stop:
+        assert stop.requested == ""
+        os.kill(os.getpid(), signal.SIGINT)
+        assert stop.requested == "SIGINT"
+        # after the first signal the previous handlers are back (a second one acts as usual)
+        assert signal.getsignal(signal.SIGINT) == before[1]
+    assert (signal.getsignal(signal.SIGTERM), signal.getsignal(signal.SIGINT)) == before
