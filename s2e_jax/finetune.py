@@ -51,6 +51,10 @@ class FinetuneConfig:
     # log sigma of the reinitialised std head (paper: 0, sigma = 1 in normalised waypoint
     # units); lower keeps the sampled trajectories near the BC policy's at the start
     init_log_std: float = 0.0
+    # rollout: carry the past frames' pooled visual features from step to step (the CNN sees
+    # the current frame and the goal image, 2 images per world instead of k + 2); same
+    # policy up to float rounding
+    cache_frames: bool = True
 
 
 def presets() -> dict[str, FinetuneConfig]:
@@ -146,22 +150,67 @@ def init_state(cfg: FinetuneConfig, s: Setup):
     return ts, env_state
 
 
-def _policy(s: Setup, params, obs, key, cfg: FinetuneConfig):
-    from s2e_jax.models.inference import model_obs
+def _act(s: Setup, params, memory, kmask, key, cfg: FinetuneConfig):
+    """Encoder memory -> (metric waypoints, mode, shape, log-prob, value) sampled from the GMM."""
     from s2e_jax.models.rl import RLPolicy
 
-    b = obs["frames"].shape[0]
-    goal = jp.full((b,), s.goal_mode)
-    o = model_obs(obs, cfg.spacing)
-    memory, kmask = s.rl.apply({"params": params}, o, goal, method=RLPolicy.encode)
     gmm, scale, value = s.rl.apply({"params": params}, memory, kmask, s.anchors,
                                    method=RLPolicy.heads)
     shape, mode = dist.sample(gmm, key)
     logp = ppo.joint_log_prob(gmm, mode, shape)
     sc = jp.take_along_axis(scale, mode[:, None], -1)[:, 0]
-    waypoints = shape * sc[:, None, None] * cfg.spacing
+    return shape * sc[:, None, None] * cfg.spacing, mode, shape, logp, value
+
+
+def _policy(s: Setup, params, obs, key, cfg: FinetuneConfig):
+    """Full encode of the observation -> (waypoints, stored input, mask, mode, shape, logp,
+    value); ``stored`` is the encoder memory (RAM, DecFT) or the observation (full)."""
+    from s2e_jax.models.inference import model_obs
+    from s2e_jax.models.rl import RLPolicy
+
+    b = obs["frames"].shape[0]
+    o = model_obs(obs, cfg.spacing)
+    memory, kmask = s.rl.apply({"params": params}, o, jp.full((b,), s.goal_mode),
+                               method=RLPolicy.encode)
+    waypoints, mode, shape, logp, value = _act(s, params, memory, kmask, key, cfg)
     stored = o if s.mode == "full" else jax.lax.stop_gradient(memory)
     return waypoints, stored, kmask, mode, shape, logp, value
+
+
+def _features(s: Setup, params, images):
+    """``[B, n, H, W, 3]`` -> feature maps ``[B, n, h, w, C]``."""
+    from s2e_jax.models.rl import RLPolicy
+
+    f = s.rl.apply({"params": params}, images.reshape((-1,) + images.shape[2:]),
+                   method=RLPolicy.frame_features)
+    return f.reshape(images.shape[:2] + f.shape[1:])
+
+
+def past_features(s: Setup, params, obs):
+    """Pooled features of the past frames of ``obs`` ``[B, k, C]`` (the rollout's cache)."""
+    k = s.model_cfg.context
+    return _features(s, params, obs["frames"][:, :k]).mean((2, 3))
+
+
+def _policy_cached(s: Setup, params, obs, past, fresh, key, cfg: FinetuneConfig):
+    """``_policy`` with the past frames' pooled features ``past [B, k, C]`` carried from the
+    previous steps: the CNN runs on the current frame and the goal image only. A world that
+    just restarted (``fresh``) holds its first frame k + 1 times (the env's reset), so its
+    past is that frame's features. Returns ``_policy``'s outputs and the next step's past."""
+    from s2e_jax.models.inference import model_obs
+    from s2e_jax.models.rl import RLPolicy
+
+    b = obs["frames"].shape[0]
+    f = _features(s, params, jp.stack([obs["frames"][:, -1], obs["goal_image"]], 1))
+    now = f[:, 0].mean((1, 2))                                              # [B, C]
+    past = jp.where(fresh[:, None, None], jp.broadcast_to(now[:, None], past.shape), past)
+    o = model_obs(obs, cfg.spacing)
+    memory, kmask = s.rl.apply({"params": params}, past, f[:, 0], f[:, 1], o["goal_point"],
+                               jp.full((b,), s.goal_mode), method=RLPolicy.encode_features)
+    waypoints, mode, shape, logp, value = _act(s, params, memory, kmask, key, cfg)
+    stored = o if s.mode == "full" else jax.lax.stop_gradient(memory)
+    nxt_past = jp.concatenate([past[:, 1:], now[:, None]], 1)    # the env's history shift
+    return (waypoints, stored, kmask, mode, shape, logp, value), nxt_past
 
 
 def rollout(cfg: FinetuneConfig, s: Setup, ts: ppo.TrainState, env_state):
@@ -170,8 +219,13 @@ def rollout(cfg: FinetuneConfig, s: Setup, ts: ppo.TrainState, env_state):
     pc = cfg.ppo
     key, k_roll, k_perm = jax.random.split(ts.rng, 3)
 
-    def step(es, k):
-        wp, stored, kmask, mode, shape, logp, value = _policy(s, ts.params, es.obs, k, cfg)
+    def step(carry, k):
+        es, past, fresh = carry
+        if cfg.cache_frames:
+            out, past = _policy_cached(s, ts.params, es.obs, past, fresh, k, cfg)
+        else:
+            out = _policy(s, ts.params, es.obs, k, cfg)
+        wp, stored, kmask, mode, shape, logp, value = out
         nxt = s.env.step(es, wp)
         tr = ppo.Transition(memory=stored, mask=kmask, mode=mode, shape=shape, logp=logp,
                             value=value, reward=nxt.reward * pc.reward_scale, done=nxt.done,
@@ -180,10 +234,13 @@ def rollout(cfg: FinetuneConfig, s: Setup, ts: ppo.TrainState, env_state):
         info = {"reward/total": nxt.reward.mean(), "episodes": nxt.done.sum(),
                 **{k: (v * nxt.done).sum() for k, v in fin.items() if k.startswith("episode/")},
                 **{k: v.mean() for k, v in nxt.metrics.items() if k.startswith("reward/")}}
-        return nxt, (tr, info)
+        return (nxt, past, nxt.done > 0), (tr, info)
 
-    env_state, (traj, infos) = jax.lax.scan(step, env_state,
-                                            jax.random.split(k_roll, pc.horizon))
+    b = cfg.envs
+    past0 = (past_features(s, ts.params, env_state.obs) if cfg.cache_frames
+             else jp.zeros((b, 0)))
+    (env_state, _, _), (traj, infos) = jax.lax.scan(
+        step, (env_state, past0, jp.zeros((b,), bool)), jax.random.split(k_roll, pc.horizon))
     *_, bootstrap = _policy(s, ts.params, env_state.obs, k_roll, cfg)
     adv, returns = ppo.gae(traj.reward, traj.value, bootstrap, traj.done, traj.truncation,
                            pc.gamma, pc.gae_lambda)

@@ -200,18 +200,31 @@ class S2EPolicy(nn.Module):
         self.dec_norms = [nn.LayerNorm(name=f"decoder_norm{i}")
                           for i in range(c.decoder_layers)]
 
+    def frame_features(self, images):
+        """``[N, H, W, 3] uint8`` -> feature maps ``[N, h, w, C]`` float32, image by image."""
+        return self.visual_encoder(images).astype(jp.float32)
+
     def encode(self, obs, goal_mode):
         """Tokens -> encoder memory ``[B, N, d]`` and key mask ``[B, N]``."""
         c = self.cfg
         frames = obs["frames"]
         b = frames.shape[0]
         seq = jp.concatenate([frames, obs["goal_image"][:, None]], 1)       # [B, k+2, H, W, 3]
-        fmap = self.visual_encoder(seq.reshape((-1,) + seq.shape[2:]))
-        fmap = fmap.reshape((b, c.context + 2) + fmap.shape[1:]).astype(jp.float32)
-        past = self.frame_proj(fmap[:, : c.context].mean((2, 3)))           # [B, k, d]
-        patches = self.patch_proj(grid_pool(fmap[:, c.context], c.patch_grid))
-        goal_img = self.goal_img_proj(grid_pool(fmap[:, c.context + 1], c.goal_grid))
-        goal_pt = self.goal_point_mlp(obs["goal_point"].astype(jp.float32))[:, None]
+        fmap = self.frame_features(seq.reshape((-1,) + seq.shape[2:]))
+        fmap = fmap.reshape((b, c.context + 2) + fmap.shape[1:])
+        return self.encode_features(fmap[:, : c.context].mean((2, 3)), fmap[:, c.context],
+                                    fmap[:, c.context + 1], obs["goal_point"], goal_mode)
+
+    def encode_features(self, past, current, goal_image, goal_point, goal_mode):
+        """``encode`` from visual features: ``past [B, k, C]`` the past frames' pooled
+        features (``frame_features(.).mean((1, 2))``, which a rollout can carry from step to
+        step), ``current`` and ``goal_image`` feature maps ``[B, h, w, C]``."""
+        c = self.cfg
+        b = past.shape[0]
+        past = self.frame_proj(past)                                        # [B, k, d]
+        patches = self.patch_proj(grid_pool(current, c.patch_grid))
+        goal_img = self.goal_img_proj(grid_pool(goal_image, c.goal_grid))
+        goal_pt = self.goal_point_mlp(goal_point.astype(jp.float32))[:, None]
         use_img = (goal_mode == 1) | (goal_mode == 3)
         use_pt = (goal_mode == 2) | (goal_mode == 3)
         goal_pt = jp.where(use_pt[:, None, None], goal_pt, self.mask_tokens[0])

@@ -39,6 +39,12 @@ class RLPolicy(nn.Module):
     def encode(self, obs, goal_mode):
         return self.base.encode(obs, goal_mode)
 
+    def frame_features(self, images):
+        return self.base.frame_features(images)
+
+    def encode_features(self, past, current, goal_image, goal_point, goal_mode):
+        return self.base.encode_features(past, current, goal_image, goal_point, goal_mode)
+
     def heads(self, memory, mask, anchors):
         out, q = self.base.decode(memory, mask, anchors)
         f = q.astype(jp.float32)
