@@ -316,6 +316,7 @@ def run(cfg: PretrainConfig) -> dict[str, float]:
         start = int(state.step)
         last: dict[str, float] = {}
         t0 = t_log = time.monotonic()
+        last_logged = start
         for step in progress(range(start + 1, cfg.steps + 1), total=cfg.steps, initial=start,
                              desc="pretrain"):
             # the step counter stays on the host: no per-step sync, the loader runs ahead
@@ -328,9 +329,9 @@ def run(cfg: PretrainConfig) -> dict[str, float]:
                 metrics = jax.device_get(metrics)
                 now = time.monotonic()
                 metrics["wall_s"] = now - t0
-                metrics["samples_per_s"] = ((step - max(start, step - cfg.log_every))
-                                            * cfg.data.batch_size / max(now - t_log, 1e-9))
-                t_log = now
+                metrics["samples_per_s"] = ((step - last_logged) * cfg.data.batch_size
+                                            / max(now - t_log, 1e-9))
+                t_log, last_logged = now, step
                 last = run_.log(step, metrics)
                 if not math.isfinite(last["loss/total"]):
                     raise FloatingPointError(

@@ -136,3 +136,21 @@ def test_index_mode_step_matches_decoded_frames(shards_dir):
         np.testing.assert_array_equal(np.asarray(dec[k]), np.asarray(idx[k]), err_msg=k)
     with pytest.raises(ValueError, match="frame table"):
         pretrain.device_batch(next(loader))
+
+
+def test_time_box_stops_with_eval_and_checkpoint(shards_dir, tmp_path):
+    """max_minutes ends the run after the step that passes it: logged (with wall clock and
+    the window's samples/s), evaluated and checkpointed, so resume continues from there."""
+    import json
+
+    from s2e_jax.checkpoint import Checkpointer
+
+    cfg = _cfg(shards_dir, tmp_path, steps=50, checkpoint_every=100, eval_every=100,
+               log_every=10, max_minutes=1e-6)
+    last = pretrain.run(cfg)
+    (run,) = tmp_path.iterdir()
+    rows = [json.loads(x) for x in (run / "metrics.jsonl").read_text().splitlines()]
+    assert [r["step"] for r in rows] == [1, 1] and "eval/map" in last
+    assert rows[0]["wall_s"] > 0 and rows[0]["samples_per_s"] > 0
+    with Checkpointer(run / "checkpoints", async_save=False) as ck:
+        assert ck.latest_step() == 1
