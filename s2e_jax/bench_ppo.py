@@ -54,8 +54,10 @@ def measure(cfg: BenchPPOConfig, n: int) -> dict:
     row = {"model": cfg.model, "worlds": n, "minibatch": mb,
            "updates_per_iteration": pc.epochs * (n * pc.horizon // mb),
            "device": jax.devices()[0].device_kind}
+    t0 = time.perf_counter()
     s = finetune.Setup(fcfg)
-    ts, env_state = finetune.init_state(fcfg, s)
+    ts, env_state = jax.block_until_ready(finetune.init_state(fcfg, s))
+    row["setup_s"] = time.perf_counter() - t0
     try:
         t0 = time.perf_counter()
         fn = jax.jit(lambda t, e: finetune.iteration(fcfg, s, t, e)).lower(
@@ -64,6 +66,8 @@ def measure(cfg: BenchPPOConfig, n: int) -> dict:
         mem = fn.memory_analysis()
         if mem is not None:
             row["temp_bytes_per_world"] = mem.temp_size_in_bytes / n
+        # a partial row as soon as it is known (a time box that ends the run keeps it)
+        print(json.dumps({**row, "stage": "compiled"}), flush=True)
         ts, env_state, m = fn(ts, env_state)
         jax.block_until_ready(m)
         t0 = time.perf_counter()

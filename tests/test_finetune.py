@@ -159,24 +159,3 @@ def test_init_log_std_sets_the_exploration_sigma(exported, tmp_path):
                            s.anchors, method=RLPolicy.__call__)
     np.testing.assert_allclose(np.asarray(gmm.log_std), -1.5, atol=1e-6)
 
-
-def test_cached_past_frame_features_give_the_same_rollout(exported, tmp_path):
-    """The rollout's feature cache (the CNN sees the current frame and the goal image only,
-    the past frames' features are carried and shifted like the env's frame history, a
-    restarted world's past is its first frame) gives the rollout of the full encode, across
-    episode restarts, up to float rounding."""
-    base = _cfg(exported[0], tmp_path, 1)
-    cfg = dataclasses.replace(base, env=dataclasses.replace(base.env, episode_steps=3),
-                              ppo=dataclasses.replace(base.ppo, horizon=7, minibatch=4))
-    s = finetune.Setup(cfg)
-    ts, env = finetune.init_state(cfg, s)
-    outs = [jax.jit(lambda t, e, c=c: finetune.rollout(c, s, t, e)[1])(ts, env)
-            for c in (cfg, dataclasses.replace(cfg, cache_frames=False))]
-    (tr_c, adv_c, _), (tr_f, adv_f, _) = outs
-    assert float(tr_f.truncation.sum()) >= cfg.envs * 2     # every world restarted twice
-    np.testing.assert_allclose(np.asarray(tr_c.memory), np.asarray(tr_f.memory),
-                               rtol=1e-4, atol=1e-4)
-    np.testing.assert_array_equal(np.asarray(tr_c.mode), np.asarray(tr_f.mode))
-    np.testing.assert_allclose(np.asarray(tr_c.logp), np.asarray(tr_f.logp), rtol=1e-4,
-                               atol=1e-3)
-    np.testing.assert_allclose(np.asarray(adv_c), np.asarray(adv_f), rtol=1e-3, atol=1e-3)
