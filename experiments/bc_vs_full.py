@@ -161,16 +161,33 @@ def run(cfg: BCvsFullConfig) -> dict:
     return results
 
 
-def main(argv=None) -> dict:
+def main(argv=None) -> dict | None:
+    """``python -m experiments.bc_vs_full [--preset P] [--show-config] key=value ...``"""
+    import argparse
+    import json
+
     from s2e_jax import config as config_lib
 
-    args = list(sys.argv[1:] if argv is None else argv)
-    preset = "default"
-    if "--preset" in args:
-        i = args.index("--preset")
-        preset = args[i + 1]
-        del args[i:i + 2]
-    return run(config_lib.apply_overrides(presets()[preset], args))
+    rows = config_lib.describe(BCvsFullConfig())
+    width = max(len(k) for k, _, _ in rows)
+    keys = "\n".join(f"  {k:<{width}}  {t:<10} {v!r}" for k, t, v in rows)
+    p = argparse.ArgumentParser(
+        prog="python -m experiments.bc_vs_full", description=__doc__.split("\n\n")[0],
+        formatter_class=argparse.RawDescriptionHelpFormatter,
+        epilog=f"presets: {', '.join(presets())}\n\nconfig keys (defaults):\n{keys}")
+    p.add_argument("overrides", nargs="*", help="key=value config overrides")
+    p.add_argument("--preset", default="default", choices=list(presets()))
+    p.add_argument("--show-config", action="store_true",
+                   help="print the resolved config as JSON and exit")
+    args = p.parse_args(sys.argv[1:] if argv is None else argv)
+    try:
+        cfg = config_lib.apply_overrides(presets()[args.preset], args.overrides)
+    except config_lib.ConfigError as e:
+        p.error(str(e))
+    if args.show_config:
+        print(json.dumps(config_lib.to_dict(cfg), indent=2))
+        return None
+    return run(cfg)
 
 
 if __name__ == "__main__":
