@@ -150,8 +150,10 @@ def init_state(cfg: FinetuneConfig, s: Setup):
     return ts, env_state
 
 
-def _act(s: Setup, params, memory, kmask, key, cfg: FinetuneConfig):
-    """Encoder memory -> (metric waypoints, mode, shape, log-prob, value) sampled from the GMM."""
+def _act(s: Setup, params, o, memory, kmask, key, cfg: FinetuneConfig):
+    """Model input ``o`` and its encoder memory -> (metric waypoints, stored input, mask,
+    mode, shape, log-prob, value), the action sampled from the GMM; ``stored`` is the
+    encoder memory (RAM, DecFT) or the model input (full: the update re-encodes it)."""
     from s2e_jax.models.rl import RLPolicy
 
     gmm, scale, value = s.rl.apply({"params": params}, memory, kmask, s.anchors,
@@ -159,12 +161,12 @@ def _act(s: Setup, params, memory, kmask, key, cfg: FinetuneConfig):
     shape, mode = dist.sample(gmm, key)
     logp = ppo.joint_log_prob(gmm, mode, shape)
     sc = jp.take_along_axis(scale, mode[:, None], -1)[:, 0]
-    return shape * sc[:, None, None] * cfg.spacing, mode, shape, logp, value
+    stored = o if s.mode == "full" else jax.lax.stop_gradient(memory)
+    return shape * sc[:, None, None] * cfg.spacing, stored, kmask, mode, shape, logp, value
 
 
 def _policy(s: Setup, params, obs, key, cfg: FinetuneConfig):
-    """Full encode of the observation -> (waypoints, stored input, mask, mode, shape, logp,
-    value); ``stored`` is the encoder memory (RAM, DecFT) or the observation (full)."""
+    """Full encode of the observation -> ``_act``'s outputs."""
     from s2e_jax.models.inference import model_obs
     from s2e_jax.models.rl import RLPolicy
 
@@ -172,9 +174,7 @@ def _policy(s: Setup, params, obs, key, cfg: FinetuneConfig):
     o = model_obs(obs, cfg.spacing)
     memory, kmask = s.rl.apply({"params": params}, o, jp.full((b,), s.goal_mode),
                                method=RLPolicy.encode)
-    waypoints, mode, shape, logp, value = _act(s, params, memory, kmask, key, cfg)
-    stored = o if s.mode == "full" else jax.lax.stop_gradient(memory)
-    return waypoints, stored, kmask, mode, shape, logp, value
+    return _act(s, params, o, memory, kmask, key, cfg)
 
 
 def _features(s: Setup, params, images):
@@ -196,7 +196,7 @@ def _policy_cached(s: Setup, params, obs, past, fresh, key, cfg: FinetuneConfig)
     """``_policy`` with the past frames' pooled features ``past [B, k, C]`` carried from the
     previous steps: the CNN runs on the current frame and the goal image only. A world that
     just restarted (``fresh``) holds its first frame k + 1 times (the env's reset), so its
-    past is that frame's features. Returns ``_policy``'s outputs and the next step's past."""
+    past is that frame's features. Returns ``_act``'s outputs and the next step's past."""
     from s2e_jax.models.inference import model_obs
     from s2e_jax.models.rl import RLPolicy
 
@@ -207,10 +207,8 @@ def _policy_cached(s: Setup, params, obs, past, fresh, key, cfg: FinetuneConfig)
     o = model_obs(obs, cfg.spacing)
     memory, kmask = s.rl.apply({"params": params}, past, f[:, 0], f[:, 1], o["goal_point"],
                                jp.full((b,), s.goal_mode), method=RLPolicy.encode_features)
-    waypoints, mode, shape, logp, value = _act(s, params, memory, kmask, key, cfg)
-    stored = o if s.mode == "full" else jax.lax.stop_gradient(memory)
     nxt_past = jp.concatenate([past[:, 1:], now[:, None]], 1)    # the env's history shift
-    return (waypoints, stored, kmask, mode, shape, logp, value), nxt_past
+    return _act(s, params, o, memory, kmask, key, cfg), nxt_past
 
 
 def rollout(cfg: FinetuneConfig, s: Setup, ts: ppo.TrainState, env_state):
@@ -322,7 +320,7 @@ def run(cfg: FinetuneConfig) -> dict[str, float]:
     run_dir = pathlib.Path(cfg.resume) if cfg.resume else None
     last: dict[str, float] = {}
     with Run(cfg.out_dir, cfg.name, cfg, directory=run_dir) as run_, Checkpointer(
-            run_.checkpoint_dir, max_to_keep=cfg.keep) as ckpt, StopSignal() as stop:
+            run_.checkpoint_dir, max_to_keep=cfg.keep) as ckpt, StopSignal(cfg.max_minutes) as stop:
         if ckpt.latest_step() is not None:
             r = ckpt.restore({"train": ts, "env": env_state})
             ts, env_state = r.state["train"], r.state["env"]
@@ -346,12 +344,10 @@ def run(cfg: FinetuneConfig) -> dict[str, float]:
             if not math.isfinite(last["ppo/loss"]):
                 raise FloatingPointError(f"non-finite PPO loss at iteration {i}; last "
                                          f"checkpoint: {ckpt.latest_step()}")
-            out_of_time = (cfg.max_minutes > 0 and metrics["wall_s"] > 60 * cfg.max_minutes
-                           ) or bool(stop.requested)
-            if i % cfg.checkpoint_every == 0 or i == cfg.iterations or out_of_time:
+            why = stop.reason(metrics["wall_s"])
+            if i % cfg.checkpoint_every == 0 or i == cfg.iterations or why:
                 ckpt.save(i, {"train": ts, "env": env_state}, config=to_dict(cfg))
-            if out_of_time:
-                why = stop.requested or f"max_minutes={cfg.max_minutes} reached"
+            if why:
                 print(f"finetune: {why} at iteration {i}; checkpoint saved")
                 break
         print(f"finetune done: {run_.dir}")

@@ -289,7 +289,7 @@ def run(cfg: PretrainConfig) -> dict[str, float]:
     run_dir = pathlib.Path(cfg.resume) if cfg.resume else None
     with Run(cfg.out_dir, cfg.name, cfg, directory=run_dir) as run_, Checkpointer(
             run_.checkpoint_dir, max_to_keep=cfg.keep,
-            keep_every=cfg.keep_every or None) as ckpt, StopSignal() as stop:
+            keep_every=cfg.keep_every or None) as ckpt, StopSignal(cfg.max_minutes) as stop:
         batch_sh, repl = shardings(data_mesh())
         state = init_state(cfg, anchors)
         if cfg.init:
@@ -321,10 +321,8 @@ def run(cfg: PretrainConfig) -> dict[str, float]:
                              desc="pretrain"):
             # the step counter stays on the host: no per-step sync, the loader runs ahead
             state, metrics = step_fn(state, device_batch(next(loader), batch_sh, table), anchors)
-            now = time.monotonic()
-            out_of_time = (cfg.max_minutes > 0 and now - t0 > 60 * cfg.max_minutes) or bool(
-                stop.requested)
-            final = step == cfg.steps or out_of_time
+            why = stop.reason(time.monotonic() - t0)
+            final = step == cfg.steps or bool(why)
             if step % cfg.log_every == 0 or final:
                 metrics = jax.device_get(metrics)
                 now = time.monotonic()
@@ -343,8 +341,7 @@ def run(cfg: PretrainConfig) -> dict[str, float]:
                                                     eval_table)))
             if step % cfg.checkpoint_every == 0 or final:
                 ckpt.save(step, state, config=to_dict(cfg), data_state=loader.get_state())
-            if out_of_time:
-                why = stop.requested or f"max_minutes={cfg.max_minutes} reached"
+            if why:
                 print(f"pretrain: {why} at step {step}; checkpoint saved")
                 break
         print(f"pretrain done: {run_.dir}")

@@ -33,16 +33,25 @@ def progress(iterable: Iterable | None = None, *, total: int | None = None, desc
 
 
 class StopSignal:
-    """``with StopSignal() as stop:`` SIGTERM / SIGINT (``timeout``, a scheduler's pre-emption,
-    Ctrl-C) set ``stop.requested`` instead of killing the process, so a training loop can
-    save a checkpoint and return; a second signal is not caught. Off the main thread (where
-    Python cannot install handlers) it does nothing."""
+    """``with StopSignal(max_minutes) as stop:`` SIGTERM / SIGINT (``timeout``, a scheduler's
+    pre-emption, Ctrl-C) set ``stop.requested`` instead of killing the process, so a training
+    loop can save a checkpoint and return; a second signal is not caught. Off the main thread
+    (where Python cannot install handlers) it catches nothing. ``stop.reason(elapsed_s)``:
+    why the loop should end now (the signal, or the ``max_minutes`` time box), else ``""``."""
 
     SIGNALS = ("SIGTERM", "SIGINT")
 
-    def __init__(self):
+    def __init__(self, max_minutes: float = 0.0):
         self.requested: str = ""
+        self.max_minutes = max_minutes
         self._old: dict = {}
+
+    def reason(self, elapsed_s: float) -> str:
+        if self.requested:
+            return self.requested
+        if self.max_minutes > 0 and elapsed_s > 60 * self.max_minutes:
+            return f"max_minutes={self.max_minutes} reached"
+        return ""
 
     def _handle(self, signum, _frame):
         import signal

@@ -6,31 +6,10 @@ from __future__ import annotations
 import dataclasses
 
 import jax
-import jax.numpy as jp
 import numpy as np
 import pytest
 
 from s2e_jax import finetune
-from s2e_jax.checkpoint import export_policy
-from s2e_jax.config import to_dict
-from s2e_jax.models.config import named
-from s2e_jax.models.policy import S2EPolicy
-
-MODEL = dataclasses.replace(named("tiny"), num_anchors=4)
-
-
-@pytest.fixture(scope="module")
-def exported(tmp_path_factory):
-    """A 'pretrained' policy file (random weights) in the export format."""
-    s = MODEL.image_size
-    obs = dict(frames=jp.zeros((1, MODEL.context + 1, s, s, 3), jp.uint8),
-               goal_point=jp.zeros((1, 2)), goal_image=jp.zeros((1, s, s, 3), jp.uint8))
-    anchors = np.array([[4.0, 0.0], [3.0, 2.0], [3.0, -2.0], [1.0, 0.0]], np.float32)
-    params = S2EPolicy(MODEL).init(jax.random.PRNGKey(3), obs, anchors, jp.array([3]))["params"]
-    path = tmp_path_factory.mktemp("pol") / "policy.msgpack"
-    export_policy(path, {"params": jax.device_get(params), "anchors": anchors},
-                  {"model": to_dict(MODEL), "step": 0})
-    return str(path), params
 
 
 def _cfg(policy, out, iterations):

@@ -3,12 +3,7 @@
 # cache against the full encode at 4k worlds (same machine, same call), then BC vs Full from
 # a fresh `small` BC policy. Stage time boxes leave room for setup + compile (>100 s each at
 # 2k-4k worlds: a 100 s box printed nothing on 2026-12-13).
-set -x
-W=${W:-.whlmin}
-python3 -m pip install -q --no-index --no-deps --no-compile --no-cache-dir --upgrade --target /tmp/site $W/*.whl
-export PYTHONPATH=$PWD:/tmp/site PYTHONUNBUFFERED=1 S2E_QUIET=1 JAX_COMPILATION_CACHE_DIR=/tmp/jaxcache
-S2E="python3 -m s2e_jax.cli"; L=$OUT/log.txt
-nvidia-smi --query-gpu=name,memory.total --format=csv >> $L
+source experiments/device/common.sh
 for C in true false; do
   timeout 200 $S2E bench ppo out_dir=/tmp/runs worlds=4096 iterations=2 finetune.ppo.minibatches=16 finetune.cache_frames=$C 2>&1 | grep '^{' | sed "s/^/cache_frames=$C /" | tee -a $L
 done
