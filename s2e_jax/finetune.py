@@ -55,6 +55,9 @@ class FinetuneConfig:
     # the current frame and the goal image, 2 images per world instead of k + 2); same
     # policy up to float rounding
     cache_frames: bool = True
+    # compute dtype of the policy's transformer and CNN (parameters stay float32; the GMM
+    # heads, log-probs and the critic compute in float32): "policy" keeps the export's
+    dtype: Literal["policy", "float32", "bfloat16"] = "policy"
 
 
 def presets() -> dict[str, FinetuneConfig]:
@@ -98,6 +101,8 @@ class Setup:
         if cfg.env.split != "train":
             raise ConfigError("env.split: finetuning runs in the train scenes; the held-out "
                               "scenes are reserved for evaluation (NavBench-MJX)")
+        if cfg.dtype != "policy":
+            self.model_cfg = dataclasses.replace(self.model_cfg, dtype=cfg.dtype)
         m = self.model_cfg
         n = cfg.envs * cfg.ppo.horizon
         if cfg.ppo.minibatches > 0 and n % cfg.ppo.minibatches:

@@ -144,3 +144,31 @@ def test_init_log_std_sets_the_exploration_sigma(exported, tmp_path):
                            s.anchors, method=RLPolicy.__call__)
     np.testing.assert_allclose(np.asarray(gmm.log_std), -1.5, atol=1e-6)
 
+
+
+def test_bfloat16_compute_keeps_float32_params_and_heads(exported, tmp_path):
+    """dtype=bfloat16: parameters and the GMM stay float32; the outputs differ from the
+    float32 policy's (bf16 compute) but agree to bf16 precision."""
+    from s2e_jax.models.inference import model_obs
+    from s2e_jax.models.rl import RLPolicy
+
+    cfg32 = _cfg(exported[0], tmp_path, 1)
+    s32 = finetune.Setup(cfg32)
+    s16 = finetune.Setup(dataclasses.replace(cfg32, dtype="bfloat16"))
+    assert s16.model_cfg.dtype == "bfloat16" and s32.model_cfg.dtype == "float32"
+    assert {str(x.dtype) for x in jax.tree.leaves(s16.params)} == {"float32"}
+    _, env = finetune.init_state(cfg32, s32)
+    obs = model_obs({k: v for k, v in env.obs.items() if k != "depth"}, cfg32.spacing)
+    goal = jp.full((obs["frames"].shape[0],), 3)
+    out = {}
+    for name, s in (("f32", s32), ("bf16", s16)):
+        memory, mask = s.rl.apply({"params": s32.params}, obs, goal, method=RLPolicy.encode)
+        gmm, scale, value = s.rl.apply({"params": s32.params}, memory, mask, s.anchors,
+                                       method=RLPolicy.heads)
+        out[name] = memory, gmm, scale, value
+    assert not np.array_equal(np.asarray(out["bf16"][0]), np.asarray(out["f32"][0]))
+    g32, g16 = out["f32"][1], out["bf16"][1]
+    assert g16.mean.dtype == jp.float32 and out["bf16"][3].dtype == jp.float32
+    np.testing.assert_allclose(np.asarray(g16.mean), np.asarray(g32.mean), atol=0.1)
+    np.testing.assert_allclose(np.asarray(jax.nn.softmax(g16.logits)),
+                               np.asarray(jax.nn.softmax(g32.logits)), atol=0.05)

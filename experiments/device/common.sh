@@ -2,7 +2,7 @@
 # import the project from the working tree, and the stage helpers: `left N` (N seconds or
 # what is left of the BUDGET deadline, if less), `t NAME` (log the stage's duration), `$L`
 # (the log under $OUT), `bc_policy` (the BC export of call_bc.sh: from /tmp on a warm
-# machine, else reassembled from carried parts).
+# machine, else carried as .devpol/bc_small.msgpack, else reassembled from carried parts).
 set -x
 W=${W:-.whlmin}
 python3 -m pip install -q --no-index --no-deps --no-compile --no-cache-dir --upgrade --target /tmp/site $W/*.whl
@@ -13,5 +13,8 @@ END=$(( $(date +%s) + ${BUDGET:-570} ))
 left() { local r=$(( END - $(date +%s) )); [ $r -lt $1 ] && echo $r || echo $1; }
 t() { echo "== $1: $(( $(date +%s) - T0 )) s" | tee -a $L; T0=$(date +%s); }
 POL=/tmp/bc_small.msgpack
-bc_policy() { [ -f $POL ] && echo "policy: warm machine" | tee -a $L || { cat experiments/device/bc_small.part-* > $POL; echo "policy: carried parts" | tee -a $L; }; }
+bc_policy() {
+  if [ -f $POL ]; then echo "policy: warm machine" | tee -a $L
+  elif [ -f .devpol/bc_small.msgpack ]; then cp .devpol/bc_small.msgpack $POL; echo "policy: carried .devpol" | tee -a $L
+  else cat experiments/device/bc_small.part-* > $POL; echo "policy: carried parts" | tee -a $L; fi; }
 nvidia-smi --query-gpu=name,memory.total --format=csv >> $L; nproc >> $L; T0=$(date +%s)
