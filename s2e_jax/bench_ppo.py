@@ -58,6 +58,7 @@ def measure(cfg: BenchPPOConfig, n: int) -> dict:
     s = finetune.Setup(fcfg)
     ts, env_state = jax.block_until_ready(finetune.init_state(fcfg, s))
     row["setup_s"] = time.perf_counter() - t0
+    row.update(dtype=s.model_cfg.dtype, cache_frames=fcfg.cache_frames)
     try:
         t0 = time.perf_counter()
         fn = jax.jit(lambda t, e: finetune.iteration(fcfg, s, t, e)).lower(
