@@ -1,20 +1,26 @@
 #!/bin/bash
-# Device calls of 2026-12-14: a long RAM-PPO run (Full) from the `small` BC policy of
-# 2026-12-13 (carried), over two calls: STAGE=train starts it (checkpoints every 10
-# iterations under /tmp/rl), STAGE=resume continues it on the warm machine for RL_MIN more
-# minutes, then NavBench-MJX (full suite) of BC and Full with the expert beside them.
+# Device calls of 2026-12-14: long RL runs from the `small` BC policy of 2026-12-13 (carried
+# as .devpol/), each over several calls on a warm machine. METHOD=full (RAM-PPO), decft
+# (DecFT-RL) or scratch (S2E-PPO). STAGE=train starts the run (checkpoints every 10
+# iterations under /tmp/rl), STAGE=resume continues it for RL_MIN more minutes; EVAL=1 then
+# runs NavBench-MJX (full suite) of BC and every run under /tmp/rl, the expert beside them.
 BUDGET=${BUDGET:-575} source experiments/device/common.sh
 bc_policy
-ARGS="policy=$POL out_dir=/tmp/rl name=full mode=ram envs=2048 iterations=100000 checkpoint_every=10 keep=1 ppo.minibatches=4 ppo.reward_scale=0.01 init_log_std=-2.0"
+M=${METHOD:-full}
+case $M in
+  full) MODE="mode=ram" ;; decft) MODE="mode=decft" ;; scratch) MODE="mode=full scratch=true" ;;
+esac
+ARGS="policy=$POL out_dir=/tmp/rl name=$M $MODE envs=2048 iterations=100000 checkpoint_every=10 keep=1 ppo.minibatches=4 ppo.reward_scale=0.01 init_log_std=-2.0 ${EXTRA:-}"
+R=$(ls -d /tmp/rl/$M-* 2>/dev/null | head -1)
 if [ "${STAGE:-train}" = train ]; then
-  timeout $(left 570) $S2E finetune $ARGS max_minutes=${RL_MIN:-8.2} 2>&1 | grep -v -i warp | grep -v "it/s" | tail -4 | tee -a $L; t full
+  timeout $(left 570) $S2E finetune $ARGS max_minutes=${RL_MIN:-8.2} 2>&1 | grep -v -i warp | grep -v "it/s" | tail -4 | tee -a $L; t $M
 else
-  R=$(ls -d /tmp/rl/full-* | head -1)
-  timeout $(left 400) $S2E finetune $ARGS resume=$R max_minutes=${RL_MIN:-4.0} 2>&1 | grep -v -i warp | grep -v "it/s" | tail -4 | tee -a $L; t full_resume
+  timeout $(left 570) $S2E finetune $ARGS resume=$R max_minutes=${RL_MIN:-4.0} 2>&1 | grep -v -i warp | grep -v "it/s" | tail -4 | tee -a $L; t ${M}_resume
 fi
-R=$(ls -d /tmp/rl/full-* | head -1); cp $R/metrics.jsonl $OUT/full_metrics.jsonl
-if [ "${STAGE:-train}" != train ]; then
-  timeout $(left 400) $S2E eval out_dir=/tmp/rl name=navbench --policy bc=$POL --policy full=$R references=expert plots_per_task=0 2>&1 | grep -v -i warp | grep -v "it/s" | tail -12 | tee -a $L; t eval
-  E=$(ls -d /tmp/rl/navbench-* | head -1); cp $E/results.md $E/results.json $E/sr.png $OUT/ 2>/dev/null
+for R in /tmp/rl/*-2*/metrics.jsonl; do N=$(basename $(dirname $R)); cp $R $OUT/${N%%-2*}_metrics.jsonl; done
+if [ -n "${EVAL:-}" ]; then
+  P=""; for R in $(ls -d /tmp/rl/*-2* | grep -v navbench); do N=$(basename $R); P="$P --policy ${N%%-2*}=$R"; done
+  timeout $(left 400) $S2E eval out_dir=/tmp/rl name=navbench --policy bc=$POL $P references=expert plots_per_task=0 2>&1 | grep -v -i warp | grep -v "it/s" | tail -14 | tee -a $L; t eval
+  E=$(ls -d /tmp/rl/navbench-* | tail -1); cp $E/results.md $E/results.json $E/sr.png $OUT/ 2>/dev/null
 fi
 ls -la $OUT
