@@ -17,6 +17,8 @@ from envs.robots.base import RobotModelError, assets_dir
 
 _REGISTRY: dict[str, dict[str, Any]] = {
     "sidewalk-wheeled": {"robot": "wheeled"},
+    "sidewalk-quadruped": {"robot": "quadruped"},
+    "sidewalk-humanoid": {"robot": "humanoid"},
 }
 
 

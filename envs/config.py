@@ -60,7 +60,7 @@ class CameraConfig:
 class EnvConfig:
     """One sidewalk navigation environment: robot, task, layout split, camera, rewards."""
 
-    robot: Literal["wheeled"] = "wheeled"
+    robot: Literal["wheeled", "quadruped", "humanoid"] = "wheeled"
     task: Task = "both"
     split: Split = "train"
     mode: Literal["train", "eval"] = "train"   # eval: collisions counted, not terminal

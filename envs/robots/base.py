@@ -1,4 +1,4 @@
-"""The robot interface the sidewalk env talks to (wheeled now; quadruped/humanoid beside it)."""
+"""The robot interface the sidewalk env talks to (wheeled, quadruped, humanoid)."""
 
 from __future__ import annotations
 
