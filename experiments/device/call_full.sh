@@ -20,7 +20,7 @@ fi
 for R in /tmp/rl/*-2*/metrics.jsonl; do N=$(basename $(dirname $R)); cp $R $OUT/${N%%-2*}_metrics.jsonl; done
 if [ -n "${EVAL:-}" ]; then
   P=""; for R in $(ls -d /tmp/rl/*-2* | grep -v navbench); do N=$(basename $R); P="$P --policy ${N%%-2*}=$R"; done
-  timeout $(left 400) $S2E eval out_dir=/tmp/rl name=navbench --policy bc=$POL $P references=${REFS:-expert} plots_per_task=0 2>&1 | grep -v -i warp | grep -v "it/s" | tail -14 | tee -a $L; t eval
+  timeout $(left 400) $S2E eval out_dir=/tmp/rl name=navbench --policy bc=$POL $P references=${REFS-expert} plots_per_task=0 2>&1 | grep -v -i warp | grep -v "it/s" | tail -14 | tee -a $L; t eval
   E=$(ls -d /tmp/rl/navbench-* | tail -1); cp $E/results.md $E/results.json $E/sr.png $OUT/ 2>/dev/null
 fi
 ls -la $OUT
