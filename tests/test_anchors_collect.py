@@ -86,7 +86,22 @@ def test_collect_tiny(tmp_path):
     with pytest.raises(shards.ShardError, match="already holds"):
         collect.run(cfg)
     meta = json.loads((tmp_path / "sim" / "MANIFEST.json").read_text())
-    assert meta["source"] == "s2e collect"
+    assert meta["source"] == "s2e collect" and meta["robot"] == "wheeled"
+
+
+def test_collect_with_the_quadruped(tmp_path):
+    """robot=quadruped: the expert drives the quadruped; records name it; its camera sits
+    lower than the wheeled robot's, so the first frames differ."""
+    base = dataclasses.replace(collect.presets()["tiny"], episodes_per_task=1, worlds=1)
+    frames = {}
+    for robot in ("wheeled", "quadruped"):
+        out = tmp_path / robot
+        manifest = collect.run(dataclasses.replace(base, robot=robot, out=str(out)))
+        assert manifest["num_trajectories"] == 1
+        r = shards.ShardReader(out)
+        assert r.dataset_of(0) == f"sim_{robot}"
+        frames[robot] = r.frame(0)
+    assert not np.array_equal(frames["wheeled"], frames["quadruped"])
 
 
 def test_positional_arguments():

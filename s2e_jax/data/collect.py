@@ -26,7 +26,8 @@ class CollectConfig:
     steps: int = 250
     min_steps: int = 20
     seed: int = 0
-    dataset: str = "sim_wheeled"
+    robot: Literal["wheeled", "quadruped", "humanoid"] = "wheeled"
+    dataset: str = ""                # the dataset label in the records; "": sim_<robot>
     spacing: float = 0.25            # metric waypoint spacing (m); the expert drives <= 1.4 m/s
     split: Literal["train", "heldout"] = "train"
     camera: CameraConfig = CameraConfig(height=64, width=64)
@@ -55,8 +56,9 @@ def trajectories(cfg: CollectConfig, progress=None):
     driver = None if not cfg.policy else _policy_driver(cfg)
     for task_id, task in enumerate(cfg.tasks):
         if driver is None:
-            env_cfg, controller = (EnvConfig(task=task, split=cfg.split, mode="train",
-                                             camera=cfg.camera), expert.CONTROLLERS["expert"])
+            env_cfg, controller = (EnvConfig(robot=cfg.robot, task=task, split=cfg.split,
+                                             mode="train", camera=cfg.camera),
+                                   expert.CONTROLLERS["expert"])
         else:
             env_cfg, controller = driver(task)
         env = SidewalkEnv(env_cfg)
@@ -83,7 +85,8 @@ def trajectories(cfg: CollectConfig, progress=None):
                 yield Trajectory(positions=np.asarray(traj["xy"][:n, i], np.float64),
                                  yaw=wrap(np.asarray(traj["yaw"][:n, i], np.float64)),
                                  timestamps=np.arange(n) * env.cfg.control_dt,
-                                 frames=np.asarray(traj["frame"][:n, i]), dataset=cfg.dataset,
+                                 frames=np.asarray(traj["frame"][:n, i]),
+                                 dataset=cfg.dataset or f"sim_{cfg.robot}",
                                  spacing=cfg.spacing, name=name)
 
 
@@ -95,7 +98,8 @@ def _policy_driver(cfg: CollectConfig):
     params, anchors, model, header = load_any(cfg.policy)
 
     def driver(task):
-        env_cfg = dataclasses.replace(closed_loop.env_for(model, task, cfg.split), mode="train")
+        env_cfg = dataclasses.replace(closed_loop.env_for(model, task, cfg.split),
+                                      robot=cfg.robot, mode="train")
         return env_cfg, closed_loop.controller(header["kind"], params, anchors, model, env_cfg,
                                                header["spacing"])
 
@@ -109,7 +113,7 @@ def run(cfg: CollectConfig) -> dict:
     manifest = shards.convert(trajectories(cfg, progress), cfg.out, max_reject_fraction=1.0,
                               overwrite=cfg.overwrite, frames_per_shard=cfg.frames_per_shard,
                               extra={"source": "s2e collect", "tasks": list(cfg.tasks),
-                                     "driver": cfg.policy or "expert"})
+                                     "driver": cfg.policy or "expert", "robot": cfg.robot})
     print(f"collected {manifest['num_trajectories']} trajectories, {manifest['num_frames']} "
           f"frames ({manifest['num_rejected']} episodes dropped) -> {cfg.out}")
     return manifest
