@@ -5,7 +5,7 @@ from __future__ import annotations
 import dataclasses
 from typing import Literal
 
-Task = Literal["empty", "obstacle", "pedestrian", "both"]
+Task = Literal["empty", "obstacle", "pedestrian", "both", "mixed"]   # mixed: one per episode
 Split = Literal["train", "heldout"]
 TASKS: tuple[str, ...] = ("empty", "obstacle", "pedestrian", "both")
 

@@ -19,7 +19,7 @@ from mujoco import mjx
 from envs import metrics as metrics_lib
 from envs import render as render_lib
 from envs import scene as scene_lib
-from envs.config import EnvConfig
+from envs.config import TASKS, EnvConfig
 from envs.robots import make_robot
 
 # collision classes (contype / conaffinity bits)
@@ -163,9 +163,13 @@ class SidewalkEnv:
 
     # -- api ------------------------------------------------------------------------------
     def reset(self, rng: jax.Array) -> State:
-        """A new episode of the configured task in a freshly sampled scene."""
+        """A new episode of the configured task in a freshly sampled scene (``mixed``: each
+        episode draws one of the four tasks uniformly)."""
         k_layout, k_next = jax.random.split(rng)
-        layout = scene_lib.sample_layout(k_layout, self.cfg.scene, self.cfg.task, self.cfg.split)
+        task = self.cfg.task
+        if task == "mixed":
+            task = jax.random.randint(jax.random.fold_in(k_layout, 7), (), 0, len(TASKS))
+        layout = scene_lib.sample_layout(k_layout, self.cfg.scene, task, self.cfg.split)
         return self.reset_layout(layout, k_next)
 
     def reset_to(self, scene_key: jax.Array, route_key: jax.Array, task: jax.Array,

@@ -32,6 +32,7 @@ import json
 import pathlib
 import sys
 
+from envs.config import EnvConfig
 from s2e_jax import evaluate, ppo
 from s2e_jax.finetune import FinetuneConfig
 
@@ -49,8 +50,13 @@ class BCvsFullConfig:
     # sampled trajectories almost never arrive and RAM-PPO learns to stand still; sigma 0.14
     # keeps them near BC's and training success rises. Rewards x 0.01 keep the critic's
     # targets near 1; 4 minibatches per epoch as the paper's 64 envs x 32 / 512.
+    # 2026-12-14 (H100, 4 min of RAM-PPO in the `both` task only): SR on `both` 0.12 -> 0.16
+    # and collisions 3.52 -> 2.34 per episode, but `empty` 0.68 -> 0.47 and `pedestrian`
+    # 0.60 -> 0.38: the tasks it never saw degraded, so every method trains on all four
+    # (task=mixed: one task drawn per episode).
     finetune: FinetuneConfig = FinetuneConfig(
         envs=2048, iterations=100_000, checkpoint_every=50, init_log_std=-2.0,
+        env=EnvConfig(task="mixed", mode="train"),
         ppo=ppo.PPOConfig(minibatches=4, reward_scale=0.01))
     sft_episodes: int = 256                  # per task, rollouts of the BC policy
     sft_steps: int = 2000

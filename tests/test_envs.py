@@ -269,3 +269,20 @@ def test_eval_mode_counts_collisions(eval_env):
         s = step(s, _straight(eval_env))
         assert float(s.done) == 0.0            # collisions are not terminal in eval mode
     assert int(s.info["collisions"]) == 1      # one continuous contact counts once
+
+
+def test_mixed_task_draws_all_four():
+    """task=mixed: each reset draws one task; over many keys all four appear, each with its
+    obstacle / pedestrian slots, and a key always gives the same task."""
+    env = SidewalkEnv(dataclasses.replace(TINY, task="mixed"))
+    reset = jax.jit(jax.vmap(env.reset))
+    keys = jax.random.split(jax.random.PRNGKey(0), 48)
+    layouts = reset(keys).info["layout"]
+    again = reset(keys).info["layout"]
+    np.testing.assert_array_equal(np.asarray(layouts.box_on), np.asarray(again.box_on))
+    has_obs = np.asarray(layouts.box_on.any(-1) | layouts.round_on.any(-1))
+    has_ped = np.asarray(layouts.ped_on.any(-1))
+    kinds = set(zip(has_obs.tolist(), has_ped.tolist(), strict=True))
+    assert kinds == {(False, False), (True, False), (False, True), (True, True)}
+    with pytest.raises(ValueError, match="unknown task"):
+        scene.task_index("mixed")      # not a task of its own: a draw over the four

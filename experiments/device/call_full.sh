@@ -1,7 +1,8 @@
 #!/bin/bash
 # Device calls of 2026-12-14: long RL runs from the `small` BC policy of 2026-12-13 (carried
 # as .devpol/), each over several calls on a warm machine. METHOD=full (RAM-PPO), decft
-# (DecFT-RL) or scratch (S2E-PPO). STAGE=train starts the run (checkpoints every 10
+# (DecFT-RL) or scratch (S2E-PPO); TASK=mixed (default since the first run, which
+# trained in `both` only) or one task. STAGE=train starts the run (checkpoints every 10
 # iterations under /tmp/rl), STAGE=resume continues it for RL_MIN more minutes; EVAL=1 then
 # runs NavBench-MJX (full suite) of BC and every run under /tmp/rl, the expert beside them.
 BUDGET=${BUDGET:-575} source experiments/device/common.sh
@@ -10,7 +11,7 @@ M=${METHOD:-full}
 case $M in
   full) MODE="mode=ram" ;; decft) MODE="mode=decft" ;; scratch) MODE="mode=full scratch=true" ;;
 esac
-ARGS="policy=$POL out_dir=/tmp/rl name=$M $MODE envs=2048 iterations=100000 checkpoint_every=10 keep=1 ppo.minibatches=4 ppo.reward_scale=0.01 init_log_std=-2.0 ${EXTRA:-}"
+ARGS="policy=$POL out_dir=/tmp/rl name=$M $MODE envs=2048 iterations=100000 checkpoint_every=10 keep=1 ppo.minibatches=4 ppo.reward_scale=0.01 init_log_std=-2.0 env.task=${TASK:-mixed} ${EXTRA:-}"
 R=$(ls -d /tmp/rl/$M-* 2>/dev/null | head -1)
 if [ "${STAGE:-train}" = train ]; then
   timeout $(left 570) $S2E finetune $ARGS max_minutes=${RL_MIN:-8.2} 2>&1 | grep -v -i warp | grep -v "it/s" | tail -4 | tee -a $L; t $M
