@@ -80,6 +80,7 @@ class Layout:
     goal_yaw: jax.Array       # [] heading of the path at the goal (goal image pose)
     path: jax.Array           # [P, 2] reference global path, start to goal
     path_len: jax.Array       # [] its length
+    task: jax.Array           # [] int32 index into TASKS (empty, obstacle, pedestrian, both)
 
 
 def _palette(key: jax.Array, split: str) -> Palette:
@@ -245,7 +246,7 @@ def sample_layout(key: jax.Array, cfg: SceneConfig, task: str | jax.Array, split
                 facade_h=facade_h, pit_x=pit_x, pit_on=pit_on, cross_x=cross_x,
                 cross_half=cross_half, half_length=half_length,
                 palette=_palette(palette_key, split), start=start, start_yaw=start_yaw, goal=goal,
-                goal_yaw=goal_yaw, path=path, path_len=path_len)
+                goal_yaw=goal_yaw, path=path, path_len=path_len, task=task.astype(jp.int32))
     partial = Layout(**base, **_empty_slots(cfg))
     obstacles = _obstacles(next(k), partial, cfg, split, has_obstacles)
     peds = _pedestrians(next(k), partial, cfg, split, has_pedestrians)

@@ -212,7 +212,9 @@ class SidewalkEnv:
                 "collision", "offwalk", "trajectory", "heading")
 
     def _episode_metrics(self, info, layout):
-        return metrics_lib.episode(info, layout.path_len)
+        """``episode/*`` metrics and ``task`` (the episode's task index, as a float)."""
+        return dict(metrics_lib.episode(info, layout.path_len),
+                    task=layout.task.astype(jp.float32))
 
     def step(self, state: State, action: jax.Array) -> State:
         cfg, rcfg = self.cfg, self.cfg.reward

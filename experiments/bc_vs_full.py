@@ -32,7 +32,7 @@ import json
 import pathlib
 import sys
 
-from envs.config import EnvConfig
+from envs.config import TASKS, EnvConfig
 from s2e_jax import evaluate, ppo
 from s2e_jax.finetune import FinetuneConfig
 
@@ -76,7 +76,8 @@ def presets() -> dict[str, BCvsFullConfig]:
 
 
 def curves(path, runs: dict[str, pathlib.Path]) -> None:
-    """Training success rate and mean step reward vs env steps (top) and wall clock (bottom)."""
+    """Training success rate and mean step reward vs env steps (top) and wall clock (bottom);
+    with per-task metrics (``env.task=mixed``) also ``curves_tasks.png`` beside it."""
     import matplotlib
 
     matplotlib.use("Agg")
@@ -98,6 +99,27 @@ def curves(path, runs: dict[str, pathlib.Path]) -> None:
     axes[0, 0].legend(fontsize=8)
     fig.tight_layout()
     fig.savefig(path, dpi=110)
+    plt.close(fig)
+
+    # per task (env.task=mixed logs episode/success_<task>): one panel per task
+    keys = [f"episode/success_{t}" for t in TASKS]
+    series = {}
+    for label, run in runs.items():
+        rows = [json.loads(x) for x in (run / "metrics.jsonl").read_text().splitlines()]
+        rows = [r for r in rows if keys[0] in r]
+        if rows:
+            series[label] = rows
+    if not series:
+        return
+    fig, axes = plt.subplots(1, len(TASKS), figsize=(12, 3), sharey=True)
+    for ax, key, task in zip(axes, keys, TASKS, strict=True):
+        for label, rows in series.items():
+            ax.plot([r["env_steps"] for r in rows], [r[key] for r in rows], label=label)
+        ax.set_title(f"{task}: training success")
+        ax.set_xlabel("env steps")
+    axes[0].legend(fontsize=8)
+    fig.tight_layout()
+    fig.savefig(pathlib.Path(path).with_name("curves_tasks.png"), dpi=110)
     plt.close(fig)
 
 

@@ -22,7 +22,7 @@ import jax.numpy as jp
 import numpy as np
 import optax
 
-from envs.config import EnvConfig
+from envs.config import TASKS, EnvConfig
 from s2e_jax import distributions as dist
 from s2e_jax import ppo
 from s2e_jax.config import ConfigError
@@ -237,6 +237,11 @@ def rollout(cfg: FinetuneConfig, s: Setup, ts: ppo.TrainState, env_state):
         info = {"reward/total": nxt.reward.mean(), "episodes": nxt.done.sum(),
                 **{k: (v * nxt.done).sum() for k, v in fin.items() if k.startswith("episode/")},
                 **{k: v.mean() for k, v in nxt.metrics.items() if k.startswith("reward/")}}
+        if cfg.env.task == "mixed":     # finished episodes and successes per task
+            for t, name in enumerate(TASKS):
+                sel = nxt.done * (fin["task"] == t)
+                info[f"task_episodes/{name}"] = sel.sum()
+                info[f"task_success/{name}"] = (fin["episode/success"] * sel).sum()
         return (nxt, past, nxt.done > 0), (tr, info)
 
     b = cfg.envs
@@ -309,6 +314,11 @@ def iteration(cfg: FinetuneConfig, s: Setup, ts: ppo.TrainState, env_state):
     metrics.update({k: v.sum() / episodes for k, v in infos.items()
                     if k.startswith("episode/")})
     metrics["episodes"] = infos["episodes"].sum()
+    for name in TASKS if cfg.env.task == "mixed" else ():
+        n_task = infos[f"task_episodes/{name}"].sum()
+        metrics[f"episodes_{name}"] = n_task
+        metrics[f"episode/success_{name}"] = (infos[f"task_success/{name}"].sum()
+                                              / jp.maximum(n_task, 1.0))
     metrics["ppo/advantage_std"] = infos["ppo/advantage_std"]
     ts = ppo.TrainState(params=params, opt_state=opt_state, lr=lr, rng=key,
                         iteration=ts.iteration + 1)

@@ -12,21 +12,33 @@ from s2e_jax import evaluate, finetune
 def test_full_from_a_bc_export_trains_evaluates_and_summarises(exported, tmp_path):
     policy, _ = exported
     tiny = finetune.presets()["tiny"]
+    base = bc_vs_full.presets()["default"]
     cfg = dataclasses.replace(
-        bc_vs_full.presets()["default"], out_dir=str(tmp_path / "runs"), policy=str(policy),
+        base, out_dir=str(tmp_path / "runs"), policy=str(policy),
         methods=("full",), minutes=1e-6,           # the time box ends it after iteration 1
-        finetune=dataclasses.replace(bc_vs_full.presets()["default"].finetune, envs=4,
+        finetune=dataclasses.replace(base.finetune, envs=4,
+                                     # 2-step episodes: every world finishes episodes
+                                     env=dataclasses.replace(base.finetune.env,
+                                                             episode_steps=2),
                                      ppo=dataclasses.replace(tiny.ppo, minibatches=2,
                                                              reward_scale=0.01)),
         eval=dataclasses.replace(evaluate.presets()["tiny"], references=("expert",),
                                  plots_per_task=0))
-    assert cfg.finetune.init_log_std == -2.0          # the experiment's measured default
+    assert cfg.finetune.init_log_std == -2.0          # the experiment's measured defaults
+    assert base.finetune.env.task == "mixed"
     results = bc_vs_full.run(cfg)
     assert set(results) == {"bc", "full", "expert"}
     (root,) = (tmp_path / "runs").iterdir()
     (run,) = [p for p in root.iterdir() if p.name.startswith("full-")]
     rows = [json.loads(x) for x in (run / "metrics.jsonl").read_text().splitlines()]
     assert [r["step"] for r in rows] == [1]
+    # mixed tasks: per-task episode counts and success rates add up to the overall ones
+    r = rows[0]
+    tasks = ("empty", "obstacle", "pedestrian", "both")
+    assert r["episodes"] >= 4 and sum(r[f"episodes_{t}"] for t in tasks) == r["episodes"]
+    successes = sum(r[f"episode/success_{t}"] * r[f"episodes_{t}"] for t in tasks)
+    assert abs(successes - r["episode/success"] * max(r["episodes"], 1)) < 1e-4
     assert (root / "curves.png").stat().st_size > 0
+    assert (root / "curves_tasks.png").stat().st_size > 0
     summary = (root / "summary.md").read_text()
     assert "| S2E-Full (BC + RAM-PPO) |" in summary and "| S2E-BC |" in summary
