@@ -22,6 +22,7 @@ Local mode (a CPU, minutes; e.g. with the demo's BC policy)::
 
 Outputs (``runs/bc-vs-full-<stamp>/``): one run folder per method (TensorBoard, checkpoints),
 ``curves.png`` (training success rate and return against env steps and wall clock),
+``curves_tasks.png`` (training success per task: the methods train on all four tasks),
 the NavBench-MJX eval folder (tables, per-episode JSONL, plots) and ``summary.md``.
 """
 
