@@ -5,8 +5,6 @@ against a numpy integration of that ODE), and the collision hull ends an episode
 
 from __future__ import annotations
 
-import dataclasses
-
 import jax
 import jax.numpy as jp
 import mujoco
