@@ -167,7 +167,7 @@ class SidewalkEnv:
         episode draws one of the four tasks uniformly)."""
         k_layout, k_next = jax.random.split(rng)
         task = self.cfg.task
-        if task == "mixed":
+        if task == "mixed":     # a stream apart from the layout's own draws
             task = jax.random.randint(jax.random.fold_in(k_layout, 7), (), 0, len(TASKS))
         layout = scene_lib.sample_layout(k_layout, self.cfg.scene, task, self.cfg.split)
         return self.reset_layout(layout, k_next)

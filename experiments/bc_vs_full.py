@@ -84,12 +84,14 @@ def curves(path, runs: dict[str, pathlib.Path]) -> None:
     matplotlib.use("Agg")
     import matplotlib.pyplot as plt
 
-    fig, axes = plt.subplots(2, 2, figsize=(9, 6))
+    logged = {}                  # label -> the run's metric rows (one read per run)
     for label, run in runs.items():
         rows = [json.loads(x) for x in (run / "metrics.jsonl").read_text().splitlines()]
         rows = [r for r in rows if "env_steps" in r]
-        if not rows:
-            continue
+        if rows:
+            logged[label] = rows
+    fig, axes = plt.subplots(2, 2, figsize=(9, 6))
+    for label, rows in logged.items():
         for col, key in enumerate(("episode/success", "reward/total")):
             y = [float(r.get(key, "nan")) for r in rows]
             axes[0, col].plot([r["env_steps"] for r in rows], y, label=label)
@@ -104,12 +106,7 @@ def curves(path, runs: dict[str, pathlib.Path]) -> None:
 
     # per task (env.task=mixed logs episode/success_<task>): one panel per task
     keys = [f"episode/success_{t}" for t in TASKS]
-    series = {}
-    for label, run in runs.items():
-        rows = [json.loads(x) for x in (run / "metrics.jsonl").read_text().splitlines()]
-        rows = [r for r in rows if keys[0] in r]
-        if rows:
-            series[label] = rows
+    series = {label: rows for label, rows in logged.items() if keys[0] in rows[0]}
     if not series:
         return
     fig, axes = plt.subplots(1, len(TASKS), figsize=(12, 3), sharey=True)
