@@ -61,6 +61,9 @@ class EvalConfig:
     robots: tuple[str, ...] = ("wheeled",)
     bench: NavBenchConfig = NavBenchConfig()
     goal: Literal["point", "image", "both"] = "both"
+    # policies act with a draw from their mixture (mode from the scores, then the Gaussian;
+    # an RL policy with its finetuned std), as in RL training; default: the most likely
+    sample: bool = False
     spacing: float = 0.0           # waypoint spacing (m); 0 = the one stored with the policy
     image_size: int = 64           # camera of the references (a policy uses its own)
     batch: int = 2048              # worlds per jitted call (the suite is run in chunks)
@@ -141,6 +144,7 @@ class Driver:
     model: object = None           # ModelConfig of a policy
     spacing: float = 0.25
     goal: str = "both"
+    sample: bool = False           # act with a draw from the mixture (EvalConfig.sample)
     weights: object = None         # {"params", "anchors"} of a policy
 
 
@@ -148,7 +152,7 @@ def _controller(d: Driver, weights):
     if d.kind in REFERENCES:
         return expert.CONTROLLERS[d.kind]
     return closed_loop.controller(d.kind, weights["params"], weights["anchors"], d.model,
-                                  d.env_cfg, d.spacing, d.goal)
+                                  d.env_cfg, d.spacing, d.goal, d.sample)
 
 
 @functools.lru_cache(maxsize=16)
@@ -251,7 +255,8 @@ def policy_entries(specs: tuple[str, ...]) -> list[tuple[str, str]]:
     return out
 
 
-def load_driver(path: str, robot: str, goal: str, spacing: float) -> tuple[Driver, dict]:
+def load_driver(path: str, robot: str, goal: str, spacing: float,
+                sample: bool = False) -> tuple[Driver, dict]:
     """``(driver, header)`` of a BC or RL policy, with an env matching its camera and horizon."""
     import jax.numpy as jp
 
@@ -261,7 +266,8 @@ def load_driver(path: str, robot: str, goal: str, spacing: float) -> tuple[Drive
     env_cfg = bench_env(robot, model.image_size, model.context, model.horizon)
     weights = {"params": params, "anchors": jp.asarray(anchors)}
     return Driver(kind=header["kind"], env_cfg=env_cfg, model=model,
-                  spacing=spacing or header["spacing"], goal=goal, weights=weights), header
+                  spacing=spacing or header["spacing"], goal=goal, sample=sample,
+                  weights=weights), header
 
 
 def check(cfg: EvalConfig) -> None:
@@ -376,7 +382,7 @@ def run(cfg: EvalConfig) -> dict:
             if path is None:
                 driver = Driver(kind=label, env_cfg=bench_env(robot, cfg.image_size))
             else:
-                driver, _ = load_driver(path, robot, cfg.goal, cfg.spacing)
+                driver, _ = load_driver(path, robot, cfg.goal, cfg.spacing, cfg.sample)
             print(f"[{i + 1}/{len(jobs)}] {label} ({driver.kind}) on {robot}: {n} episodes")
             metrics, traj, lay = run_suite(driver, episodes, cfg.bench.steps, cfg.batch,
                                            progress=progress)
@@ -401,7 +407,9 @@ def run(cfg: EvalConfig) -> dict:
                 _videos(cfg, run_, viz, driver, episodes, label)
         head = (f"{VERSION}: {cfg.bench.scenes} held-out scenes x {cfg.bench.routes} routes "
                 f"per task, episodes of at most {cfg.bench.steps} steps "
-                f"({cfg.bench.steps / 5:.0f} s at 5 Hz). SR with its Wilson 95% interval; RC, "
+                f"({cfg.bench.steps / 5:.0f} s at 5 Hz); policies act with "
+                f"{'a draw from' if cfg.sample else 'the most likely trajectory of'} their "
+                f"mixture. SR with its Wilson 95% interval; RC, "
                 f"CT, SPL: mean with a normal 95% interval.")
         table = markdown(results, head)
         run_.path("results.md").write_text(table)

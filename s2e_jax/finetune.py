@@ -47,7 +47,9 @@ class FinetuneConfig:
     checkpoint_every: int = 25
     keep: int = 3
     resume: str = ""
-    max_minutes: float = 0.0              # stop (with a checkpoint) after this wall clock; 0: off
+    # stop (with a checkpoint) once the run's wall clock (env setup and compile included)
+    # passes this; 0: off
+    max_minutes: float = 0.0
     # log sigma of the reinitialised std head (paper: 0, sigma = 1 in normalised waypoint
     # units); lower keeps the sampled trajectories near the BC policy's at the start
     init_log_std: float = 0.0
@@ -330,6 +332,7 @@ def run(cfg: FinetuneConfig) -> dict[str, float]:
     from s2e_jax.config import to_dict
     from s2e_jax.run import Run, StopSignal, progress
 
+    t0 = time.monotonic()            # wall_s / max_minutes: the whole run, setup included
     s = Setup(cfg)
     ts, env_state = place(cfg, *init_state(cfg, s))
     run_dir = pathlib.Path(cfg.resume) if cfg.resume else None
@@ -347,7 +350,6 @@ def run(cfg: FinetuneConfig) -> dict[str, float]:
                         out_shardings=(shard_of(ts), shard_of(env_state),
                                        ts.lr.sharding))   # metrics: replicated
         start = int(ts.iteration)
-        t0 = time.monotonic()
         for _ in progress(range(start, cfg.iterations), total=cfg.iterations, initial=start,
                           desc="finetune"):
             ts, env_state, metrics = it_fn(ts, env_state)

@@ -52,7 +52,9 @@ class PretrainConfig:
     keep_every: int = 0                   # also keep every K-th step (0: off)
     seed: int = 0
     resume: str = ""                      # a run folder to continue
-    max_minutes: float = 0.0              # stop (eval + checkpoint) after this wall clock; 0: off
+    # stop (eval + checkpoint) once the run's wall clock (setup and compile included) passes
+    # this; 0: off
+    max_minutes: float = 0.0
     # several processes / hosts: jax.distributed.initialize(coordinator, num_processes,
     # process_id); empty / 0 / -1 leave a value to JAX's auto-detection (SLURM, TPU, ...)
     distributed: bool = False
@@ -269,6 +271,7 @@ def run(cfg: PretrainConfig) -> dict[str, float]:
     from s2e_jax.models.config import check
     from s2e_jax.run import Run, StopSignal, progress
 
+    t0 = time.monotonic()            # wall_s / max_minutes: the whole run, setup included
     if cfg.init:
         cfg = _with_init_model(cfg)
     check(cfg.model)
@@ -315,7 +318,7 @@ def run(cfg: PretrainConfig) -> dict[str, float]:
         eval_fn = jax.jit(lambda p, b, a: eval_step(cfg, p, b, a))
         start = int(state.step)
         last: dict[str, float] = {}
-        t0 = t_log = time.monotonic()
+        t_log = time.monotonic()
         last_logged = start
         for step in progress(range(start + 1, cfg.steps + 1), total=cfg.steps, initial=start,
                              desc="pretrain"):

@@ -213,3 +213,18 @@ def test_eval_end_to_end_with_an_exported_policy(tmp_path):
     sr = np.mean([x["route_completion"] for x in lines
                   if x["controller"] == "bc" and x["task"] == "both"])
     assert results["bc"]["wheeled"]["both"]["route_completion"]["mean"] == pytest.approx(sr)
+
+
+def test_sampled_actions_are_reproducible_draws(exported):
+    """``sample=True``: the episodes differ from the most-likely ones, and the same episode
+    rng gives the same draws (a rerun of the suite repeats them exactly)."""
+    import dataclasses
+
+    cfg = evaluate.presets()["tiny"]
+    episodes = evaluate.suite(cfg.bench, cfg.tasks)
+    det, _ = evaluate.load_driver(exported[0], "wheeled", "both", 0.0)
+    drawn = dataclasses.replace(det, sample=True)
+    run = lambda d: evaluate.run_suite(d, episodes, cfg.bench.steps, cfg.batch, record=True)[1]
+    xy_det, xy_a, xy_b = (run(d)["xy"] for d in (det, drawn, drawn))
+    np.testing.assert_array_equal(xy_a, xy_b)
+    assert np.abs(xy_a - xy_det).max() > 1e-3
