@@ -3,8 +3,11 @@
 # as .devpol/), each over several calls on a warm machine. METHOD=full (RAM-PPO), decft
 # (DecFT-RL) or scratch (S2E-PPO); TASK=mixed (default since the first run, which
 # trained in `both` only) or one task. STAGE=train starts the run (checkpoints every 10
-# iterations under /tmp/rl), STAGE=resume continues it for RL_MIN more minutes; EVAL=1 then
-# runs NavBench-MJX (full suite) of BC and every run under /tmp/rl, the expert beside them.
+# iterations under /tmp/rl), STAGE=resume continues it for RL_MIN more minutes (RL_MIN counts
+# the whole finetune command, setup and compile included); EVAL=1 then runs NavBench-MJX
+# (full suite) of BC and every run under /tmp/rl (REFS=expert adds the expert), SAMPLE=1 a
+# second time with actions drawn from the mixtures (`eval sample=true`, as RL trains), and
+# EXPORT=1 brings the RL policies back in 15 MB parts (`cat rl_<run>.part-* > policy.msgpack`).
 BUDGET=${BUDGET:-575} source experiments/device/common.sh
 bc_policy
 M=${METHOD:-full}
@@ -19,9 +22,17 @@ else
   timeout $(left 570) $S2E finetune $ARGS resume=$R max_minutes=${RL_MIN:-4.0} 2>&1 | grep -v -i warp | grep -v "it/s" | tail -4 | tee -a $L; t ${M}_resume
 fi
 for R in /tmp/rl/*-2*/metrics.jsonl; do N=$(basename $(dirname $R)); cp $R $OUT/${N%%-2*}_metrics.jsonl; done
+P=""; for R in $(ls -d /tmp/rl/*-2* | grep -v -e navbench -e sampled); do N=$(basename $R); P="$P --policy ${N%%-2*}=$R"; done
 if [ -n "${EVAL:-}" ]; then
-  P=""; for R in $(ls -d /tmp/rl/*-2* | grep -v navbench); do N=$(basename $R); P="$P --policy ${N%%-2*}=$R"; done
-  timeout $(left 400) $S2E eval out_dir=/tmp/rl name=navbench --policy bc=$POL $P references=${REFS-expert} plots_per_task=0 2>&1 | grep -v -i warp | grep -v "it/s" | tail -14 | tee -a $L; t eval
+  timeout $(left 400) $S2E eval out_dir=/tmp/rl name=navbench --policy bc=$POL $P references=${REFS:-} plots_per_task=0 2>&1 | grep -v -i warp | grep -v "it/s" | tail -14 | tee -a $L; t eval
   E=$(ls -d /tmp/rl/navbench-* | tail -1); cp $E/results.md $E/results.json $E/sr.png $OUT/ 2>/dev/null
+fi
+if [ -n "${SAMPLE:-}" ]; then
+  timeout $(left 400) $S2E eval out_dir=/tmp/rl name=sampled sample=true --policy bc=$POL $P references= plots_per_task=0 2>&1 | grep -v -i warp | grep -v "it/s" | tail -8 | tee -a $L; t eval_sampled
+  E=$(ls -d /tmp/rl/sampled-* | tail -1); cp $E/results.md $OUT/results_sampled.md 2>/dev/null
+fi
+if [ -n "${EXPORT:-}" ]; then
+  for R in $(ls -d /tmp/rl/*-2* | grep -v -e navbench -e sampled); do N=$(basename $R)
+    $S2E export $R out=/tmp/${N%%-2*}.msgpack 2>&1 | tail -1; split -b 15M /tmp/${N%%-2*}.msgpack $OUT/rl_${N%%-2*}.part-; done
 fi
 ls -la $OUT
