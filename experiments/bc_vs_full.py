@@ -54,7 +54,8 @@ class BCvsFullConfig:
     # 2026-12-14 (H100, 4 min of RAM-PPO in the `both` task only): SR on `both` 0.12 -> 0.16
     # and collisions 3.52 -> 2.34 per episode, but `empty` 0.68 -> 0.47 and `pedestrian`
     # 0.60 -> 0.38: the tasks it never saw degraded, so every method trains on all four
-    # (task=mixed: one task drawn per episode).
+    # (task=mixed: one task drawn per episode). A 6-minute mixed run lost as much on the
+    # open tasks (RESULTS.md): mixing is kept, the cause is still open.
     finetune: FinetuneConfig = FinetuneConfig(
         envs=2048, iterations=100_000, checkpoint_every=50, init_log_std=-2.0,
         env=EnvConfig(task="mixed", mode="train"),

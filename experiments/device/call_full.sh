@@ -8,6 +8,7 @@
 # (full suite) of BC and every run under /tmp/rl (REFS=expert adds the expert), SAMPLE=1 a
 # second time with actions drawn from the mixtures (`eval sample=true`, as RL trains), and
 # EXPORT=1 brings the RL policies back in 15 MB parts (`cat rl_<run>.part-* > policy.msgpack`).
+# $OUT takes 8 files: sr.png stays behind (`evaluate.sr_plot` redraws it from results.json).
 BUDGET=${BUDGET:-575} source experiments/device/common.sh
 bc_policy
 M=${METHOD:-full}
@@ -21,18 +22,19 @@ if [ "${STAGE:-train}" = train ]; then
 else
   timeout $(left 570) $S2E finetune $ARGS resume=$R max_minutes=${RL_MIN:-4.0} 2>&1 | grep -v -i warp | grep -v "it/s" | tail -4 | tee -a $L; t ${M}_resume
 fi
-for R in /tmp/rl/*-2*/metrics.jsonl; do N=$(basename $(dirname $R)); cp $R $OUT/${N%%-2*}_metrics.jsonl; done
-P=""; for R in $(ls -d /tmp/rl/*-2* | grep -v -e navbench -e sampled); do N=$(basename $R); P="$P --policy ${N%%-2*}=$R"; done
+# the training runs (not the eval folders): their metrics come back, they are the policies
+RUNS=$(ls -d /tmp/rl/*-2* | grep -v -e navbench -e sampled)
+P=""; for R in $RUNS; do N=$(basename $R); cp $R/metrics.jsonl $OUT/${N%%-2*}_metrics.jsonl; P="$P --policy ${N%%-2*}=$R"; done
 if [ -n "${EVAL:-}" ]; then
   timeout $(left 400) $S2E eval out_dir=/tmp/rl name=navbench --policy bc=$POL $P references=${REFS:-} plots_per_task=0 2>&1 | grep -v -i warp | grep -v "it/s" | tail -14 | tee -a $L; t eval
-  E=$(ls -d /tmp/rl/navbench-* | tail -1); cp $E/results.md $E/results.json $E/sr.png $OUT/ 2>/dev/null
+  E=$(ls -d /tmp/rl/navbench-* | tail -1); cp $E/results.md $E/results.json $OUT/ 2>/dev/null
 fi
 if [ -n "${SAMPLE:-}" ]; then
   timeout $(left 400) $S2E eval out_dir=/tmp/rl name=sampled sample=true --policy bc=$POL $P references= plots_per_task=0 2>&1 | grep -v -i warp | grep -v "it/s" | tail -8 | tee -a $L; t eval_sampled
   E=$(ls -d /tmp/rl/sampled-* | tail -1); cp $E/results.md $OUT/results_sampled.md 2>/dev/null
 fi
 if [ -n "${EXPORT:-}" ]; then
-  for R in $(ls -d /tmp/rl/*-2* | grep -v -e navbench -e sampled); do N=$(basename $R)
+  for R in $RUNS; do N=$(basename $R)
     $S2E export $R out=/tmp/${N%%-2*}.msgpack 2>&1 | tail -1; split -b 15M /tmp/${N%%-2*}.msgpack $OUT/rl_${N%%-2*}.part-; done
 fi
 ls -la $OUT
