@@ -8,6 +8,7 @@
 # (full suite) of BC and every run under /tmp/rl (REFS=expert adds the expert), SAMPLE=1 a
 # second time with actions drawn from the mixtures (`eval sample=true`, as RL trains), and
 # EXPORT=1 brings the RL policies back in 15 MB parts (`cat rl_<run>.part-* > policy.msgpack`).
+# NAME names the run (default METHOD), EXTRA adds finetune overrides (e.g. env.mode=eval).
 # $OUT takes 8 files: sr.png stays behind (`evaluate.sr_plot` redraws it from results.json).
 BUDGET=${BUDGET:-575} source experiments/device/common.sh
 bc_policy
@@ -15,8 +16,8 @@ M=${METHOD:-full}
 case $M in
   full) MODE="mode=ram" ;; decft) MODE="mode=decft" ;; scratch) MODE="mode=full scratch=true" ;;
 esac
-ARGS="policy=$POL out_dir=/tmp/rl name=$M $MODE envs=2048 iterations=100000 checkpoint_every=10 keep=1 ppo.minibatches=4 ppo.reward_scale=0.01 init_log_std=-2.0 env.task=${TASK:-mixed} ${EXTRA:-}"
-R=$(ls -d /tmp/rl/$M-* 2>/dev/null | head -1)
+ARGS="policy=$POL out_dir=/tmp/rl name=${NAME:-$M} $MODE envs=2048 iterations=100000 checkpoint_every=10 keep=1 ppo.minibatches=4 ppo.reward_scale=0.01 init_log_std=-2.0 env.task=${TASK:-mixed} ${EXTRA:-}"
+R=$(ls -d /tmp/rl/${NAME:-$M}-* 2>/dev/null | head -1)
 if [ "${STAGE:-train}" = train ]; then
   timeout $(left 570) $S2E finetune $ARGS max_minutes=${RL_MIN:-8.2} 2>&1 | grep -v -i warp | grep -v "it/s" | tail -4 | tee -a $L; t $M
 else
