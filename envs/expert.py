@@ -169,10 +169,12 @@ def random_policy(env: SidewalkEnv, state: State, _=None) -> jax.Array:
 
 
 class Controller(NamedTuple):
-    """``init(env, state) -> carry`` once per episode; ``act(env, state, carry) -> [T, 2]``."""
+    """``init(env, state) -> carry`` once per episode; ``act(env, state, carry) -> [T, 2]``,
+    or ``-> ([T, 2], next carry)`` when ``carries`` (e.g. a policy's feature cache)."""
 
     init: Any
     act: Any
+    carries: bool = False
 
 
 def _no_init(env, state):

@@ -54,8 +54,10 @@ def episodes_from(env, controller, state, steps: int, record: bool = True):
     plan = jax.vmap(lambda st: controller.init(env, st))(state)
 
     def body(carry, _):
-        s, finished = carry
+        s, finished, plan = carry
         action = jax.vmap(lambda st, p: controller.act(env, st, p))(s, plan)
+        if controller.carries:
+            action, nxt_plan = action
         nxt = jax.vmap(env.step)(s, action)
 
         def keep(a, b):
@@ -63,15 +65,17 @@ def episodes_from(env, controller, state, steps: int, record: bool = True):
             return jp.where(f, a, b)
 
         s = jax.tree.map(keep, s, nxt)
+        if controller.carries:
+            plan = jax.tree.map(keep, plan, nxt_plan)
         finished = finished | (nxt.done > 0)
         xy, yaw = jax.vmap(env.robot.pose)(s.data.qpos)
         out = dict(xy=xy, yaw=yaw, ped=s.info["ped_pos"], done=finished)
         if record:
             out["frame"] = s.obs["frames"][:, -1]
-        return (s, finished), out
+        return (s, finished, plan), out
 
     finished = jp.zeros(state.done.shape[0], bool)
-    (state, _), traj = jax.lax.scan(body, (state, finished), None, length=steps)
+    (state, _, _), traj = jax.lax.scan(body, (state, finished, plan), None, length=steps)
     m = {k: state.metrics[f"episode/{k}"] for k in METRICS}
     m["arrived"] = (state.info["terminal_reason"] == 1).astype(jp.float32)
     m["offwalk"] = (state.info["terminal_reason"] == 2).astype(jp.float32)

@@ -25,28 +25,20 @@ def env_for(model_cfg, task: str, split: str = "heldout") -> EnvConfig:
                     split=split)
 
 
-def policy_controller(params, anchors, model_cfg, env_cfg: EnvConfig, spacing: float,
-                      goal: str = "both", sample: bool = False):
-    """``sample``: act with a draw from the mixture (as RL does) instead of the most likely
-    trajectory; the draw's key is the episode's rng folded with the step."""
-    from s2e_jax.models.inference import env_controller, make_policy
-
-    return env_controller(make_policy(model_cfg, params, anchors, spacing=spacing, goal=goal,
-                                      sample=sample), env_cfg, model_cfg)
-
-
-def rl_controller(rl_params, anchors, model_cfg, env_cfg: EnvConfig, spacing: float,
-                  goal: str = "both", sample: bool = False):
-    """The same for a RAM + PPO finetuned policy (``s2e_jax.models.rl``; a draw uses its
-    finetuned std head)."""
-    from s2e_jax.models.inference import env_controller, make_rl_policy
-
-    return env_controller(make_rl_policy(model_cfg, rl_params, anchors, spacing=spacing,
-                                         goal=goal, sample=sample), env_cfg, model_cfg)
-
-
 def controller(kind: str, params, anchors, model_cfg, env_cfg: EnvConfig, spacing: float,
-               goal: str = "both", sample: bool = False):
-    """The controller of an exported policy of ``kind`` ``bc`` or ``rl`` (``load_any``)."""
-    make = rl_controller if kind == "rl" else policy_controller
-    return make(params, anchors, model_cfg, env_cfg, spacing, goal, sample)
+               goal: str = "both", sample: bool = False, cache: bool = True):
+    """The controller of an exported policy of ``kind`` ``bc`` or ``rl`` (``load_any``; an
+    RL draw uses its finetuned std head). ``sample``: act with a draw from the mixture (as
+    RL does) instead of the most likely trajectory; the draw's key is the episode's rng
+    folded with the step. ``cache``: carry the past frames' features from step to step
+    (the CNN sees one image per step instead of k + 2; same actions)."""
+    from s2e_jax.models import inference
+
+    kw = dict(spacing=spacing, goal=goal, sample=sample)
+    if cache:
+        policy = inference.make_cached_policy(model_cfg, params, anchors, kind=kind, **kw)
+    elif kind == "rl":
+        policy = inference.make_rl_policy(model_cfg, params, anchors, **kw)
+    else:
+        policy = inference.make_policy(model_cfg, params, anchors, **kw)
+    return inference.env_controller(policy, env_cfg, model_cfg)

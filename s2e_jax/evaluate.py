@@ -146,13 +146,14 @@ class Driver:
     goal: str = "both"
     sample: bool = False           # act with a draw from the mixture (EvalConfig.sample)
     weights: object = None         # {"params", "anchors"} of a policy
+    cache: bool = True             # carry the past frames' features (same actions, faster)
 
 
 def _controller(d: Driver, weights):
     if d.kind in REFERENCES:
         return expert.CONTROLLERS[d.kind]
     return closed_loop.controller(d.kind, weights["params"], weights["anchors"], d.model,
-                                  d.env_cfg, d.spacing, d.goal, d.sample)
+                                  d.env_cfg, d.spacing, d.goal, d.sample, d.cache)
 
 
 @functools.lru_cache(maxsize=16)

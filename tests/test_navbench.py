@@ -228,3 +228,34 @@ def test_sampled_actions_are_reproducible_draws(exported):
     xy_det, xy_a, xy_b = (run(d)["xy"] for d in (det, drawn, drawn))
     np.testing.assert_array_equal(xy_a, xy_b)
     assert np.abs(xy_a - xy_det).max() > 1e-3
+
+
+def test_feature_cache_gives_the_stateless_policy_episodes(exported):
+    """The eval controllers carry the past frames' features (one CNN image per step): the
+    suite's trajectories equal those of the policy that re-encodes all k + 2 images, for a
+    BC policy and for a RAM policy whose RAM branches, std head and critic are not zero
+    (sampled actions, so the draw's key path is covered too)."""
+    import dataclasses
+
+    from s2e_jax.models.rl import RLPolicy, from_pretrained
+    from s2e_jax.pretrain import dummy_obs
+
+    cfg = evaluate.presets()["tiny"]
+    episodes = evaluate.suite(cfg.bench, cfg.tasks)
+    bc, _ = evaluate.load_driver(exported[0], "wheeled", "both", 0.0)
+    w = bc.weights
+    rl = RLPolicy(bc.model).init(jax.random.PRNGKey(1), dummy_obs(bc.model), jp.array([3]),
+                                 w["anchors"])
+    rl = from_pretrained(rl["params"], w["params"])
+    leaves, tree = jax.tree.flatten(rl)
+    keys = jax.random.split(jax.random.PRNGKey(2), len(leaves))
+    rl = jax.tree.unflatten(tree, [x + 0.05 * jax.random.normal(k, x.shape)
+                                   for x, k in zip(leaves, keys, strict=True)])
+    rl_driver = dataclasses.replace(bc, kind="rl", sample=True,
+                                    weights={"params": rl, "anchors": w["anchors"]})
+    for d in (bc, rl_driver):
+        t_c, t_f = (evaluate.run_suite(dataclasses.replace(d, cache=c), episodes,
+                                       cfg.bench.steps, cfg.batch, record=True)[1]
+                    for c in (True, False))
+        np.testing.assert_allclose(t_c["xy"], t_f["xy"], atol=1e-4)
+        assert np.abs(t_c["xy"][-1] - t_c["xy"][0]).max() > 1e-2      # the robots moved

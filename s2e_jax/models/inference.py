@@ -43,6 +43,15 @@ def _check_goal(goal: str) -> int:
     return GOAL_MODES[goal]
 
 
+def _bc_action(cfg: ModelConfig, out: dict, anchors, rng, sample: bool):
+    """Normalised waypoints ``[B, T, 2]`` from the last decoder layer of ``S2EPolicy``."""
+    if cfg.variant == "discrete":
+        traj, probs = losses.predicted_trajectories(out, anchors, "discrete")
+        best = jp.argmax(probs, -1)
+        return jp.take_along_axis(traj, best[:, None, None, None], 1)[:, 0]
+    return gmm_action(losses.layer_gmm(out, -1), out["scale"][-1], rng, sample)[0]
+
+
 def make_policy(cfg: ModelConfig, params, anchors: jax.Array, *, spacing: float = 0.25,
                 goal: str = "both", sample: bool = False) -> Callable:
     """``policy(obs, rng) -> [B, T, 2]`` metric waypoints; deterministic unless ``sample``."""
@@ -54,19 +63,59 @@ def make_policy(cfg: ModelConfig, params, anchors: jax.Array, *, spacing: float 
         b = obs["frames"].shape[0]
         out = model.apply({"params": params}, model_obs(obs, spacing), anchors,
                           jp.full((b,), goal_mode))
-        if cfg.variant == "discrete":
-            traj, probs = losses.predicted_trajectories(out, anchors, "discrete")
-            best = jp.argmax(probs, -1)
-            wp = jp.take_along_axis(traj, best[:, None, None, None], 1)[:, 0]
-        else:
-            wp, _ = gmm_action(losses.layer_gmm(out, -1), out["scale"][-1], rng, sample)
-        return wp * spacing
+        return _bc_action(cfg, out, anchors, rng, sample) * spacing
 
     return policy
 
 
-def env_controller(policy: Callable, env_cfg, model_cfg: ModelConfig):
-    """An ``envs.expert.Controller`` running ``policy`` on one world's observation."""
+def make_cached_policy(cfg: ModelConfig, params, anchors: jax.Array, *, kind: str = "bc",
+                       spacing: float = 0.25, goal: str = "both", sample: bool = False):
+    """The policy of ``make_policy`` (``kind="bc"``) or ``make_rl_policy`` (``"rl"``) as
+    ``(start(obs) -> cache, step(obs, cache, rng) -> (waypoints [B, T, 2], cache))`` for one
+    episode: the CNN sees the current frame only; the past frames' pooled features
+    ``[B, k, C]`` and the goal image's feature map come from the cache. Same actions as the
+    stateless policy while the env shifts its frame history by one per step."""
+    from s2e_jax.models.rl import RLPolicy
+
+    goal_mode = _check_goal(goal)
+    model = RLPolicy(cfg) if kind == "rl" else S2EPolicy(cfg)
+    variables = {"params": params}
+    anchors = jp.asarray(anchors)
+    k = cfg.context
+
+    def features(images):
+        n = images.shape[:2]
+        f = model.apply(variables, images.reshape((-1,) + images.shape[2:]),
+                        method=type(model).frame_features)
+        return f.reshape(n + f.shape[1:])
+
+    def start(obs):
+        f = features(jp.concatenate([obs["frames"][:, :k], obs["goal_image"][:, None]], 1))
+        return dict(past=f[:, :k].mean((2, 3)), goal=f[:, k])
+
+    def step(obs, cache, rng):
+        now = features(obs["frames"][:, -1:])[:, 0]                         # [B, h, w, C]
+        o = model_obs(obs, spacing)
+        b = now.shape[0]
+        memory, mask = model.apply(variables, cache["past"], now, cache["goal"],
+                                   o["goal_point"], jp.full((b,), goal_mode),
+                                   method=type(model).encode_features)
+        if kind == "rl":
+            gmm, scale, _ = model.apply(variables, memory, mask, anchors, method=RLPolicy.heads)
+            wp = gmm_action(gmm, scale, rng, sample)[0]
+        else:
+            out, _ = model.apply(variables, memory, mask, anchors, method=S2EPolicy.decode)
+            wp = _bc_action(cfg, out, anchors, rng, sample)
+        past = jp.concatenate([cache["past"][:, 1:], now.mean((1, 2))[:, None]], 1)
+        return wp * spacing, dict(cache, past=past)
+
+    return start, step
+
+
+def env_controller(policy, env_cfg, model_cfg: ModelConfig):
+    """An ``envs.expert.Controller`` running a policy on one world's observation: a
+    stateless ``policy(obs, rng)``, or ``(start, step)`` of ``make_cached_policy`` (the cache
+    is the controller's carry, started at the episode's first observation)."""
     from envs.expert import Controller
 
     cam = env_cfg.camera
@@ -76,10 +125,27 @@ def env_controller(policy: Callable, env_cfg, model_cfg: ModelConfig):
             f"env camera {cam.height}x{cam.width} with history {cam.history} does not match "
             f"the model (image_size={model_cfg.image_size}, context={model_cfg.context})")
 
+    def batch1(state):
+        return jax.tree.map(lambda x: x[None], state.obs)
+
+    def key(state):
+        return jax.random.fold_in(state.info["rng"], state.info["steps"])
+
+    if isinstance(policy, tuple):
+        start, step = policy
+
+        def init(env, state):
+            return jax.tree.map(lambda x: x[0], start(batch1(state)))
+
+        def act_cached(env, state, cache):
+            cache1 = jax.tree.map(lambda x: x[None], cache)
+            wp, nxt = step(batch1(state), cache1, key(state))
+            return wp[0], jax.tree.map(lambda x: x[0], nxt)
+
+        return Controller(init, act_cached, carries=True)
+
     def act(env, state, _):
-        obs = jax.tree.map(lambda x: x[None], state.obs)
-        key = jax.random.fold_in(state.info["rng"], state.info["steps"])
-        return policy(obs, key)[0]
+        return policy(batch1(state), key(state))[0]
 
     return Controller(lambda env, state: jp.zeros(()), act)
 
