@@ -1,9 +1,12 @@
-"""experiments/bc_vs_full.py end to end at a tiny size: one RL method, curves, NavBench-MJX."""
+"""experiments/bc_vs_full.py end to end at a tiny size: one RL method, curves, NavBench-MJX;
+experiments/mixture_stats.py on a hand-made mixture."""
 
 from __future__ import annotations
 
 import dataclasses
 import json
+
+import pytest
 
 from experiments import bc_vs_full
 from s2e_jax import evaluate, finetune
@@ -42,3 +45,28 @@ def test_full_from_a_bc_export_trains_evaluates_and_summarises(exported, tmp_pat
     assert (root / "curves_tasks.png").stat().st_size > 0
     summary = (root / "summary.md").read_text()
     assert "| S2E-Full (BC + RAM-PPO) |" in summary and "| S2E-BC |" in summary
+
+
+def test_mixture_stats_by_hand():
+    """experiments/mixture_stats.py on a two-mode mixture of one waypoint: weights 0.75 /
+    0.25, last waypoints (shape x scale x spacing) at (2, 0) and (2, 1.5) m."""
+    import math
+
+    import numpy as np
+
+    from experiments.mixture_stats import mixture_stats
+    from s2e_jax.distributions import GMM
+
+    gmm = GMM(logits=np.log([[0.75, 0.25]]), mean=np.array([[[[4.0, 0.0]], [[2.0, 1.5]]]]),
+              log_std=np.log(np.full((1, 2, 1, 2), 0.2)), rho=np.zeros((1, 2, 1)))
+    scale = np.array([[1.0, 2.0]])                               # mode 0: 4 x 1 x 0.5 = 2 m
+    stats, mode, last = mixture_stats(gmm, scale, 0.5, ref_mode=np.array([1]),
+                                      ref_last=np.array([[2.0, 1.5]]))
+    assert mode.tolist() == [0]
+    np.testing.assert_allclose(last, [[2.0, 0.0]])
+    assert stats["q_max"][0] == pytest.approx(0.75)
+    assert stats["H_mode"][0] == pytest.approx(-(0.75 * math.log(0.75) + 0.25 * math.log(0.25)))
+    assert stats["sigma"][0] == pytest.approx(0.2 * 1.0 * 0.5)
+    assert stats["length"][0] == pytest.approx(2.0)
+    assert stats["spread"][0] == pytest.approx(0.25 * 1.5)
+    assert stats["agree"][0] == 0.0 and stats["shift"][0] == pytest.approx(1.5)

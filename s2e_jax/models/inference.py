@@ -112,6 +112,29 @@ def make_cached_policy(cfg: ModelConfig, params, anchors: jax.Array, *, kind: st
     return start, step
 
 
+def make_mixture(cfg: ModelConfig, params, anchors: jax.Array, *, kind: str = "bc",
+                 spacing: float = 0.25, goal: str = "both") -> Callable:
+    """``mixture(obs) -> (GMM [B], scale [B, M])``: the last decoder layer's mixture over
+    normalised trajectory shapes of a BC (``kind="bc"``, GMM variants) or RL policy (its
+    finetuned std, rho = 0), for analysis; waypoints = shape x scale x spacing."""
+    from s2e_jax.models.rl import RLPolicy
+
+    goal_mode = _check_goal(goal)
+    anchors = jp.asarray(anchors)
+
+    def mixture(obs):
+        b = obs["frames"].shape[0]
+        gm = jp.full((b,), goal_mode)
+        if kind == "rl":
+            gmm, scale, _ = RLPolicy(cfg).apply({"params": params}, model_obs(obs, spacing),
+                                                gm, anchors)
+            return gmm, scale
+        out = S2EPolicy(cfg).apply({"params": params}, model_obs(obs, spacing), anchors, gm)
+        return losses.layer_gmm(out, -1), out["scale"][-1]
+
+    return mixture
+
+
 def env_controller(policy, env_cfg, model_cfg: ModelConfig):
     """An ``envs.expert.Controller`` running a policy on one world's observation: a
     stateless ``policy(obs, rng)``, or ``(start, step)`` of ``make_cached_policy`` (the cache

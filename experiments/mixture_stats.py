@@ -1,0 +1,126 @@
+"""Why drawn actions fail where the most likely ones succeed: how peaked each policy's mixture
+is on NavBench-MJX observations (CPU or GPU, a few minutes).
+
+    python -m experiments.mixture_stats bc=BC.msgpack full=runs/finetune-<stamp> \\
+        [--steps 0,20,60] [--scenes 26] [--routes 1] [--out stats.md]
+
+Observations: the held-out suite's episodes driven by the first policy (its most likely
+trajectory) for each number of steps; episodes that ended before are left out. Per policy,
+steps and task (means over the observations):
+
+- ``q_max``: weight of the argmax mode (a draw takes another mode with 1 - q_max);
+- ``H_mode``: entropy of the mode weights (nats; log M when uniform);
+- ``sigma``: std of a drawn waypoint of the argmax mode, sigma x scale x spacing (metres,
+  mean over waypoints and axes);
+- ``length``: the most likely trajectory's last waypoint, metres from the robot;
+- ``spread``: expected distance of a drawn mode's last mean waypoint from the argmax mode's
+  (metres): how far a mode draw alone moves the action;
+- ``agree`` / ``shift``: against the first policy, how often the argmax modes agree and how far
+  apart the most likely last waypoints are (metres).
+"""
+
+from __future__ import annotations
+
+import argparse
+import pathlib
+
+import numpy as np
+
+from envs.config import TASKS
+
+COLUMNS = ("q_max", "H_mode", "sigma", "length", "spread", "agree", "shift")
+
+
+def observations(driver, episodes: dict, steps: int):
+    """Env states ``[N]`` after ``steps`` steps of ``driver`` from each episode's start, and
+    which episodes are still running."""
+    import jax
+
+    from envs import rollout
+    from envs.sidewalk import SidewalkEnv
+    from s2e_jax import evaluate
+
+    env = SidewalkEnv(driver.env_cfg)
+
+    @jax.jit
+    def run(weights, ks, kr, t, rng):
+        state = jax.vmap(env.reset_to)(ks, kr, t, rng)
+        if steps == 0:
+            return state
+        return rollout.episodes_from(env, evaluate._controller(driver, weights), state, steps,
+                                     record=False)[2]
+
+    state = run(driver.weights, episodes["scene_key"], episodes["route_key"], episodes["task"],
+                episodes["rng"])
+    return state, np.asarray(state.done) == 0
+
+
+def mixture_stats(gmm, scale, spacing: float, ref_mode=None, ref_last=None) -> dict:
+    """Per-observation statistics ``{column: [B]}`` of a mixture (see the module docstring)."""
+    logits = np.asarray(gmm.logits, np.float64)
+    q = np.exp(logits - logits.max(-1, keepdims=True))
+    q /= q.sum(-1, keepdims=True)
+    h = q.argmax(-1)
+    rows = np.arange(len(h))
+    traj = np.asarray(gmm.mean) * np.asarray(scale)[..., None, None] * spacing   # [B, M, T, 2]
+    last = traj[:, :, -1]                                                       # [B, M, 2]
+    sigma = np.exp(np.asarray(gmm.log_std))[rows, h] * np.asarray(scale)[rows, h, None, None]
+    out = dict(q_max=q[rows, h], H_mode=-(q * np.log(np.maximum(q, 1e-30))).sum(-1),
+               sigma=sigma.mean((1, 2)) * spacing,
+               length=np.linalg.norm(last[rows, h], axis=-1),
+               spread=(q * np.linalg.norm(last - last[rows, h][:, None], axis=-1)).sum(-1))
+    if ref_mode is not None:
+        out["agree"] = (h == ref_mode).astype(np.float64)
+        out["shift"] = np.linalg.norm(last[rows, h] - ref_last, axis=-1)
+    return out, h, last[rows, h]
+
+
+def run(policies: list[tuple[str, str]], steps=(0, 20, 60), scenes: int = 26, routes: int = 1):
+    """Markdown table of the statistics of every policy (the first drives)."""
+    import jax
+
+    from s2e_jax import evaluate
+    from s2e_jax.models.inference import make_mixture
+
+    episodes = evaluate.suite(evaluate.NavBenchConfig(scenes=scenes, routes=routes))
+    drivers = [evaluate.load_driver(path, "wheeled", "both", 0.0)[0] for _, path in policies]
+    mixtures = [jax.jit(make_mixture(d.model, d.weights["params"], d.weights["anchors"],
+                                     kind=d.kind, spacing=d.spacing)) for d in drivers]
+    lines = ["| policy | steps | task | n | " + " | ".join(COLUMNS) + " |",
+             "|---|---:|---|---:|" + "---:|" * len(COLUMNS)]
+    for t in steps:
+        state, alive = observations(drivers[0], episodes, t)
+        ref = None
+        for (label, _), d, mix in zip(policies, drivers, mixtures, strict=True):
+            gmm, scale = jax.device_get(mix(state.obs))
+            stats, h, last = mixture_stats(gmm, scale, d.spacing, *(ref or (None, None)))
+            ref = ref or (h, last)
+            for i, task in enumerate(TASKS):
+                sel = alive & (episodes["task"] == i)
+                cells = [f"{stats[c][sel].mean():.3f}" if c in stats and sel.any() else "-"
+                         for c in COLUMNS]
+                lines.append(f"| {label} | {t} | {task} | {int(sel.sum())} | "
+                             + " | ".join(cells) + " |")
+    return "\n".join(lines)
+
+
+def main(argv=None) -> str:
+    p = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
+    p.add_argument("policy", nargs="+", help="label=path (exported policy or run folder)")
+    p.add_argument("--steps", default="0,20,60", help="comma-separated step counts")
+    p.add_argument("--scenes", type=int, default=26)
+    p.add_argument("--routes", type=int, default=1)
+    p.add_argument("--out", default=None, help="also write the table to this file")
+    a = p.parse_args(argv)
+    from s2e_jax.evaluate import policy_entries
+
+    table = run(policy_entries(tuple(a.policy)), tuple(int(s) for s in a.steps.split(",")),
+                a.scenes, a.routes)
+    print(table)
+    if a.out:
+        pathlib.Path(a.out).write_text(table + "\n")
+    return table
+
+
+if __name__ == "__main__":
+    main()
