@@ -93,11 +93,15 @@ class TrainState:
     rng: jax.Array
 
 
+def schedule(cfg: PretrainConfig) -> optax.Schedule:
+    """Linear warmup to ``lr``, cosine decay to 1% of it at ``steps``."""
+    return optax.warmup_cosine_decay_schedule(0.0, cfg.lr, max(cfg.warmup, 1),
+                                              max(cfg.steps, cfg.warmup + 1), cfg.lr * 0.01)
+
+
 def optimizer(cfg: PretrainConfig) -> optax.GradientTransformation:
-    sched = optax.warmup_cosine_decay_schedule(0.0, cfg.lr, max(cfg.warmup, 1),
-                                               max(cfg.steps, cfg.warmup + 1), cfg.lr * 0.01)
     return optax.chain(optax.clip_by_global_norm(cfg.grad_clip),
-                       optax.adamw(sched, weight_decay=cfg.weight_decay))
+                       optax.adamw(schedule(cfg), weight_decay=cfg.weight_decay))
 
 
 def dummy_obs(m: ModelConfig, batch: int = 1) -> dict:
@@ -345,7 +349,10 @@ def run(cfg: PretrainConfig) -> dict[str, float]:
             if step % cfg.checkpoint_every == 0 or final:
                 ckpt.save(step, state, config=to_dict(cfg), data_state=loader.get_state())
             if why:
-                print(f"pretrain: {why} at step {step}; checkpoint saved")
+                lr = float(schedule(cfg)(step)) / cfg.lr
+                print(f"pretrain: {why} at step {step} of {cfg.steps}; checkpoint saved"
+                      + (f" (the cosine schedule stopped at lr = {lr:.2f} x peak: set steps= to"
+                         f" what the time box fits for an annealed policy)" if lr > 0.1 else ""))
                 break
         print(f"pretrain done: {run_.dir}")
         return last

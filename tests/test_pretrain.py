@@ -138,16 +138,29 @@ def test_index_mode_step_matches_decoded_frames(shards_dir):
         pretrain.device_batch(next(loader))
 
 
-def test_time_box_stops_with_eval_and_checkpoint(shards_dir, tmp_path):
+def test_schedule_by_hand():
+    """Warmup to lr, cosine to 1% of lr at ``steps``: halfway, lr x (1 + 0.01) / 2."""
+    cfg = dataclasses.replace(pretrain.PretrainConfig(), lr=2e-4, warmup=100, steps=1100)
+    sched = pretrain.schedule(cfg)
+    assert float(sched(50)) == pytest.approx(1e-4)
+    assert float(sched(100)) == pytest.approx(2e-4)
+    assert float(sched(600)) == pytest.approx(2e-4 * 1.01 / 2)
+    assert float(sched(1100)) == pytest.approx(2e-6)
+
+
+def test_time_box_stops_with_eval_and_checkpoint(shards_dir, tmp_path, capsys):
     """max_minutes ends the run after the step that passes it: logged (with wall clock and
-    the window's samples/s), evaluated and checkpointed, so resume continues from there."""
+    the window's samples/s), evaluated and checkpointed, so resume continues from there; the
+    message says the cosine schedule did not anneal."""
     import json
 
     from s2e_jax.checkpoint import Checkpointer
 
     cfg = _cfg(shards_dir, tmp_path, steps=50, checkpoint_every=100, eval_every=100,
-               log_every=10, max_minutes=1e-6)
+               log_every=10, max_minutes=1e-6, warmup=1)
     last = pretrain.run(cfg)
+    out = capsys.readouterr().out
+    assert "at step 1 of 50" in out and "schedule stopped at lr = 1.00 x peak" in out
     (run,) = tmp_path.iterdir()
     rows = [json.loads(x) for x in (run / "metrics.jsonl").read_text().splitlines()]
     assert [r["step"] for r in rows] == [1, 1] and "eval/map" in last
