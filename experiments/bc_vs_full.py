@@ -23,7 +23,8 @@ Local mode (a CPU, minutes; e.g. with the demo's BC policy)::
 Outputs (``runs/bc-vs-full-<stamp>/``): one run folder per method (TensorBoard, checkpoints),
 ``curves.png`` (training success rate and return against env steps and wall clock),
 ``curves_tasks.png`` (training success per task: the methods train on all four tasks),
-the NavBench-MJX eval folder (tables, per-episode JSONL, plots) and ``summary.md``.
+the NavBench-MJX eval folders (tables, per-episode JSONL, plots; ``navbench-sampled``: the
+policies again with drawn actions) and ``summary.md`` (both tables).
 """
 
 from __future__ import annotations
@@ -55,7 +56,10 @@ class BCvsFullConfig:
     # and collisions 3.52 -> 2.34 per episode, but `empty` 0.68 -> 0.47 and `pedestrian`
     # 0.60 -> 0.38: the tasks it never saw degraded, so every method trains on all four
     # (task=mixed: one task drawn per episode). A 6-minute mixed run lost as much on the
-    # open tasks (RESULTS.md): mixing is kept, the cause is still open.
+    # open tasks (RESULTS.md): mixing is kept. The cause (2026-12-14, third session): RL
+    # improves the policy it acts with (drawn actions: held-out SR empty 0.16 -> 0.43,
+    # pedestrian 0.10 -> 0.42 in 5 min), not yet the most likely trajectory, because BC's
+    # mode weights are nearly flat; so the summary reports both ways (eval_sampled).
     finetune: FinetuneConfig = FinetuneConfig(
         envs=2048, iterations=100_000, checkpoint_every=50, init_log_std=-2.0,
         env=EnvConfig(task="mixed", mode="train"),
@@ -64,6 +68,7 @@ class BCvsFullConfig:
     sft_steps: int = 2000
     sft_lr: float = 5e-5
     eval: evaluate.EvalConfig = evaluate.EvalConfig()
+    eval_sampled: bool = True                # also evaluate the policies with drawn actions
 
 
 def presets() -> dict[str, BCvsFullConfig]:
@@ -181,7 +186,13 @@ def run(cfg: BCvsFullConfig) -> dict:
         from experiments.navbench import table
 
         md = (f"BC vs Full from `{cfg.policy}`, {cfg.minutes} min per RL method "
-              f"({cfg.finetune.envs} worlds).\n\n" + table(results, ecfg.tasks))
+              f"({cfg.finetune.envs} worlds).\n\nMost likely trajectory (NavBench-MJX):\n\n"
+              + table(results, ecfg.tasks))
+        if cfg.eval_sampled:      # as RL acts: a draw from the mixture per step
+            drawn = evaluate.run(dataclasses.replace(ecfg, name="navbench-sampled",
+                                                     sample=True, references=()))
+            md += ("\n\nDrawn actions (`sample=true`, as the RL methods train):\n\n"
+                   + table(drawn, ecfg.tasks, only_given=True))
         run_.path("summary.md").write_text(md)
         print(md)
         print(f"bc-vs-full outputs: {root}")

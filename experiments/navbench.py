@@ -25,14 +25,17 @@ ROWS = (("expert", "Expert (privileged)"), ("bc", "S2E-BC"), ("bc-single", "S2E-
         ("straight", "straight to goal"), ("random", "random"))
 
 
-def table(results: dict, tasks: tuple[str, ...]) -> str:
-    """Rows: methods; per task SR (up) and CT (down), as the paper's main table."""
+def table(results: dict, tasks: tuple[str, ...], only_given: bool = False) -> str:
+    """Rows: methods; per task SR (up) and CT (down), as the paper's main table (methods not
+    in ``results`` listed as not run, unless ``only_given``)."""
     head = "| method | " + " | ".join(f"{t} SR / CT" for t in tasks) + " |"
     lines = [head, "|---|" + "---|" * len(tasks)]
     known = [k for k, _ in ROWS]
     extra = [(k, k) for k in results if k not in known]
     for key, name in list(ROWS) + extra:
         if key not in results:
+            if only_given:
+                continue
             lines.append(f"| {name} | " + " | ".join("not run" for _ in tasks) + " |")
             continue
         by = next(iter(results[key].values()))

@@ -45,6 +45,12 @@ def test_full_from_a_bc_export_trains_evaluates_and_summarises(exported, tmp_pat
     assert (root / "curves_tasks.png").stat().st_size > 0
     summary = (root / "summary.md").read_text()
     assert "| S2E-Full (BC + RAM-PPO) |" in summary and "| S2E-BC |" in summary
+    # the second table: the policies (not the references) with drawn actions
+    drawn = summary.split("Drawn actions")[1]
+    assert "| S2E-Full (BC + RAM-PPO) |" in drawn and "Expert" not in drawn
+    assert "not run" not in drawn
+    (ev,) = [p for p in root.iterdir() if p.name.startswith("navbench-sampled")]
+    assert "draw from their mixture" in (ev / "results.md").read_text()
 
 
 def test_mixture_stats_by_hand():
