@@ -102,6 +102,18 @@ def average_precision(scores: np.ndarray, matched: np.ndarray, n_gt: int) -> flo
     return float(((mrec[idx + 1] - mrec[idx]) * mpre[idx + 1]).sum())
 
 
+def mode_scores(probs, anchors, waypoints, scale) -> dict[str, float]:
+    """How well the scores pick the assigned mode (the anchor closest to the ground truth's
+    normalised end point): ``probs [B, M]``, ``anchors [M, 2]``, ``waypoints [B, T, 2]``,
+    ``scale [B]`` -> argmax accuracy, mean weight of the assigned mode, mean argmax weight."""
+    h = np.asarray(assign_modes(jp.asarray(anchors), target_shape(jp.asarray(waypoints),
+                                                                   jp.asarray(scale))))
+    probs = np.asarray(probs)
+    rows = np.arange(len(h))
+    return {"mode_acc": float((probs.argmax(-1) == h).mean()),
+            "p_assigned": float(probs[rows, h].mean()), "p_max": float(probs.max(-1).mean())}
+
+
 def mean_average_precision(traj: np.ndarray, probs: np.ndarray, gt: np.ndarray,
                            thresholds=(0.5, 1.0, 2.0)) -> float:
     """mAP as in motion forecasting: every mode is a detection with confidence q_m; it is a

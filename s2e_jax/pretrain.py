@@ -248,7 +248,7 @@ def _loader_cfg(cfg: PretrainConfig, sources: tuple[str, ...], seed: int) -> Loa
 
 def evaluate(cfg, params, loader, anchors, eval_fn, batches: int,
              sharding=None, table=None) -> dict[str, float]:
-    ade, fde, loss, trajs, probs, gts = [], [], [], [], [], []
+    ade, fde, loss, trajs, probs, gts, scales = [], [], [], [], [], [], []
     for _ in range(batches):
         b = next(loader)
         traj, prob, l_ = jax.device_get(eval_fn(params, device_batch(b, sharding, table),
@@ -260,11 +260,13 @@ def evaluate(cfg, params, loader, anchors, eval_fn, batches: int,
         trajs.append(traj)
         probs.append(prob)
         gts.append(b["waypoints"])
-    m_ap = losses.mean_average_precision(np.concatenate(trajs), np.concatenate(probs),
-                                         np.concatenate(gts))
+        scales.append(b["velocity_scale"])
+    probs, gts = np.concatenate(probs), np.concatenate(gts)
+    m_ap = losses.mean_average_precision(np.concatenate(trajs), probs, gts)
+    modes = losses.mode_scores(probs, anchors, gts, np.concatenate(scales))
     return {"eval/min_ade_m": float(np.concatenate(ade).mean()),
             "eval/min_fde_m": float(np.concatenate(fde).mean()), "eval/map": m_ap,
-            "eval/loss": float(np.mean(loss))}
+            "eval/loss": float(np.mean(loss)), **{f"eval/{k}": v for k, v in modes.items()}}
 
 
 def run(cfg: PretrainConfig) -> dict[str, float]:

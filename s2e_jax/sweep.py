@@ -41,15 +41,18 @@ def run(cfg: SweepConfig) -> list[dict]:
                                       model=model, anchors="", resume="")
             last = pretrain.run(sub)
             row = {"anchors": m, "min_ade_m": last["eval/min_ade_m"],
-                   "min_fde_m": last["eval/min_fde_m"], "map": last["eval/map"]}
+                   "min_fde_m": last["eval/min_fde_m"], "map": last["eval/map"],
+                   "mode_acc": last["eval/mode_acc"], "p_max": last["eval/p_max"]}
             rows.append(row)
             run_.log(m, {f"sweep/{k}": v for k, v in row.items()})
-        table = ["| # anchors | minADE (m) | minFDE (m) | mAP |", "|---:|---:|---:|---:|"]
+        table = ["| # anchors | minADE (m) | minFDE (m) | mAP | argmax = assigned mode | "
+                 "argmax weight |", "|---:|---:|---:|---:|---:|---:|"]
         table += [f"| {r['anchors']} | {r['min_ade_m']:.3f} | {r['min_fde_m']:.3f} | "
-                  f"{r['map']:.3f} |" for r in rows]
+                  f"{r['map']:.3f} | {r['mode_acc']:.3f} | {r['p_max']:.3f} |" for r in rows]
         run_.path("anchors.md").write_text("\n".join(table) + "\n")
-        run_.path("anchors.csv").write_text("anchors,min_ade_m,min_fde_m,map\n" + "".join(
-            f"{r['anchors']},{r['min_ade_m']},{r['min_fde_m']},{r['map']}\n" for r in rows))
+        cols = list(rows[0])
+        run_.path("anchors.csv").write_text(",".join(cols) + "\n" + "".join(
+            ",".join(str(r[c]) for c in cols) + "\n" for r in rows))
         run_.path("anchors.json").write_text(json.dumps(rows, indent=2))
         _plot(rows, run_.path("anchors.png"))
         print("\n".join(table))

@@ -133,6 +133,18 @@ def test_map_hand_made():
     np.testing.assert_allclose(np.asarray(ade), [0.1, 0.2], atol=1e-6)
 
 
+def test_mode_scores_hand_made():
+    """Anchors at (4, 0) and (0, 4); ground-truth end points (2, 0) / 2 = (1, 0) -> anchor 0,
+    and (0, 3) / 1 -> anchor 1 (the scale divides the waypoints first)."""
+    anchors = np.array([[4.0, 0.0], [0.0, 4.0]])
+    gt = np.array([[[2.0, 0.0]], [[0.0, 3.0]]])
+    probs = np.array([[0.7, 0.3], [0.6, 0.4]])
+    m = losses.mode_scores(probs, anchors, gt, np.array([2.0, 1.0]))
+    assert m["mode_acc"] == pytest.approx(0.5)
+    assert m["p_assigned"] == pytest.approx((0.7 + 0.4) / 2)
+    assert m["p_max"] == pytest.approx((0.7 + 0.6) / 2)
+
+
 def test_config_checks():
     with pytest.raises(ConfigError, match="patch_grid"):
         check(dataclasses.replace(CFG, patch_grid=3))

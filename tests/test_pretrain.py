@@ -85,6 +85,7 @@ def test_sweep_anchors_table(shards_dir, tmp_path):
     base = _cfg(shards_dir, tmp_path, steps=2, eval_every=2, checkpoint_every=2, log_every=1)
     rows = sweep.run(sweep.SweepConfig(out_dir=str(tmp_path / "sw"), counts=(1, 2), base=base))
     assert [r["anchors"] for r in rows] == [1, 2]
+    assert rows[0]["mode_acc"] == 1.0 and rows[0]["p_max"] == pytest.approx(1.0)  # one mode
     (sweep_dir,) = (tmp_path / "sw").iterdir()
     assert "| 2 |" in (sweep_dir / "anchors.md").read_text()
     assert (sweep_dir / "anchors.png").stat().st_size > 1000
