@@ -142,7 +142,8 @@ def _sft(cfg: BCvsFullConfig, root: pathlib.Path) -> pathlib.Path:
         base, name="sft", out_dir=str(root), init=cfg.policy, lr=cfg.sft_lr,
         steps=cfg.sft_steps, warmup=min(100, cfg.sft_steps // 10),
         data=LoaderConfig(sources=(str(data),), batch_size=min(256, 16 * cfg.sft_episodes),
-                          workers=8 if cfg.sft_steps > 100 else 0),
+                          workers=8 if cfg.sft_steps > 100 else 0,
+                          goal_max=pretrain.presets()["small"].data.goal_max),   # as BC's
         eval_every=max(cfg.sft_steps // 2, 1), checkpoint_every=max(cfg.sft_steps // 2, 1),
         eval_batches=2, log_every=max(cfg.sft_steps // 20, 1))
     pretrain.run(pcfg)
