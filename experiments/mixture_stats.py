@@ -17,6 +17,10 @@ steps and task (means over the observations):
   (metres): how far a mode draw alone moves the action;
 - ``agree`` / ``shift``: against the first policy, how often the argmax modes agree and how far
   apart the most likely last waypoints are (metres).
+
+A second table pools every step count and bins q_max and H_mode by the distance to the goal;
+``--data DIR`` adds the goal distances the pretraining loader draws from those shards (at
+``--goal-max`` steps ahead at most), to compare with the suite's.
 """
 
 from __future__ import annotations
@@ -29,6 +33,7 @@ import numpy as np
 from envs.config import TASKS
 
 COLUMNS = ("q_max", "H_mode", "sigma", "length", "spread", "agree", "shift")
+BINS = (0, 2, 4, 6, 8, 12, 20, 40, 1e9)      # goal distance bins, metres
 
 
 def observations(driver, episodes: dict, steps: int):
@@ -88,20 +93,44 @@ def run(policies: list[tuple[str, str]], steps=(0, 20, 60), scenes: int = 26, ro
                                      kind=d.kind, spacing=d.spacing)) for d in drivers]
     lines = ["| policy | steps | task | n | " + " | ".join(COLUMNS) + " |",
              "|---|---:|---|---:|" + "---:|" * len(COLUMNS)]
+    pooled = {label: [] for label, _ in policies}          # (goal distance, q_max, H_mode)
     for t in steps:
         state, alive = observations(drivers[0], episodes, t)
+        goal_m = np.linalg.norm(np.asarray(state.obs["goal_point"]), axis=-1)
         ref = None
         for (label, _), d, mix in zip(policies, drivers, mixtures, strict=True):
             gmm, scale = jax.device_get(mix(state.obs))
             stats, h, last = mixture_stats(gmm, scale, d.spacing, *(ref or (None, None)))
             ref = ref or (h, last)
+            pooled[label].append(np.stack([goal_m, stats["q_max"], stats["H_mode"]])[:, alive])
             for i, task in enumerate(TASKS):
                 sel = alive & (episodes["task"] == i)
                 cells = [f"{stats[c][sel].mean():.3f}" if c in stats and sel.any() else "-"
                          for c in COLUMNS]
                 lines.append(f"| {label} | {t} | {task} | {int(sel.sum())} | "
                              + " | ".join(cells) + " |")
+    lines += ["", "| policy | goal distance (m) | n | q_max | H_mode |", "|---|---|---:|---:|---:|"]
+    for label, parts in pooled.items():
+        dist, q_max, h_mode = np.concatenate(parts, 1)
+        for lo, hi in zip(BINS[:-1], BINS[1:], strict=True):
+            sel = (dist >= lo) & (dist < hi)
+            if sel.any():
+                span = f"{lo:g}-{hi:g}" if hi < 1e9 else f"> {lo:g}"
+                lines.append(f"| {label} | {span} | {int(sel.sum())} | {q_max[sel].mean():.3f} | "
+                             f"{h_mode[sel].mean():.2f} |")
     return "\n".join(lines)
+
+
+def data_goal_distances(source: str, goal_max: int, batches: int = 4) -> str:
+    """Percentiles of the goal distance (metres) of the loader's samples from ``source``."""
+    from s2e_jax.data.loader import LoaderConfig, make_loader
+
+    loader = make_loader(LoaderConfig(sources=(source,), batch_size=256, threads=2,
+                                      goal_max=goal_max))
+    d = np.concatenate([np.linalg.norm(b["goal_point"], axis=-1) * b["spacing"]
+                        for b in (next(loader) for _ in range(batches))])
+    return (f"data {source}, goal_max={goal_max}: goal distance median {np.median(d):.1f} m, "
+            f"p90 {np.percentile(d, 90):.1f} m, max {d.max():.1f} m ({len(d)} samples)")
 
 
 def main(argv=None) -> str:
@@ -111,11 +140,15 @@ def main(argv=None) -> str:
     p.add_argument("--scenes", type=int, default=26)
     p.add_argument("--routes", type=int, default=1)
     p.add_argument("--out", default=None, help="also write the table to this file")
+    p.add_argument("--data", default=None, help="a shard folder: its loader goal distances")
+    p.add_argument("--goal-max", type=int, default=250, help="loader goal offset limit (steps)")
     a = p.parse_args(argv)
     from s2e_jax.evaluate import policy_entries
 
-    table = run(policy_entries(tuple(a.policy)), tuple(int(s) for s in a.steps.split(",")),
-                a.scenes, a.routes)
+    entries = policy_entries(tuple(a.policy))     # checked before anything compiles
+    table = run(entries, tuple(int(s) for s in a.steps.split(",")), a.scenes, a.routes)
+    if a.data:
+        table += "\n\n" + data_goal_distances(a.data, a.goal_max)
     print(table)
     if a.out:
         pathlib.Path(a.out).write_text(table + "\n")

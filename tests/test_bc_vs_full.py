@@ -76,3 +76,19 @@ def test_mixture_stats_by_hand():
     assert stats["length"][0] == pytest.approx(2.0)
     assert stats["spread"][0] == pytest.approx(0.25 * 1.5)
     assert stats["agree"][0] == 0.0 and stats["shift"][0] == pytest.approx(1.5)
+
+
+def test_mixture_stats_runs_on_the_suite(exported):
+    """The script end to end at a tiny size: a row per policy, step count and task, the
+    second policy compared with the first, and the goal-distance table."""
+    from experiments.mixture_stats import COLUMNS, run
+
+    path = exported[0]
+    table = run([("a", path), ("b", path)], steps=(0, 2), scenes=1, routes=1)
+    rows = [r for r in table.splitlines() if r.startswith("| a |") or r.startswith("| b |")]
+    per_task = [r for r in rows if r.count("|") == 5 + len(COLUMNS)]
+    assert len(per_task) == 2 * 2 * 4
+    # the same policy twice: the argmax modes agree everywhere, the trajectories coincide
+    b0 = [r.split("|") for r in per_task if r.startswith("| b | 0 |")]
+    assert all(float(c[-3]) == 1.0 and float(c[-2]) == 0.0 for c in b0)
+    assert "goal distance (m)" in table
