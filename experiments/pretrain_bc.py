@@ -34,7 +34,8 @@ def config(mode: str, variant: str, data: str) -> pretrain.PretrainConfig:
         elif variant == "discrete":
             model = dataclasses.replace(model, variant="discrete")
         cfg = dataclasses.replace(
-            cfg, model=model, data=LoaderConfig(sources=(data,), batch_size=16, threads=4),
+            cfg, model=model, data=LoaderConfig(sources=(data,), batch_size=16, threads=4,
+                                                goal_max=cfg.data.goal_max),
             steps=200, warmup=20, log_every=20, eval_every=100, eval_batches=4,
             checkpoint_every=100, lr=1e-3)
     return dataclasses.replace(cfg, data=dataclasses.replace(cfg.data, sources=(data,)))
