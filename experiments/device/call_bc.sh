@@ -6,13 +6,14 @@
 # (PRE_MIN=2.6, STEPS=6000) stopped at step 1,519 with lr still 0.88 x peak, never annealed;
 # pick STEPS to what PRE_MIN fits (about 10 steps/s with 0 loader workers then). BENCH=
 # (empty) skips the loader and PPO benchmarks; STATS=1 adds experiments/mixture_stats.py of
-# the new policy. A later call_full.sh on the warm machine finetunes this policy (/tmp).
+# the new policy; PRE_EXTRA adds pretrain overrides (e.g. data.goal_max=40, the old goal
+# range). A later call_full.sh on the warm machine finetunes this policy (/tmp).
 BUDGET=${BUDGET:-570} source experiments/device/common.sh
 [ -n "${BENCH-1}" ] && timeout $(left 45) $S2E bench data out_dir=/tmp/runs workers=0,8 loader.batch_size=256 loader.threads=16 batches=10 trajectories=60 steps=120 2>&1 | grep '^{' | tee -a $L; t bench_data
 timeout $(left 110) $S2E collect out=/tmp/data/a tasks=empty,both episodes_per_task=256 worlds=256 steps=200 overwrite=true 2>&1 | grep -v -i warp | grep -v "it/s" | tail -3 | tee -a $L; t collect_a
 timeout $(left 100) $S2E collect out=/tmp/data/b tasks=obstacle,pedestrian episodes_per_task=256 worlds=256 steps=200 overwrite=true 2>&1 | grep -v -i warp | grep -v "it/s" | tail -3 | tee -a $L; t collect_b
 SRC=$(ls -d /tmp/data/*/MANIFEST.json 2>/dev/null | xargs -n1 dirname | paste -sd,); echo "sources: $SRC" | tee -a $L
-timeout $(left 230) $S2E pretrain --preset small out_dir=/tmp/runs data.sources=$SRC steps=${STEPS:-6000} max_minutes=${PRE_MIN:-2.6} warmup=200 log_every=100 checkpoint_every=1000 eval_every=1000 eval_batches=4 2>&1 | grep -v -i warp | grep -v "it/s" | tail -6 | tee -a $L; t pretrain
+timeout $(left 230) $S2E pretrain --preset small out_dir=/tmp/runs data.sources=$SRC steps=${STEPS:-6000} max_minutes=${PRE_MIN:-2.6} ${PRE_EXTRA:-} warmup=200 log_every=100 checkpoint_every=1000 eval_every=1000 eval_batches=4 2>&1 | grep -v -i warp | grep -v "it/s" | tail -6 | tee -a $L; t pretrain
 P=$(ls -d /tmp/runs/pretrain-* | head -1); cp $P/metrics.jsonl $OUT/pretrain_metrics.jsonl
 $S2E export $P out=/tmp/bc_small.msgpack 2>&1 | tail -1 | tee -a $L; t export
 split -b 15M /tmp/bc_small.msgpack $OUT/bc_small.part-
