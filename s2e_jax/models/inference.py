@@ -176,16 +176,9 @@ def env_controller(policy, env_cfg, model_cfg: ModelConfig):
 def make_rl_policy(cfg: ModelConfig, rl_params, anchors: jax.Array, *, spacing: float = 0.25,
                    goal: str = "both", sample: bool = False) -> Callable:
     """``policy(obs, rng)`` of a RAM + PPO finetuned policy (``s2e_jax.models.rl``)."""
-    from s2e_jax.models.rl import RLPolicy
-
-    goal_mode = _check_goal(goal)
-    model = RLPolicy(cfg)
-    anchors = jp.asarray(anchors)
+    mixture = make_mixture(cfg, rl_params, anchors, kind="rl", spacing=spacing, goal=goal)
 
     def policy(obs, rng):
-        b = obs["frames"].shape[0]
-        gmm, scale, _ = model.apply({"params": rl_params}, model_obs(obs, spacing),
-                                    jp.full((b,), goal_mode), anchors)
-        return gmm_action(gmm, scale, rng, sample)[0] * spacing
+        return gmm_action(*mixture(obs), rng, sample)[0] * spacing
 
     return policy
