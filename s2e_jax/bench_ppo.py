@@ -2,7 +2,9 @@
 GAE + update), compile time and memory per world, at several world counts.
 
 Starts from a randomly initialised policy of the chosen model (throughput does not depend
-on the weights); one iteration = ``ppo.horizon`` env steps in every world.
+on the weights); one iteration = ``ppo.horizon`` env steps in every world. Model FLOPs of
+the rollout's policy and of the update (forward and backward as traced, ``s2e_jax/flops.py``)
+give each part's MFU against ``peak_tflops``.
 """
 
 from __future__ import annotations
@@ -25,6 +27,7 @@ class BenchPPOConfig:
     worlds: tuple[int, ...] = (1024, 4096, 8192)
     iterations: int = 3
     split_timing: bool = True        # also time the rollout + GAE alone (one more compile)
+    peak_tflops: float = 989.0       # H100 SXM bf16 dense
     finetune: FinetuneConfig = FinetuneConfig(mode="ram")   # random init, RAM trains
 
 
@@ -40,6 +43,19 @@ def presets() -> dict[str, BenchPPOConfig]:
 
 def _oom(e: Exception) -> bool:
     return "RESOURCE_EXHAUSTED" in str(e) or "out of memory" in str(e).lower()
+
+
+def model_flops(fcfg, s, ts, env_state) -> dict:
+    """Matmul + convolution FLOPs of one rollout (the policy; the env's own work is not
+    counted) and of one update (every epoch and minibatch, backward included), traced on
+    abstract shapes."""
+    from s2e_jax import finetune, flops
+
+    roll = lambda t, e: finetune.rollout(fcfg, s, t, e)   # noqa: E731
+    flat, k_perm = (lambda o: (o[1], o[3][1]))(jax.eval_shape(roll, ts, env_state))
+    return {"rollout_flops": flops.count(roll, ts, env_state),
+            "update_flops": flops.count(lambda t, f, k: finetune.update(fcfg, s, t, f, k),
+                                        ts, flat, k_perm)}
 
 
 def measure(cfg: BenchPPOConfig, n: int) -> dict:
@@ -59,6 +75,7 @@ def measure(cfg: BenchPPOConfig, n: int) -> dict:
     ts, env_state = jax.block_until_ready(finetune.init_state(fcfg, s))
     row["setup_s"] = time.perf_counter() - t0
     row.update(dtype=s.model_cfg.dtype, cache_frames=fcfg.cache_frames)
+    row.update(model_flops(fcfg, s, ts, env_state))
     try:
         t0 = time.perf_counter()
         fn = jax.jit(lambda t, e: finetune.iteration(fcfg, s, t, e)).lower(
@@ -86,6 +103,9 @@ def measure(cfg: BenchPPOConfig, n: int) -> dict:
             del out
             row["rollout_s"] = (time.perf_counter() - t0) / cfg.iterations
             row["update_s"] = dt - row["rollout_s"]
+            for part in ("rollout", "update"):
+                row[f"{part}_mfu"] = (row[f"{part}_flops"] / row[f"{part}_s"]
+                                      / (cfg.peak_tflops * 1e12))
     except Exception as e:   # XlaRuntimeError, a JaxRuntimeError in newer jax
         if not _oom(e):
             raise

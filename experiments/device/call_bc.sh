@@ -13,7 +13,8 @@ BUDGET=${BUDGET:-570} source experiments/device/common.sh
 timeout $(left 110) $S2E collect out=/tmp/data/a tasks=empty,both episodes_per_task=256 worlds=256 steps=200 overwrite=true 2>&1 | grep -v -i warp | grep -v "it/s" | tail -3 | tee -a $L; t collect_a
 timeout $(left 100) $S2E collect out=/tmp/data/b tasks=obstacle,pedestrian episodes_per_task=256 worlds=256 steps=200 overwrite=true 2>&1 | grep -v -i warp | grep -v "it/s" | tail -3 | tee -a $L; t collect_b
 SRC=$(ls -d /tmp/data/*/MANIFEST.json 2>/dev/null | xargs -n1 dirname | paste -sd,); echo "sources: $SRC" | tee -a $L
-timeout $(left 230) $S2E pretrain --preset small out_dir=/tmp/runs data.sources=$SRC steps=${STEPS:-6000} max_minutes=${PRE_MIN:-2.6} ${PRE_EXTRA:-} warmup=200 log_every=100 checkpoint_every=1000 eval_every=1000 eval_batches=4 2>&1 | grep -v -i warp | grep -v "it/s" | tail -6 | tee -a $L; t pretrain
+PT=$(awk "BEGIN{print int(${PRE_MIN:-2.6}*60+80)}")  # the time box plus setup, compile, final eval
+timeout $(left $PT) $S2E pretrain --preset small out_dir=/tmp/runs data.sources=$SRC steps=${STEPS:-6000} max_minutes=${PRE_MIN:-2.6} ${PRE_EXTRA:-} warmup=200 log_every=100 checkpoint_every=1000 eval_every=1000 eval_batches=4 2>&1 | grep -v -i warp | grep -v "it/s" | tail -6 | tee -a $L; t pretrain
 P=$(ls -d /tmp/runs/pretrain-* | head -1); cp $P/metrics.jsonl $OUT/pretrain_metrics.jsonl
 $S2E export $P out=/tmp/bc_small.msgpack 2>&1 | tail -1 | tee -a $L; t export
 split -b 15M /tmp/bc_small.msgpack $OUT/bc_small.part-
