@@ -76,7 +76,9 @@ class SidewalkEnv:
         self.nb, self.nr, self.np = (sc.max_box_obstacles, sc.max_round_obstacles,
                                      sc.max_pedestrians)
         self.mj_model = self._build_model()
-        self.mjx_model = mjx.put_model(self.mj_model)
+        # this process's first device (put_model's default, jax.devices()[0], belongs to
+        # process 0 in a jax.distributed run)
+        self.mjx_model = mjx.put_model(self.mj_model, device=jax.local_devices()[0])
         m = self.mj_model
         gid = lambda n: mujoco.mj_name2id(m, mujoco.mjtObj.mjOBJ_GEOM, n)
         self._chassis = gid(self.robot.chassis_geom)

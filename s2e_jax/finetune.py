@@ -11,6 +11,7 @@ checkpointed for exact resume.
 
 from __future__ import annotations
 
+import contextlib
 import dataclasses
 import math
 import pathlib
@@ -60,6 +61,12 @@ class FinetuneConfig:
     # compute dtype of the policy's transformer and CNN (parameters stay float32; the GMM
     # heads, log-probs and the critic compute in float32): "policy" keeps the export's
     dtype: Literal["policy", "float32", "bfloat16"] = "policy"
+    # several processes / hosts, as in `s2e pretrain`: jax.distributed.initialize(coordinator,
+    # num_processes, process_id); empty / 0 / -1 leave a value to JAX's auto-detection
+    distributed: bool = False
+    coordinator: str = ""                 # host:port of process 0
+    num_processes: int = 0
+    process_id: int = -1
 
 
 def presets() -> dict[str, FinetuneConfig]:
@@ -141,10 +148,15 @@ def place(cfg: FinetuneConfig, ts: ppo.TrainState, env_state):
         raise ConfigError(f"envs={cfg.envs} must be a multiple of the {jax.device_count()} "
                           f"devices")
     world_sh, repl = shardings(data_mesh())
+    if jax.process_count() == 1:
+        put = jax.device_put
+    else:   # every process holds the same full state (same seed): each places its shards
+        def put(x, sh):
+            x = np.asarray(x)
+            return jax.make_array_from_callback(x.shape, sh, lambda index: x[index])
     env_state = jax.tree.map(
-        lambda x: jax.device_put(x, world_sh if x.ndim and x.shape[0] == cfg.envs else repl),
-        env_state)
-    return jax.device_put(ts, repl), env_state
+        lambda x: put(x, world_sh if x.ndim and x.shape[0] == cfg.envs else repl), env_state)
+    return jax.tree.map(lambda x: put(x, repl), ts), env_state
 
 
 def init_state(cfg: FinetuneConfig, s: Setup):
@@ -333,8 +345,18 @@ def run(cfg: FinetuneConfig) -> dict[str, float]:
     from s2e_jax.run import Run, StopSignal, progress
 
     t0 = time.monotonic()            # wall_s / max_minutes: the whole run, setup included
-    s = Setup(cfg)
-    ts, env_state = place(cfg, *init_state(cfg, s))
+    if cfg.distributed:
+        from s2e_jax.pretrain import initialize_distributed
+
+        initialize_distributed(cfg.coordinator, cfg.num_processes, cfg.process_id)
+    # several processes: each builds the same full setup on its own first device, then
+    # `place` spreads the worlds over every process's devices
+    local = (contextlib.nullcontext() if jax.process_count() == 1
+             else jax.default_device(jax.local_devices()[0]))
+    with local:
+        s = Setup(cfg)
+        ts, env_state = init_state(cfg, s)
+    ts, env_state = place(cfg, ts, env_state)
     run_dir = pathlib.Path(cfg.resume) if cfg.resume else None
     last: dict[str, float] = {}
     with Run(cfg.out_dir, cfg.name, cfg, directory=run_dir) as run_, Checkpointer(

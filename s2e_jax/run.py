@@ -88,24 +88,57 @@ def _scalar(v: Any) -> float | None:
     return float(a.reshape(()))
 
 
+def _processes() -> tuple[int, int]:
+    """(index, count) of this process in a ``jax.distributed`` run; (0, 1) without jax."""
+    import sys
+
+    jax = sys.modules.get("jax")
+    return (jax.process_index(), jax.process_count()) if jax is not None else (0, 1)
+
+
+def _new_directory(root: str | os.PathLike, name: str) -> pathlib.Path:
+    stamp = _dt.datetime.now().strftime("%Y%m%d-%H%M%S")
+    directory = pathlib.Path(root) / f"{name}-{stamp}"
+    n = 1
+    while directory.exists():
+        directory = pathlib.Path(root) / f"{name}-{stamp}-{n}"
+        n += 1
+    return directory
+
+
+def _from_process_0(text: str) -> str:
+    """``text`` as process 0 has it, on every process (a ``jax.distributed`` broadcast)."""
+    from jax.experimental import multihost_utils
+
+    raw = np.zeros(4096, np.uint8)
+    b = text.encode()[:4096]
+    raw[:len(b)] = np.frombuffer(b, np.uint8)
+    out = np.asarray(multihost_utils.broadcast_one_to_all(raw))
+    return bytes(out[out != 0]).decode()
+
+
 class Run:
-    """One run folder. ``log(step, metrics)`` writes TensorBoard scalars and a JSONL line."""
+    """One run folder. ``log(step, metrics)`` writes TensorBoard scalars and a JSONL line.
+
+    In a ``jax.distributed`` run every process gets process 0's folder (the checkpoints go
+    there jointly) and only process 0 writes config.json, metrics.jsonl and TensorBoard."""
 
     def __init__(self, root: str | os.PathLike, name: str, cfg: Any, *,
                  directory: str | os.PathLike | None = None, tensorboard: bool = True):
+        index, count = _processes()
+        self.primary = index == 0
         if directory is None:
-            stamp = _dt.datetime.now().strftime("%Y%m%d-%H%M%S")
-            directory = pathlib.Path(root) / f"{name}-{stamp}"
-            n = 1
-            while directory.exists():
-                directory = pathlib.Path(root) / f"{name}-{stamp}-{n}"
-                n += 1
+            directory = _new_directory(root, name) if self.primary else ""
+            if count > 1:
+                directory = _from_process_0(str(directory))
         self.dir = pathlib.Path(directory)
         self.dir.mkdir(parents=True, exist_ok=True)
         self.cfg = cfg
+        self._jsonl = self._tb = None
+        if not self.primary:
+            return
         config_lib.save_json(cfg, self.dir / "config.json")
         self._jsonl = open(self.dir / "metrics.jsonl", "a", buffering=1)  # noqa: SIM115
-        self._tb = None
         if tensorboard:
             from tensorboardX import SummaryWriter
 
@@ -127,7 +160,8 @@ class Run:
             row[k] = x if math.isfinite(x) else str(x)
             if self._tb is not None:
                 self._tb.add_scalar(k, x, int(step))
-        self._jsonl.write(json.dumps(row) + "\n")
+        if self._jsonl is not None:
+            self._jsonl.write(json.dumps(row) + "\n")
         return scalars
 
     def path(self, *parts: str) -> pathlib.Path:
@@ -139,7 +173,7 @@ class Run:
         if self._tb is not None:
             self._tb.close()
             self._tb = None
-        if not self._jsonl.closed:
+        if self._jsonl is not None and not self._jsonl.closed:
             self._jsonl.close()
 
     def __enter__(self) -> Run:

@@ -147,3 +147,58 @@ def test_ppo_iteration_on_four_devices_matches_one():
                        text=True, timeout=900)
     assert r.returncode == 0, r.stderr[-3000:]
     assert "OK" in r.stdout
+
+
+# `s2e finetune` as one run of 2 processes x 2 CPU devices (argv: process id or "ref",
+# coordinator, out dir) and, as the reference, one process with 4 devices
+PPO_RUN = r"""
+import dataclasses, json, sys, jax
+from s2e_jax import finetune
+who, coordinator, out = sys.argv[1:4]
+cfg = dataclasses.replace(finetune.presets()["tiny"], envs=8, iterations=2, out_dir=out,
+                          name="mh" if who != "ref" else "ref")
+if who != "ref":
+    cfg = dataclasses.replace(cfg, distributed=True, coordinator=coordinator, num_processes=2,
+                              process_id=int(who))
+last = finetune.run(cfg)
+assert jax.device_count() == 4 and jax.process_count() == (1 if who == "ref" else 2)
+print("LAST", json.dumps({k: v for k, v in last.items() if k != "wall_s"}))
+"""
+
+
+def test_finetune_run_over_two_processes_matches_four_devices(tmp_path):
+    """The multi-host RAM-PPO path end to end: `finetune.run` with distributed=true over
+    loopback (2 processes x 2 CPU devices) writes one run folder (process 0's) with one
+    metrics log and a checkpoint per iteration, and logs what one 4-device process logs."""
+    import json
+    import socket
+
+    import numpy as np
+
+    from s2e_jax.checkpoint import Checkpointer
+    from s2e_jax.run import read_metrics
+
+    with socket.socket() as s:
+        s.bind(("127.0.0.1", 0))
+        port = s.getsockname()[1]
+    procs = []
+    for who, devices in (("0", 2), ("1", 2), ("ref", 4)):
+        env = dict(os.environ, XLA_FLAGS=f"--xla_force_host_platform_device_count={devices}",
+                   JAX_PLATFORMS="cpu", PYTHONPATH=str(ROOT), S2E_QUIET="1")
+        procs.append(subprocess.Popen(
+            [sys.executable, "-c", PPO_RUN, who, f"127.0.0.1:{port}", str(tmp_path)], env=env,
+            stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True))
+    outs = [p.communicate(timeout=900) for p in procs]
+    last = []
+    for p, (out, err) in zip(procs, outs, strict=True):
+        assert p.returncode == 0, err[-3000:]
+        last.append(json.loads(out.split("LAST ", 1)[1].splitlines()[0]))
+    mh = sorted(tmp_path.glob("mh-*"))
+    assert len(mh) == 1, mh
+    rows = read_metrics(mh[0])
+    assert [r["step"] for r in rows] == [1, 2]
+    with Checkpointer(mh[0] / "checkpoints") as ckpt:
+        assert ckpt.latest_step() == 2
+    assert last[0] == last[1]                  # both processes saw the same metrics
+    for k, v in last[2].items():
+        np.testing.assert_allclose(last[0][k], v, rtol=2e-4, atol=1e-5, err_msg=k)
