@@ -342,7 +342,7 @@ def iteration(cfg: FinetuneConfig, s: Setup, ts: ppo.TrainState, env_state):
 def run(cfg: FinetuneConfig) -> dict[str, float]:
     from s2e_jax.checkpoint import Checkpointer
     from s2e_jax.config import to_dict
-    from s2e_jax.run import Run, StopSignal, progress
+    from s2e_jax.run import Run, StopSignal, agreed, progress
 
     t0 = time.monotonic()            # wall_s / max_minutes: the whole run, setup included
     if cfg.distributed:
@@ -383,7 +383,7 @@ def run(cfg: FinetuneConfig) -> dict[str, float]:
             if not math.isfinite(last["ppo/loss"]):
                 raise FloatingPointError(f"non-finite PPO loss at iteration {i}; last "
                                          f"checkpoint: {ckpt.latest_step()}")
-            why = stop.reason(metrics["wall_s"])
+            why = agreed(stop.reason(metrics["wall_s"]))   # all processes stop together
             if i % cfg.checkpoint_every == 0 or i == cfg.iterations or why:
                 ckpt.save(i, {"train": ts, "env": env_state}, config=to_dict(cfg))
             if why:

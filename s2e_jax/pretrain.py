@@ -11,6 +11,7 @@ shards' index and saved there when missing.
 from __future__ import annotations
 
 import dataclasses
+import json
 import math
 import pathlib
 import time
@@ -162,6 +163,27 @@ def initialize_distributed(coordinator: str = "", num_processes: int = 0,
                                process_id if process_id >= 0 else None)
 
 
+def loader_states(loader) -> dict:
+    """The loader state a checkpoint keeps: this process's, or with several processes every
+    process's (each reads its own share of the stream; process 0 writes the JSON)."""
+    from s2e_jax.run import gathered
+
+    states = gathered(json.dumps(loader.get_state()))
+    return json.loads(states[0]) if len(states) == 1 else {
+        "processes": [json.loads(x) for x in states]}
+
+
+def own_loader_state(state: dict, step: int) -> dict:
+    """This process's entry of a :func:`loader_states` dict."""
+    if "processes" not in state:
+        return state
+    states, n = state["processes"], jax.process_count()
+    if len(states) != n:
+        raise ValueError(f"checkpoint step {step}: the loader state was saved by {len(states)} "
+                         f"processes; this run has {n} (resume with the same process count)")
+    return states[jax.process_index()]
+
+
 def data_mesh() -> jax.sharding.Mesh:
     """A 1-D mesh over every device (all hosts) with the axis ``data``."""
     return jax.sharding.Mesh(np.asarray(jax.devices()), ("data",))
@@ -249,13 +271,30 @@ def _loader_cfg(cfg: PretrainConfig, sources: tuple[str, ...], seed: int) -> Loa
                                horizon=cfg.model.horizon, seed=seed)
 
 
+def _local_rows(x: jax.Array) -> np.ndarray:
+    """This process's rows of a batch-sharded array, in order (all rows with one process)."""
+    if x.is_fully_addressable:
+        return np.asarray(x)
+    shards = {s.index[0].start or 0: s for s in x.addressable_shards}   # replicas: one each
+    return np.concatenate([np.asarray(shards[k].data) for k in sorted(shards)])
+
+
+def _all_rows(x: np.ndarray) -> np.ndarray:
+    """Every process's rows of ``x``, concatenated in process order."""
+    if jax.process_count() == 1:
+        return x
+    from jax.experimental import multihost_utils
+
+    return np.asarray(multihost_utils.process_allgather(x, tiled=True))
+
+
 def evaluate(cfg, params, loader, anchors, eval_fn, batches: int,
              sharding=None, table=None) -> dict[str, float]:
     ade, fde, loss, trajs, probs, gts, scales = [], [], [], [], [], [], []
     for _ in range(batches):
         b = next(loader)
-        traj, prob, l_ = jax.device_get(eval_fn(params, device_batch(b, sharding, table),
-                                                anchors))
+        traj, prob, l_ = eval_fn(params, device_batch(b, sharding, table), anchors)
+        traj, prob, l_ = _local_rows(traj), _local_rows(prob), float(l_)
         a, f = losses.min_ade_fde(jp.asarray(traj), jp.asarray(prob), jp.asarray(b["waypoints"]))
         ade.append(np.asarray(a) * b["spacing"])
         fde.append(np.asarray(f) * b["spacing"])
@@ -264,11 +303,13 @@ def evaluate(cfg, params, loader, anchors, eval_fn, batches: int,
         probs.append(prob)
         gts.append(b["waypoints"])
         scales.append(b["velocity_scale"])
-    probs, gts = np.concatenate(probs), np.concatenate(gts)
-    m_ap = losses.mean_average_precision(np.concatenate(trajs), probs, gts)
-    modes = losses.mode_scores(probs, anchors, gts, np.concatenate(scales))
-    return {"eval/min_ade_m": float(np.concatenate(ade).mean()),
-            "eval/min_fde_m": float(np.concatenate(fde).mean()), "eval/map": m_ap,
+    # with several processes each evaluated its share: every process scores them all
+    ade, fde, trajs, probs, gts, scales = (_all_rows(np.concatenate(x)) for x in
+                                           (ade, fde, trajs, probs, gts, scales))
+    m_ap = losses.mean_average_precision(trajs, probs, gts)
+    modes = losses.mode_scores(probs, np.asarray(anchors), gts, scales)
+    return {"eval/min_ade_m": float(ade.mean()), "eval/min_fde_m": float(fde.mean()),
+            "eval/map": m_ap,
             "eval/loss": float(np.mean(loss)), **{f"eval/{k}": v for k, v in modes.items()}}
 
 
@@ -278,7 +319,7 @@ def run(cfg: PretrainConfig) -> dict[str, float]:
     from s2e_jax.config import to_dict
     from s2e_jax.data.loader import make_loader
     from s2e_jax.models.config import check
-    from s2e_jax.run import Run, StopSignal, progress
+    from s2e_jax.run import Run, StopSignal, agreed, progress
 
     t0 = time.monotonic()            # wall_s / max_minutes: the whole run, setup included
     if cfg.init:
@@ -315,7 +356,7 @@ def run(cfg: PretrainConfig) -> dict[str, float]:
             restored = ckpt.restore(state)
             state = restored.state
             if restored.data_state:
-                loader.set_state(restored.data_state)
+                loader.set_state(own_loader_state(restored.data_state, restored.step))
             print(f"resumed {run_.dir} at step {restored.step}")
         table = eval_table = None
         if cfg.data.frames == "index":      # every frame on the device once, gathered per batch
@@ -334,6 +375,8 @@ def run(cfg: PretrainConfig) -> dict[str, float]:
             # the step counter stays on the host: no per-step sync, the loader runs ahead
             state, metrics = step_fn(state, device_batch(next(loader), batch_sh, table), anchors)
             why = stop.reason(time.monotonic() - t0)
+            if jax.process_count() > 1:    # every process stops at the same step
+                why = agreed(why) if step % cfg.log_every == 0 else ""
             final = step == cfg.steps or bool(why)
             if step % cfg.log_every == 0 or final:
                 metrics = jax.device_get(metrics)
@@ -352,7 +395,7 @@ def run(cfg: PretrainConfig) -> dict[str, float]:
                                                     eval_fn, cfg.eval_batches, batch_sh,
                                                     eval_table)))
             if step % cfg.checkpoint_every == 0 or final:
-                ckpt.save(step, state, config=to_dict(cfg), data_state=loader.get_state())
+                ckpt.save(step, state, config=to_dict(cfg), data_state=loader_states(loader))
             if why:
                 lr = float(schedule(cfg)(step)) / cfg.lr
                 print(f"pretrain: {why} at step {step} of {cfg.steps}; checkpoint saved"

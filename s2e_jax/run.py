@@ -117,6 +117,26 @@ def _from_process_0(text: str) -> str:
     return bytes(out[out != 0]).decode()
 
 
+def agreed(text: str) -> str:
+    """Process 0's ``text`` on every process of a ``jax.distributed`` run (a stop reason:
+    all processes must leave a training loop at the same step); ``text`` otherwise."""
+    return _from_process_0(text) if _processes()[1] > 1 else text
+
+
+def gathered(text: str) -> list[str]:
+    """Every process's ``text``, in process order (``[text]`` in a one-process run)."""
+    if _processes()[1] == 1:
+        return [text]
+    from jax.experimental import multihost_utils
+
+    b = np.frombuffer(text.encode(), np.uint8)
+    n = int(np.max(multihost_utils.process_allgather(np.asarray([len(b)], np.int64))))
+    raw = np.zeros(n + 1, np.uint8)
+    raw[:len(b)] = b
+    rows = np.asarray(multihost_utils.process_allgather(raw)).reshape(-1, n + 1)
+    return [bytes(r[r != 0]).decode() for r in rows]
+
+
 class Run:
     """One run folder. ``log(step, metrics)`` writes TensorBoard scalars and a JSONL line.
 

@@ -202,3 +202,60 @@ def test_finetune_run_over_two_processes_matches_four_devices(tmp_path):
     assert last[0] == last[1]                  # both processes saw the same metrics
     for k, v in last[2].items():
         np.testing.assert_allclose(last[0][k], v, rtol=2e-4, atol=1e-5, err_msg=k)
+
+
+# `s2e pretrain` in 2 processes x 2 CPU devices (argv: process id, coordinator, shards, out):
+# a 6-step run, and the same run stopped at step 3 and resumed
+PRETRAIN_RUN = r"""
+import dataclasses, pathlib, sys
+from s2e_jax import pretrain
+from s2e_jax.data.loader import LoaderConfig
+pid, coordinator, shards, out = sys.argv[1:5]
+pretrain.initialize_distributed(coordinator, 2, int(pid))
+cfg = dataclasses.replace(pretrain.presets()["tiny"], steps=6, checkpoint_every=3,
+                          eval_every=6, log_every=1,
+                          data=LoaderConfig(sources=(shards,), batch_size=4, threads=2))
+pretrain.run(dataclasses.replace(cfg, out_dir=f"{out}/a"))
+cfg_b = dataclasses.replace(cfg, out_dir=f"{out}/b", steps=3)
+pretrain.run(cfg_b)
+(run_b,) = pathlib.Path(out, "b").iterdir()
+pretrain.run(dataclasses.replace(cfg_b, steps=6, resume=str(run_b)))
+print("OK", pid)
+"""
+
+
+def test_pretrain_resume_over_two_processes_is_exact(tmp_path):
+    """The multi-host pretraining path end to end: over loopback (2 processes x 2 CPU
+    devices, each reading its share of the stream), a run stopped at step 3 and resumed
+    (every process gets its own loader state back) ends with the parameters of the run that
+    did not stop; its checkpoints export from one process."""
+    import socket
+
+    import jax
+    import numpy as np
+
+    from s2e_jax.data import bench as data_bench
+    from s2e_jax.export import ExportConfig, load_exported
+    from s2e_jax.export import run as export_run
+
+    shards = data_bench.synthetic(str(tmp_path / "syn"), n=6, steps=24, size=16)
+    with socket.socket() as s:
+        s.bind(("127.0.0.1", 0))
+        port = s.getsockname()[1]
+    env = dict(os.environ, XLA_FLAGS="--xla_force_host_platform_device_count=2",
+               JAX_PLATFORMS="cpu", PYTHONPATH=str(ROOT), S2E_QUIET="1")
+    procs = [subprocess.Popen([sys.executable, "-c", PRETRAIN_RUN, str(i), f"127.0.0.1:{port}",
+                               shards, str(tmp_path / "out")], env=env, stdout=subprocess.PIPE,
+                              stderr=subprocess.PIPE, text=True) for i in range(2)]
+    outs = [p.communicate(timeout=900) for p in procs]
+    for p, (out, err) in zip(procs, outs, strict=True):
+        assert p.returncode == 0, err[-3000:]
+        assert "OK" in out
+    runs = [sorted((tmp_path / "out" / x).iterdir()) for x in "ab"]
+    assert [len(r) for r in runs] == [1, 1], runs       # one folder per run, process 0's
+    trees = []
+    for x, (run_dir,) in zip("ab", runs, strict=True):
+        out = export_run(ExportConfig(run=str(run_dir), out=str(tmp_path / f"{x}.msgpack")))
+        trees.append(load_exported(out)[0])
+    for a, b in zip(*(jax.tree.leaves(t) for t in trees), strict=True):
+        np.testing.assert_array_equal(np.asarray(a), np.asarray(b))

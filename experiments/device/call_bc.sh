@@ -6,7 +6,7 @@
 # (PRE_MIN=2.6, STEPS=6000) stopped at step 1,519 with lr still 0.88 x peak, never annealed;
 # pick STEPS to what PRE_MIN fits (about 10 steps/s with 0 loader workers then). BENCH=
 # (empty) skips the loader and PPO benchmarks; STATS=1 adds experiments/mixture_stats.py of
-# the new policy; PRE_EXTRA adds pretrain overrides (e.g. data.goal_max=40, the old goal
+# the new policy, EVAL=1 its NavBench-MJX (full suite, most likely); PRE_EXTRA adds pretrain overrides (e.g. data.goal_max=40, the old goal
 # range). A later call_full.sh on the warm machine finetunes this policy (/tmp).
 BUDGET=${BUDGET:-570} source experiments/device/common.sh
 [ -n "${BENCH-1}" ] && timeout $(left 45) $S2E bench data out_dir=/tmp/runs workers=0,8 loader.batch_size=256 loader.threads=16 batches=10 trajectories=60 steps=120 2>&1 | grep '^{' | tee -a $L; t bench_data
@@ -19,5 +19,6 @@ P=$(ls -d /tmp/runs/pretrain-* | head -1); cp $P/metrics.jsonl $OUT/pretrain_met
 $S2E export $P out=/tmp/bc_small.msgpack 2>&1 | tail -1 | tee -a $L; t export
 split -b 15M /tmp/bc_small.msgpack $OUT/bc_small.part-
 [ -n "${STATS:-}" ] && timeout $(left 120) python3 -m experiments.mixture_stats bc=/tmp/bc_small.msgpack --steps 0,20 --out $OUT/mixture_stats.md 2>&1 | tail -10 | tee -a $L && t stats
+[ -n "${EVAL:-}" ] && timeout $(left 150) $S2E eval out_dir=/tmp/rl name=navbench --policy bc=/tmp/bc_small.msgpack references= plots_per_task=0 2>&1 | grep -v -i warp | grep -v "it/s" | tail -8 | tee -a $L && cp $(ls -d /tmp/rl/navbench-* | tail -1)/results.md $OUT/navbench_bc.md && t eval
 R=$(left 200); [ -n "${BENCH-1}" ] && [ $R -gt 70 ] && timeout $R $S2E bench ppo out_dir=/tmp/runs worlds=4096 iterations=2 split_timing=false finetune.ppo.minibatches=4 2>&1 | grep '^{' | tee -a $L; t bench_ppo
 ls -la $OUT
