@@ -1,5 +1,7 @@
 """``s2e bench ppo``: env-steps/s of the whole RAM-PPO iteration (rollout with camera +
-GAE + update), compile time and memory per world, at several world counts.
+GAE + update), compile time and memory per world, at several world counts and, for
+data-parallel scaling, device counts (``devices=1,2,4``: worlds per device, efficiency
+against the one-device row).
 
 Starts from a randomly initialised policy of the chosen model (throughput does not depend
 on the weights); one iteration = ``ppo.horizon`` env steps in every world. Model FLOPs of
@@ -28,6 +30,9 @@ class BenchPPOConfig:
     iterations: int = 3
     split_timing: bool = True        # also time the rollout + GAE alone (one more compile)
     peak_tflops: float = 989.0       # H100 SXM bf16 dense
+    # data-parallel scaling: one row per (device count, worlds), worlds per device (weak
+    # scaling: the iteration at n devices steps n x worlds); 0: every local device
+    devices: tuple[int, ...] = (0,)
     finetune: FinetuneConfig = FinetuneConfig(mode="ram")   # random init, RAM trains
 
 
@@ -58,28 +63,31 @@ def model_flops(fcfg, s, ts, env_state) -> dict:
                                         ts, flat, k_perm)}
 
 
-def measure(cfg: BenchPPOConfig, n: int) -> dict:
-    """One row: the iteration (and, with ``split_timing``, the rollout + GAE alone) at ``n``
-    worlds; an out-of-memory compile or run gives a row with ``error``."""
+def measure(cfg: BenchPPOConfig, per_device: int, devices: int = 1) -> dict:
+    """One row: the iteration (and, with ``split_timing``, the rollout + GAE alone) at
+    ``per_device`` worlds on each of ``devices`` devices (worlds sharded, train state
+    replicated); an out-of-memory compile or run gives a row with ``error``."""
     from s2e_jax import finetune, ppo
 
+    n = per_device * devices
     pc = cfg.finetune.ppo
     mb = ppo.minibatch_size(pc, n) if pc.minibatches > 0 else min(pc.minibatch, n * pc.horizon)
     fcfg = dataclasses.replace(cfg.finetune, scratch=True, model=named(cfg.model), envs=n,
                                ppo=dataclasses.replace(pc, minibatch=mb))
-    row = {"model": cfg.model, "worlds": n, "minibatch": mb,
+    row = {"model": cfg.model, "devices": devices, "worlds": n, "minibatch": mb,
            "updates_per_iteration": pc.epochs * (n * pc.horizon // mb),
            "device": jax.devices()[0].device_kind}
     t0 = time.perf_counter()
     s = finetune.Setup(fcfg)
-    ts, env_state = jax.block_until_ready(finetune.init_state(fcfg, s))
+    ts, env_state = jax.block_until_ready(
+        finetune.place(fcfg, *finetune.init_state(fcfg, s), devices=devices))
     row["setup_s"] = time.perf_counter() - t0
+    row["devices_used"] = len(env_state.obs["frames"].sharding.device_set)
     row.update(dtype=s.model_cfg.dtype, cache_frames=fcfg.cache_frames)
     row.update(model_flops(fcfg, s, ts, env_state))
     try:
         t0 = time.perf_counter()
-        fn = jax.jit(lambda t, e: finetune.iteration(fcfg, s, t, e)).lower(
-            ts, env_state).compile()
+        fn = finetune.jit_iteration(fcfg, s, ts, env_state).lower(ts, env_state).compile()
         row["compile_s"] = time.perf_counter() - t0
         mem = fn.memory_analysis()
         if mem is not None:
@@ -113,20 +121,43 @@ def measure(cfg: BenchPPOConfig, n: int) -> dict:
         return {**row, "error": "out of memory"}
     row.update(env_steps_per_s=n * pc.horizon / dt, seconds_per_iteration=dt)
     stats = jax.devices()[0].memory_stats() or {}
-    if "peak_bytes_in_use" in stats:
-        row["peak_mem_bytes_per_world"] = stats["peak_bytes_in_use"] / n
+    if "peak_bytes_in_use" in stats:    # the first device's peak, its worlds' share
+        row["peak_mem_bytes_per_world"] = stats["peak_bytes_in_use"] / per_device
     return row
+
+
+def device_counts(devices: tuple[int, ...]) -> list[int]:
+    """The ``devices`` option resolved (0: every local device), each checked."""
+    from s2e_jax.config import ConfigError
+
+    have = jax.local_device_count()
+    out = [d or have for d in devices]
+    bad = [d for d in out if not 1 <= d <= have]
+    if bad:
+        raise ConfigError(f"devices={bad}: this host has {have} local devices")
+    return out
+
+
+def with_scaling(rows: list[dict], key: str) -> list[dict]:
+    """Adds ``scaling_efficiency`` = rate(n devices) / (n x rate(1 device)) of ``key`` to the
+    rows that have a one-device row of the same per-device size."""
+    base = {r["per_device"]: r[key] for r in rows if r.get("devices") == 1 and key in r}
+    for r in rows:
+        if key in r and r["per_device"] in base:
+            r["scaling_efficiency"] = r[key] / (r["devices"] * base[r["per_device"]])
+    return rows
 
 
 def run(cfg: BenchPPOConfig) -> list[dict]:
     from s2e_jax.run import Run, progress
 
     rows = []
+    grid = [(d, w) for d in device_counts(cfg.devices) for w in cfg.worlds]
     with Run(cfg.out_dir, cfg.name, cfg) as run_:
-        for n in progress(cfg.worlds, desc="bench ppo"):
-            row = measure(cfg, n)
-            rows.append(row)
-            run_.log(n, {f"bench/{k}": v for k, v in row.items()
+        for i, (d, w) in enumerate(progress(grid, desc="bench ppo")):
+            row = {**measure(cfg, w, d), "per_device": w}
+            rows.append(with_scaling(rows + [row], "env_steps_per_s")[-1])
+            run_.log(i, {f"bench/{k}": v for k, v in row.items()
                          if isinstance(v, (int, float))})
             print(json.dumps(row), flush=True)
         run_.path("bench_ppo.json").write_text(json.dumps(rows, indent=2))

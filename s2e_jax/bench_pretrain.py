@@ -4,7 +4,10 @@ The jitted step (forward, backward, AdamW) runs on a synthetic device batch (no 
 this measures the model; ``s2e bench data`` measures the input side. Model FLOPs per step are
 counted from the jaxpr (``s2e_jax/flops.py``: matmuls and convolutions of the forward pass,
 x 3 for forward + backward); MFU = model FLOPs / step time / the card's peak. XLA's cost
-analysis of the compiled step is reported beside it (on GPU it misses most convolution work).
+analysis of the compiled step is reported beside it (on GPU it misses most convolution work;
+with several devices it counts one device's partitioned program). ``devices=1,2,4`` repeats
+every row data parallel on that many devices with the batch per device, and reports the
+scaling efficiency against the one-device row.
 """
 
 from __future__ import annotations
@@ -23,10 +26,13 @@ class BenchPretrainConfig:
     name: str = "bench-pretrain"
     out_dir: str = "runs"
     models: tuple[str, ...] = ("small", "paper")
-    batch_sizes: tuple[int, ...] = (256, 64)      # per model
+    batch_sizes: tuple[int, ...] = (256, 64)      # per model, per device
     dtypes: tuple[str, ...] = ("bfloat16", "bfloat16")
     steps: int = 10
     peak_tflops: float = 989.0                    # H100 SXM bf16 dense
+    # data-parallel scaling: every row at each device count, the batch per device (weak
+    # scaling: n devices step n x batch); 0: every local device
+    devices: tuple[int, ...] = (0,)
 
 
 def presets() -> dict[str, BenchPretrainConfig]:
@@ -36,10 +42,14 @@ def presets() -> dict[str, BenchPretrainConfig]:
                                        dtypes=("float32",), steps=3)}
 
 
-def measure(model_name: str, batch: int, dtype: str, steps: int, peak: float) -> dict:
+def measure(model_name: str, per_device: int, dtype: str, steps: int, peak: float,
+            devices: int = 1) -> dict:
+    """One row: the jitted AGDM step on ``per_device`` x ``devices`` samples (batch sharded
+    over the first ``devices`` devices, state replicated)."""
     from s2e_jax import pretrain
     from s2e_jax.models.config import named
 
+    batch = per_device * devices
     model = dataclasses.replace(named(model_name), dtype=dtype)
     cfg = dataclasses.replace(pretrain.presets()["small"], model=model)
     rng = np.random.default_rng(0)
@@ -50,7 +60,9 @@ def measure(model_name: str, batch: int, dtype: str, steps: int, peak: float) ->
              waypoints=jp.asarray(np.cumsum(rng.normal(1, 0.3, (batch, t, 2)), 1), jp.float32),
              velocity_scale=jp.asarray(rng.uniform(0.5, 1.5, batch), jp.float32))
     anchors = jp.asarray(rng.normal(size=(model.num_anchors, 2)) * 3, jp.float32)
-    state = pretrain.init_state(cfg, anchors)
+    batch_sh, repl = pretrain.shardings(pretrain.data_mesh(devices))
+    b = jax.device_put(b, batch_sh)
+    state, anchors = jax.device_put((pretrain.init_state(cfg, anchors), anchors), repl)
     fn = jax.jit(lambda st, bb, a: pretrain.train_step(cfg, st, bb, a), donate_argnums=0)
     t0 = time.perf_counter()
     compiled = fn.lower(state, b, anchors).compile()
@@ -67,9 +79,11 @@ def measure(model_name: str, batch: int, dtype: str, steps: int, peak: float) ->
     dt = (time.perf_counter() - t0) / steps
     n_params = sum(x.size for x in jax.tree.leaves(state.params))
     model_flops = 3 * forward_flops(model, batch)
-    return {"model": model_name, "dtype": dtype, "batch": batch, "params_m": n_params / 1e6,
+    return {"model": model_name, "dtype": dtype, "devices": devices, "batch": batch,
+            "per_device": per_device, "devices_used": len(b["frames"].sharding.device_set),
+            "params_m": n_params / 1e6,
             "step_s": dt, "samples_per_s": batch / dt, "model_flops_per_step": model_flops,
-            "mfu": model_flops / dt / (peak * 1e12), "xla_flops_per_step": flops,
+            "mfu": model_flops / dt / (peak * 1e12 * devices), "xla_flops_per_step": flops,
             "xla_mfu": flops / dt / (peak * 1e12), "compile_s": compile_s,
             "device": jax.devices()[0].device_kind}
 
@@ -95,11 +109,17 @@ def run(cfg: BenchPretrainConfig) -> list[dict]:
         from s2e_jax.config import ConfigError
 
         raise ConfigError("models, batch_sizes and dtypes must have the same length")
+    from s2e_jax.bench_ppo import device_counts, with_scaling
+
     rows = []
+    grid = [(n, *spec) for n in device_counts(cfg.devices)
+            for spec in zip(cfg.models, cfg.batch_sizes, cfg.dtypes, strict=True)]
     with Run(cfg.out_dir, cfg.name, cfg) as run_:
-        for i, (m, b, d) in enumerate(zip(cfg.models, cfg.batch_sizes, cfg.dtypes, strict=True)):
-            row = measure(m, b, d, cfg.steps, cfg.peak_tflops)
+        for i, (n, m, b, d) in enumerate(grid):
+            row = measure(m, b, d, cfg.steps, cfg.peak_tflops, n)
             rows.append(row)
+            with_scaling([r for r in rows if r["model"] == m and r["dtype"] == d],
+                         "samples_per_s")
             run_.log(i, {f"bench/{k}": v for k, v in row.items()})
             print(json.dumps(row), flush=True)
         run_.path("bench_pretrain.json").write_text(json.dumps(rows, indent=2))

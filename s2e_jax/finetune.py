@@ -140,14 +140,15 @@ class Setup:
         self.goal_mode = {"image": 1, "point": 2, "both": 3}[cfg.goal]
 
 
-def place(cfg: FinetuneConfig, ts: ppo.TrainState, env_state):
-    """Shard the worlds over every device (mesh axis ``data``), replicate the train state."""
+def place(cfg: FinetuneConfig, ts: ppo.TrainState, env_state, devices: int = 0):
+    """Shard the worlds over every device (or the first ``devices``; mesh axis ``data``),
+    replicate the train state."""
     from s2e_jax.pretrain import data_mesh, shardings
 
-    if cfg.envs % jax.device_count():
-        raise ConfigError(f"envs={cfg.envs} must be a multiple of the {jax.device_count()} "
-                          f"devices")
-    world_sh, repl = shardings(data_mesh())
+    mesh = data_mesh(devices)
+    if cfg.envs % mesh.size:
+        raise ConfigError(f"envs={cfg.envs} must be a multiple of the {mesh.size} devices")
+    world_sh, repl = shardings(mesh)
     if jax.process_count() == 1:
         put = jax.device_put
     else:   # every process holds the same full state (same seed): each places its shards
@@ -339,6 +340,15 @@ def iteration(cfg: FinetuneConfig, s: Setup, ts: ppo.TrainState, env_state):
     return ts, env_state, metrics
 
 
+def jit_iteration(cfg: FinetuneConfig, s: Setup, ts: ppo.TrainState, env_state):
+    """``iteration`` jitted for placed ``ts``, ``env_state``: the outputs keep the inputs'
+    placement (worlds sharded, train state and metrics replicated), so the next call takes
+    them as they are. No donation: the auto-reset cache aliases buffers of the env state."""
+    shard_of = lambda tree: jax.tree.map(lambda x: x.sharding, tree)   # noqa: E731
+    return jax.jit(lambda t, e: iteration(cfg, s, t, e),
+                   out_shardings=(shard_of(ts), shard_of(env_state), ts.lr.sharding))
+
+
 def run(cfg: FinetuneConfig) -> dict[str, float]:
     from s2e_jax.checkpoint import Checkpointer
     from s2e_jax.config import to_dict
@@ -365,12 +375,7 @@ def run(cfg: FinetuneConfig) -> dict[str, float]:
             r = ckpt.restore({"train": ts, "env": env_state})
             ts, env_state = r.state["train"], r.state["env"]
             print(f"resumed {run_.dir} at iteration {r.step}")
-        # no donation: the auto-reset cache aliases buffers of the env state; outputs keep
-        # the inputs' placement (worlds sharded, train state replicated)
-        shard_of = lambda tree: jax.tree.map(lambda x: x.sharding, tree)
-        it_fn = jax.jit(lambda t, e: iteration(cfg, s, t, e),
-                        out_shardings=(shard_of(ts), shard_of(env_state),
-                                       ts.lr.sharding))   # metrics: replicated
+        it_fn = jit_iteration(cfg, s, ts, env_state)
         start = int(ts.iteration)
         for _ in progress(range(start, cfg.iterations), total=cfg.iterations, initial=start,
                           desc="finetune"):

@@ -184,9 +184,10 @@ def own_loader_state(state: dict, step: int) -> dict:
     return states[jax.process_index()]
 
 
-def data_mesh() -> jax.sharding.Mesh:
-    """A 1-D mesh over every device (all hosts) with the axis ``data``."""
-    return jax.sharding.Mesh(np.asarray(jax.devices()), ("data",))
+def data_mesh(devices: int = 0) -> jax.sharding.Mesh:
+    """A 1-D mesh with the axis ``data`` over every device (all hosts), or over the first
+    ``devices`` of them (the benchmarks' scaling rows)."""
+    return jax.sharding.Mesh(np.asarray(jax.devices()[:devices or None]), ("data",))
 
 
 def shardings(mesh: jax.sharding.Mesh):

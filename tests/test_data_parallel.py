@@ -259,3 +259,36 @@ def test_pretrain_resume_over_two_processes_is_exact(tmp_path):
         trees.append(load_exported(out)[0])
     for a, b in zip(*(jax.tree.leaves(t) for t in trees), strict=True):
         np.testing.assert_array_equal(np.asarray(a), np.asarray(b))
+
+
+BENCH_SCALING = r"""
+import dataclasses, json, sys, jax
+from s2e_jax import bench_ppo, bench_pretrain
+out = sys.argv[1]
+ppo_rows = bench_ppo.run(dataclasses.replace(bench_ppo.presets()["tiny"], out_dir=out,
+                                             devices=(1, 2), split_timing=False))
+pre_rows = bench_pretrain.run(dataclasses.replace(bench_pretrain.presets()["cpu"],
+                                                  out_dir=out, devices=(1, 2), steps=1))
+print("ROWS", json.dumps([ppo_rows, pre_rows]))
+"""
+
+
+def test_benchmarks_scale_over_devices(tmp_path):
+    """`s2e bench ppo|pretrain devices=1,2` on 4 fake CPU devices: one row per device count,
+    worlds / batch per device, the work really split, efficiency against one device."""
+    import json
+
+    env = dict(os.environ, XLA_FLAGS="--xla_force_host_platform_device_count=4",
+               JAX_PLATFORMS="cpu", PYTHONPATH=str(ROOT), S2E_QUIET="1")
+    r = subprocess.run([sys.executable, "-c", BENCH_SCALING, str(tmp_path)], env=env,
+                       capture_output=True, text=True, timeout=900)
+    assert r.returncode == 0, r.stderr[-3000:]
+    ppo_rows, pre_rows = json.loads(r.stdout.split("ROWS ", 1)[1].splitlines()[0])
+    assert [(x["devices"], x["devices_used"], x["worlds"]) for x in ppo_rows] == [
+        (1, 1, 4), (2, 2, 8)]
+    assert [(x["devices"], x["devices_used"], x["batch"]) for x in pre_rows] == [
+        (1, 1, 8), (2, 2, 16)]
+    for rows, key in ((ppo_rows, "env_steps_per_s"), (pre_rows, "samples_per_s")):
+        one, two = rows
+        assert one["scaling_efficiency"] == 1.0
+        assert two["scaling_efficiency"] == two[key] / (2 * one[key]) > 0
