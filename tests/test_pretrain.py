@@ -168,3 +168,14 @@ def test_time_box_stops_with_eval_and_checkpoint(shards_dir, tmp_path, capsys):
     assert rows[0]["wall_s"] > 0 and rows[0]["samples_per_s"] > 0
     with Checkpointer(run / "checkpoints", async_save=False) as ck:
         assert ck.latest_step() == 1
+
+
+def test_loader_state_of_another_process_count_is_refused():
+    """A checkpoint written by 2 processes keeps one loader state each; this 1-process run
+    refuses it by name instead of reading another process's position."""
+    saved = {"processes": [{"version": 1}, {"version": 1}]}
+    with pytest.raises(ValueError, match="checkpoint step 7.*2 processes; this run has 1"):
+        pretrain.own_loader_state(saved, 7)
+    one = {"version": 1, "stream": {}}
+    assert pretrain.own_loader_state(one, 7) is one
+    assert pretrain.own_loader_state({"processes": [one]}, 7) is one
