@@ -172,7 +172,7 @@ def init_state(cfg: FinetuneConfig, s: Setup):
 
 def _act(s: Setup, params, o, memory, kmask, key, cfg: FinetuneConfig):
     """Model input ``o`` and its encoder memory -> (metric waypoints, stored input, mask,
-    mode, shape, log-prob, value), the action sampled from the GMM; ``stored`` is the
+    mode, shape, log-prob, log q_mode, value), the action sampled from the GMM; ``stored`` is the
     encoder memory (RAM, DecFT) or the model input (full: the update re-encodes it)."""
     from s2e_jax.models.rl import RLPolicy
 
@@ -182,7 +182,8 @@ def _act(s: Setup, params, o, memory, kmask, key, cfg: FinetuneConfig):
     logp = ppo.joint_log_prob(gmm, mode, shape)
     sc = jp.take_along_axis(scale, mode[:, None], -1)[:, 0]
     stored = o if s.mode == "full" else jax.lax.stop_gradient(memory)
-    return shape * sc[:, None, None] * cfg.spacing, stored, kmask, mode, shape, logp, value
+    return (shape * sc[:, None, None] * cfg.spacing, stored, kmask, mode, shape, logp,
+            ppo.mode_log_weight(gmm, mode), value)
 
 
 def _policy(s: Setup, params, obs, key, cfg: FinetuneConfig):
@@ -243,11 +244,11 @@ def rollout(cfg: FinetuneConfig, s: Setup, ts: ppo.TrainState, env_state):
             out, past = _policy_cached(s, ts.params, es.obs, past, fresh, k, cfg)
         else:
             out = _policy(s, ts.params, es.obs, k, cfg)
-        wp, stored, kmask, mode, shape, logp, value = out
+        wp, stored, kmask, mode, shape, logp, log_q, value = out
         nxt = s.env.step(es, wp)
         tr = ppo.Transition(memory=stored, mask=kmask, mode=mode, shape=shape, logp=logp,
                             value=value, reward=nxt.reward * pc.reward_scale, done=nxt.done,
-                            truncation=nxt.info["truncation"])
+                            truncation=nxt.info["truncation"], log_q=log_q)
         fin = nxt.info["final_metrics"]
         info = {"reward/total": nxt.reward.mean(), "episodes": nxt.done.sum(),
                 **{k: (v * nxt.done).sum() for k, v in fin.items() if k.startswith("episode/")},

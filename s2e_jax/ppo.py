@@ -64,6 +64,7 @@ class Transition(struct.PyTreeNode):
     reward: jax.Array
     done: jax.Array
     truncation: jax.Array
+    log_q: jax.Array | None = None   # [T, B] log q_m alone: splits the KL into mode and shape
 
 
 def gae(reward, value, bootstrap, done, truncation, gamma: float, lam: float):
@@ -85,10 +86,19 @@ def gae(reward, value, bootstrap, done, truncation, gamma: float, lam: float):
     return adv, adv + value
 
 
+def mode_log_weight(gmm: dist.GMM, mode: jax.Array) -> jax.Array:
+    """``log q_m`` of the chosen mode."""
+    return jp.take_along_axis(gmm.log_weights(), mode[..., None], -1)[..., 0]
+
+
 def joint_log_prob(gmm: dist.GMM, mode: jax.Array, shape: jax.Array) -> jax.Array:
     """``log q_m + log N_m(shape)`` of the action (mode, shape)."""
-    log_q = jp.take_along_axis(gmm.log_weights(), mode[..., None], -1)[..., 0]
-    return log_q + dist.mode_log_prob(gmm, shape, mode)
+    return mode_log_weight(gmm, mode) + dist.mode_log_prob(gmm, shape, mode)
+
+
+def _k3(log_ratio: jax.Array) -> jax.Array:
+    """The ``(r - 1) - log r`` estimator of KL(old || new), averaged."""
+    return ((jp.exp(log_ratio) - 1.0) - log_ratio).mean()
 
 
 def ppo_loss(gmm: dist.GMM, value: jax.Array, batch: Transition, adv: jax.Array,
@@ -103,10 +113,14 @@ def ppo_loss(gmm: dist.GMM, value: jax.Array, batch: Transition, adv: jax.Array,
     value_loss = ((value - returns) ** 2).mean()
     entropy = dist.entropy(gmm).mean()
     loss = policy_loss + cfg.value_coef * value_loss - cfg.entropy_coef * entropy
-    kl = ((ratio - 1.0) - log_ratio).mean()
-    return loss, {"ppo/policy_loss": policy_loss, "ppo/value_loss": value_loss,
-                  "ppo/entropy": entropy, "ppo/approx_kl": kl,
-                  "ppo/clip_frac": (jp.abs(ratio - 1) > cfg.clip).mean()}
+    metrics = {"ppo/policy_loss": policy_loss, "ppo/value_loss": value_loss,
+               "ppo/entropy": entropy, "ppo/approx_kl": _k3(log_ratio),
+               "ppo/clip_frac": (jp.abs(ratio - 1) > cfg.clip).mean()}
+    if batch.log_q is not None:   # how much of the policy change is mode choice vs shape
+        log_ratio_q = mode_log_weight(gmm, batch.mode) - batch.log_q
+        metrics["ppo/approx_kl_mode"] = _k3(log_ratio_q)
+        metrics["ppo/approx_kl_shape"] = _k3(log_ratio - log_ratio_q)
+    return loss, metrics
 
 
 def adapt_lr(lr: jax.Array, kl: jax.Array, cfg: PPOConfig) -> jax.Array:

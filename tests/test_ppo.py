@@ -85,6 +85,16 @@ def test_clipped_objective_and_kl():
     assert float(loss) == pytest.approx(-sur.mean(), rel=1e-5)
     assert float(m["ppo/approx_kl"]) == pytest.approx(np.mean((rt - 1) - np.log(rt)), rel=1e-5)
     assert float(m["ppo/clip_frac"]) == pytest.approx(0.5)
+    assert "ppo/approx_kl_mode" not in m
+    # with log q stored: the log ratio split into mode (r_q) and shape (r / r_q) parts
+    r_q = jp.array([0.8, 1.0, 2.0, 1.1])
+    _, m2 = ppo.ppo_loss(gmm, jp.zeros(4), batch.replace(log_q=jp.log(0.5 / r_q)), adv,
+                         jp.zeros(4), cfg)
+    rq, rn = np.asarray(r_q), rt / np.asarray(r_q)
+    assert float(m2["ppo/approx_kl_mode"]) == pytest.approx(np.mean((rq - 1) - np.log(rq)),
+                                                            rel=1e-5)
+    assert float(m2["ppo/approx_kl_shape"]) == pytest.approx(np.mean((rn - 1) - np.log(rn)),
+                                                             rel=1e-5)
 
 
 def test_adaptive_lr():
