@@ -242,11 +242,16 @@ def load_anchors(cfg: PretrainConfig) -> np.ndarray:
         return np.asarray(load_any(cfg.init)[1])
     m = cfg.model.num_anchors
     path = pathlib.Path(cfg.anchors or pathlib.Path(cfg.data.sources[0]) / f"anchors-{m}.npz")
-    if not path.is_file():
-        if cfg.anchors:
-            raise ConfigError(f"anchors: file not found: {path}")
+    if cfg.anchors and not path.is_file():
+        raise ConfigError(f"anchors: file not found: {path}")
+    # several processes: process 0 runs K-means and writes the file, the others wait for it
+    if not path.is_file() and jax.process_index() == 0:
         anchors_lib.run(anchors_lib.AnchorConfig(sources=cfg.data.sources, num_anchors=m,
                                                  horizon=cfg.model.horizon, out=str(path)))
+    if jax.process_count() > 1:
+        from jax.experimental import multihost_utils
+
+        multihost_utils.sync_global_devices(f"anchors {path}")
     end = anchors_lib.load(path)["end"]
     if end.shape != (m, 2):
         raise ConfigError(f"anchors: {path} holds {end.shape[0]} anchors but "

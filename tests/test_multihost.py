@@ -1,0 +1,157 @@
+"""Multi-process runs over loopback (jax.distributed, CPU devices) and the benchmarks'
+device-count rows; apart from test_data_parallel.py so pytest-xdist runs the two files side
+by side."""
+
+from __future__ import annotations
+
+import os
+import pathlib
+import subprocess
+import sys
+
+ROOT = pathlib.Path(__file__).resolve().parents[1]
+
+
+# `s2e finetune` as one run of 2 processes x 2 CPU devices (argv: process id or "ref",
+# coordinator, out dir) and, as the reference, one process with 4 devices
+PPO_RUN = r"""
+import dataclasses, json, sys, jax
+from s2e_jax import finetune
+who, coordinator, out = sys.argv[1:4]
+cfg = dataclasses.replace(finetune.presets()["tiny"], envs=8, iterations=2, out_dir=out,
+                          name="mh" if who != "ref" else "ref")
+if who != "ref":
+    cfg = dataclasses.replace(cfg, distributed=True, coordinator=coordinator, num_processes=2,
+                              process_id=int(who))
+last = finetune.run(cfg)
+assert jax.device_count() == 4 and jax.process_count() == (1 if who == "ref" else 2)
+print("LAST", json.dumps({k: v for k, v in last.items() if k != "wall_s"}))
+"""
+
+
+def test_finetune_run_over_two_processes_matches_four_devices(tmp_path):
+    """The multi-host RAM-PPO path end to end: `finetune.run` with distributed=true over
+    loopback (2 processes x 2 CPU devices) writes one run folder (process 0's) with one
+    metrics log and a checkpoint per iteration, and logs what one 4-device process logs."""
+    import json
+    import socket
+
+    import numpy as np
+
+    from s2e_jax.checkpoint import Checkpointer
+    from s2e_jax.run import read_metrics
+
+    with socket.socket() as s:
+        s.bind(("127.0.0.1", 0))
+        port = s.getsockname()[1]
+    procs = []
+    for who, devices in (("0", 2), ("1", 2), ("ref", 4)):
+        env = dict(os.environ, XLA_FLAGS=f"--xla_force_host_platform_device_count={devices}",
+                   JAX_PLATFORMS="cpu", PYTHONPATH=str(ROOT), S2E_QUIET="1")
+        procs.append(subprocess.Popen(
+            [sys.executable, "-c", PPO_RUN, who, f"127.0.0.1:{port}", str(tmp_path)], env=env,
+            stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True))
+    outs = [p.communicate(timeout=900) for p in procs]
+    last = []
+    for p, (out, err) in zip(procs, outs, strict=True):
+        assert p.returncode == 0, err[-3000:]
+        last.append(json.loads(out.split("LAST ", 1)[1].splitlines()[0]))
+    mh = sorted(tmp_path.glob("mh-*"))
+    assert len(mh) == 1, mh
+    rows = read_metrics(mh[0])
+    assert [r["step"] for r in rows] == [1, 2]
+    with Checkpointer(mh[0] / "checkpoints") as ckpt:
+        assert ckpt.latest_step() == 2
+    assert last[0] == last[1]                  # both processes saw the same metrics
+    for k, v in last[2].items():
+        np.testing.assert_allclose(last[0][k], v, rtol=2e-4, atol=1e-5, err_msg=k)
+
+
+# `s2e pretrain` in 2 processes x 2 CPU devices (argv: process id, coordinator, shards, out):
+# a 6-step run, and the same run stopped at step 3 and resumed
+PRETRAIN_RUN = r"""
+import dataclasses, pathlib, sys
+from s2e_jax import pretrain
+from s2e_jax.data.loader import LoaderConfig
+pid, coordinator, shards, out = sys.argv[1:5]
+pretrain.initialize_distributed(coordinator, 2, int(pid))
+cfg = dataclasses.replace(pretrain.presets()["tiny"], steps=6, checkpoint_every=3,
+                          eval_every=6, log_every=1,
+                          data=LoaderConfig(sources=(shards,), batch_size=4, threads=2))
+pretrain.run(dataclasses.replace(cfg, out_dir=f"{out}/a"))
+cfg_b = dataclasses.replace(cfg, out_dir=f"{out}/b", steps=3)
+pretrain.run(cfg_b)
+(run_b,) = pathlib.Path(out, "b").iterdir()
+pretrain.run(dataclasses.replace(cfg_b, steps=6, resume=str(run_b)))
+print("OK", pid)
+"""
+
+
+def test_pretrain_resume_over_two_processes_is_exact(tmp_path):
+    """The multi-host pretraining path end to end: over loopback (2 processes x 2 CPU
+    devices, each reading its share of the stream), a run stopped at step 3 and resumed
+    (every process gets its own loader state back) ends with the parameters of the run that
+    did not stop; its checkpoints export from one process."""
+    import socket
+
+    import jax
+    import numpy as np
+
+    from s2e_jax.data import bench as data_bench
+    from s2e_jax.export import ExportConfig, load_exported
+    from s2e_jax.export import run as export_run
+
+    shards = data_bench.synthetic(str(tmp_path / "syn"), n=6, steps=24, size=16)
+    with socket.socket() as s:
+        s.bind(("127.0.0.1", 0))
+        port = s.getsockname()[1]
+    env = dict(os.environ, XLA_FLAGS="--xla_force_host_platform_device_count=2",
+               JAX_PLATFORMS="cpu", PYTHONPATH=str(ROOT), S2E_QUIET="1")
+    procs = [subprocess.Popen([sys.executable, "-c", PRETRAIN_RUN, str(i), f"127.0.0.1:{port}",
+                               shards, str(tmp_path / "out")], env=env, stdout=subprocess.PIPE,
+                              stderr=subprocess.PIPE, text=True) for i in range(2)]
+    outs = [p.communicate(timeout=900) for p in procs]
+    for p, (out, err) in zip(procs, outs, strict=True):
+        assert p.returncode == 0, err[-3000:]
+        assert "OK" in out
+    runs = [sorted((tmp_path / "out" / x).iterdir()) for x in "ab"]
+    assert [len(r) for r in runs] == [1, 1], runs       # one folder per run, process 0's
+    trees = []
+    for x, (run_dir,) in zip("ab", runs, strict=True):
+        out = export_run(ExportConfig(run=str(run_dir), out=str(tmp_path / f"{x}.msgpack")))
+        trees.append(load_exported(out)[0])
+    for a, b in zip(*(jax.tree.leaves(t) for t in trees), strict=True):
+        np.testing.assert_array_equal(np.asarray(a), np.asarray(b))
+
+
+BENCH_SCALING = r"""
+import dataclasses, json, sys, jax
+from s2e_jax import bench_ppo, bench_pretrain
+out = sys.argv[1]
+ppo_rows = bench_ppo.run(dataclasses.replace(bench_ppo.presets()["tiny"], out_dir=out,
+                                             devices=(1, 2), split_timing=False))
+pre_rows = bench_pretrain.run(dataclasses.replace(bench_pretrain.presets()["cpu"],
+                                                  out_dir=out, devices=(1, 2), steps=1))
+print("ROWS", json.dumps([ppo_rows, pre_rows]))
+"""
+
+
+def test_benchmarks_scale_over_devices(tmp_path):
+    """`s2e bench ppo|pretrain devices=1,2` on 4 fake CPU devices: one row per device count,
+    worlds / batch per device, the work really split, efficiency against one device."""
+    import json
+
+    env = dict(os.environ, XLA_FLAGS="--xla_force_host_platform_device_count=4",
+               JAX_PLATFORMS="cpu", PYTHONPATH=str(ROOT), S2E_QUIET="1")
+    r = subprocess.run([sys.executable, "-c", BENCH_SCALING, str(tmp_path)], env=env,
+                       capture_output=True, text=True, timeout=900)
+    assert r.returncode == 0, r.stderr[-3000:]
+    ppo_rows, pre_rows = json.loads(r.stdout.split("ROWS ", 1)[1].splitlines()[0])
+    assert [(x["devices"], x["devices_used"], x["worlds"]) for x in ppo_rows] == [
+        (1, 1, 4), (2, 2, 8)]
+    assert [(x["devices"], x["devices_used"], x["batch"]) for x in pre_rows] == [
+        (1, 1, 8), (2, 2, 16)]
+    for rows, key in ((ppo_rows, "env_steps_per_s"), (pre_rows, "samples_per_s")):
+        one, two = rows
+        assert one["scaling_efficiency"] == 1.0
+        assert two["scaling_efficiency"] == two[key] / (2 * one[key]) > 0
