@@ -56,9 +56,9 @@ def model_flops(fcfg, s, ts, env_state) -> dict:
     abstract shapes."""
     from s2e_jax import finetune, flops
 
-    roll = lambda t, e: finetune.rollout(fcfg, s, t, e)   # noqa: E731
-    flat, k_perm = (lambda o: (o[1], o[3][1]))(jax.eval_shape(roll, ts, env_state))
-    return {"rollout_flops": flops.count(roll, ts, env_state),
+    roll, (_, flat, _, (_, k_perm)) = jax.make_jaxpr(
+        lambda t, e: finetune.rollout(fcfg, s, t, e), return_shape=True)(ts, env_state)
+    return {"rollout_flops": flops.jaxpr_flops(roll.jaxpr),
             "update_flops": flops.count(lambda t, f, k: finetune.update(fcfg, s, t, f, k),
                                         ts, flat, k_perm)}
 
@@ -156,7 +156,8 @@ def run(cfg: BenchPPOConfig) -> list[dict]:
     with Run(cfg.out_dir, cfg.name, cfg) as run_:
         for i, (d, w) in enumerate(progress(grid, desc="bench ppo")):
             row = {**measure(cfg, w, d), "per_device": w}
-            rows.append(with_scaling(rows + [row], "env_steps_per_s")[-1])
+            rows.append(row)
+            with_scaling(rows, "env_steps_per_s")
             run_.log(i, {f"bench/{k}": v for k, v in row.items()
                          if isinstance(v, (int, float))})
             print(json.dumps(row), flush=True)

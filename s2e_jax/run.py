@@ -106,23 +106,6 @@ def _new_directory(root: str | os.PathLike, name: str) -> pathlib.Path:
     return directory
 
 
-def _from_process_0(text: str) -> str:
-    """``text`` as process 0 has it, on every process (a ``jax.distributed`` broadcast)."""
-    from jax.experimental import multihost_utils
-
-    raw = np.zeros(4096, np.uint8)
-    b = text.encode()[:4096]
-    raw[:len(b)] = np.frombuffer(b, np.uint8)
-    out = np.asarray(multihost_utils.broadcast_one_to_all(raw))
-    return bytes(out[out != 0]).decode()
-
-
-def agreed(text: str) -> str:
-    """Process 0's ``text`` on every process of a ``jax.distributed`` run (a stop reason:
-    all processes must leave a training loop at the same step); ``text`` otherwise."""
-    return _from_process_0(text) if _processes()[1] > 1 else text
-
-
 def gathered(text: str) -> list[str]:
     """Every process's ``text``, in process order (``[text]`` in a one-process run)."""
     if _processes()[1] == 1:
@@ -135,6 +118,12 @@ def gathered(text: str) -> list[str]:
     raw[:len(b)] = b
     rows = np.asarray(multihost_utils.process_allgather(raw)).reshape(-1, n + 1)
     return [bytes(r[r != 0]).decode() for r in rows]
+
+
+def agreed(text: str) -> str:
+    """Process 0's ``text`` on every process of a ``jax.distributed`` run (a stop reason:
+    all processes must leave a training loop at the same step); ``text`` otherwise."""
+    return gathered(text)[0]
 
 
 class Run:
@@ -150,7 +139,7 @@ class Run:
         if directory is None:
             directory = _new_directory(root, name) if self.primary else ""
             if count > 1:
-                directory = _from_process_0(str(directory))
+                directory = gathered(str(directory))[0]
         self.dir = pathlib.Path(directory)
         self.dir.mkdir(parents=True, exist_ok=True)
         self.cfg = cfg
