@@ -44,6 +44,11 @@ class PPOConfig:
     minibatches: int = 0
     epochs: int = 5
     reward_scale: float = 1.0
+    # "joint": the paper's one ratio q_m N_m / (q_m N_m)_old, clipped as a whole. "factored"
+    # (an ablation, ours): the mode ratio and the shape ratio each clipped on its own and
+    # their surrogates summed; to first order the same gradient, but a shape step that leaves
+    # the trust region no longer zeroes the mode's gradient (needs the stored log q).
+    ratio: Literal["joint", "factored"] = "joint"
 
 
 def minibatch_size(cfg: PPOConfig, envs: int) -> int:
@@ -108,7 +113,17 @@ def ppo_loss(gmm: dist.GMM, value: jax.Array, batch: Transition, adv: jax.Array,
     log_ratio = logp - batch.logp
     ratio = jp.exp(log_ratio)
     adv = (adv - adv.mean()) / (adv.std() + 1e-8)
-    surrogate = jp.minimum(ratio * adv, jp.clip(ratio, 1 - cfg.clip, 1 + cfg.clip) * adv)
+    lo, hi = 1 - cfg.clip, 1 + cfg.clip
+    if batch.log_q is not None:
+        log_ratio_q = mode_log_weight(gmm, batch.mode) - batch.log_q
+    if cfg.ratio == "factored":
+        if batch.log_q is None:
+            raise ValueError("ppo.ratio='factored' needs the rollout's log q (Transition.log_q)")
+        r_q, r_s = jp.exp(log_ratio_q), jp.exp(log_ratio - log_ratio_q)
+        surrogate = (jp.minimum(r_q * adv, jp.clip(r_q, lo, hi) * adv)
+                     + jp.minimum(r_s * adv, jp.clip(r_s, lo, hi) * adv))
+    else:
+        surrogate = jp.minimum(ratio * adv, jp.clip(ratio, lo, hi) * adv)
     policy_loss = -surrogate.mean()
     value_loss = ((value - returns) ** 2).mean()
     entropy = dist.entropy(gmm).mean()
@@ -117,7 +132,7 @@ def ppo_loss(gmm: dist.GMM, value: jax.Array, batch: Transition, adv: jax.Array,
                "ppo/entropy": entropy, "ppo/approx_kl": _k3(log_ratio),
                "ppo/clip_frac": (jp.abs(ratio - 1) > cfg.clip).mean()}
     if batch.log_q is not None:   # how much of the policy change is mode choice vs shape
-        log_ratio_q = mode_log_weight(gmm, batch.mode) - batch.log_q
+        metrics["ppo/clip_frac_mode"] = (jp.abs(jp.exp(log_ratio_q) - 1) > cfg.clip).mean()
         metrics["ppo/approx_kl_mode"] = _k3(log_ratio_q)
         metrics["ppo/approx_kl_shape"] = _k3(log_ratio - log_ratio_q)
     return loss, metrics

@@ -95,6 +95,39 @@ def test_clipped_objective_and_kl():
                                                             rel=1e-5)
     assert float(m2["ppo/approx_kl_shape"]) == pytest.approx(np.mean((rn - 1) - np.log(rn)),
                                                              rel=1e-5)
+    assert float(m2["ppo/clip_frac_mode"]) == pytest.approx(0.25)   # only r_q = 2.0
+    # the factored ablation: each factor's clipped surrogate, summed
+    fac = ppo.PPOConfig(value_coef=0.0, entropy_coef=0.0, ratio="factored")
+    loss_f, _ = ppo.ppo_loss(gmm, jp.zeros(4), batch.replace(log_q=jp.log(0.5 / r_q)), adv,
+                             jp.zeros(4), fac)
+    sur_f = sum(np.minimum(x * a, np.clip(x, 0.8, 1.2) * a) for x in (rq, rn))
+    assert float(loss_f) == pytest.approx(-sur_f.mean(), rel=1e-5)
+    with pytest.raises(ValueError, match="log q"):
+        ppo.ppo_loss(gmm, jp.zeros(4), batch, adv, jp.zeros(4), fac)
+
+
+def test_factored_ratio_has_the_joint_gradient_at_the_old_policy():
+    rng = np.random.default_rng(1)
+    gmm = dist.GMM(logits=jp.asarray(rng.normal(size=(6, 3))),
+                   mean=jp.asarray(rng.normal(size=(6, 3, 2, 2))),
+                   log_std=jp.asarray(rng.normal(size=(6, 3, 2, 2)) * 0.3),
+                   rho=jp.zeros((6, 3, 2)))
+    mode = jp.asarray(rng.integers(0, 3, 6))
+    shape = jp.asarray(rng.normal(size=(6, 2, 2)))
+    batch = ppo.Transition(memory=None, mask=None, mode=mode, shape=shape,
+                           logp=ppo.joint_log_prob(gmm, mode, shape), value=jp.zeros(6),
+                           reward=jp.zeros(6), done=jp.zeros(6), truncation=jp.zeros(6),
+                           log_q=ppo.mode_log_weight(gmm, mode))
+    adv = jp.asarray(rng.normal(size=6))
+
+    def grads(ratio):
+        cfg = ppo.PPOConfig(value_coef=0.0, entropy_coef=0.0, ratio=ratio)
+        return jax.grad(lambda g: ppo.ppo_loss(g, jp.zeros(6), batch, adv, jp.zeros(6),
+                                               cfg)[0])(gmm)
+
+    joint, factored = grads("joint"), grads("factored")
+    for a, b in zip(jax.tree.leaves(joint), jax.tree.leaves(factored), strict=True):
+        np.testing.assert_allclose(np.asarray(a), np.asarray(b), rtol=1e-5, atol=1e-6)
 
 
 def test_adaptive_lr():
