@@ -155,12 +155,23 @@ _KEYS = ("frames", "goal_point", "goal_image", "waypoints", "velocity_scale")
 
 def initialize_distributed(coordinator: str = "", num_processes: int = 0,
                            process_id: int = -1) -> None:
-    """``jax.distributed.initialize`` (CPU processes talk through gloo collectives)."""
+    """``jax.distributed.initialize`` once per process (CPU processes talk through gloo
+    collectives); a later call, e.g. the next run of ``s2e sweep anchors``, is a no-op."""
+    if _distributed_initialized():
+        return
     if jax.config.jax_platforms in ("cpu",) or (jax.config.jax_platforms or "").startswith(
             "cpu"):
         jax.config.update("jax_cpu_collectives_implementation", "gloo")
     jax.distributed.initialize(coordinator or None, num_processes or None,
                                process_id if process_id >= 0 else None)
+
+
+def _distributed_initialized() -> bool:
+    check = getattr(jax.distributed, "is_initialized", None)
+    if check is not None:
+        return bool(check())
+    from jax._src import distributed  # older jax: no public check
+    return distributed.global_state.client is not None
 
 
 def loader_states(loader) -> dict:

@@ -32,6 +32,9 @@ def run(cfg: SweepConfig) -> list[dict]:
     from s2e_jax import pretrain
     from s2e_jax.run import Run
 
+    if cfg.base.distributed:   # before the sweep's folder is agreed on (needs the processes)
+        pretrain.initialize_distributed(cfg.base.coordinator, cfg.base.num_processes,
+                                        cfg.base.process_id)
     rows = []
     with Run(cfg.out_dir, cfg.name, cfg) as run_:
         for m in cfg.counts:
@@ -45,6 +48,8 @@ def run(cfg: SweepConfig) -> list[dict]:
                    "mode_acc": last["eval/mode_acc"], "p_max": last["eval/p_max"]}
             rows.append(row)
             run_.log(m, {f"sweep/{k}": v for k, v in row.items()})
+        if not run_.primary:
+            return rows
         table = ["| # anchors | minADE (m) | minFDE (m) | mAP | argmax = assigned mode | "
                  "argmax weight |", "|---:|---:|---:|---:|---:|---:|"]
         table += [f"| {r['anchors']} | {r['min_ade_m']:.3f} | {r['min_fde_m']:.3f} | "

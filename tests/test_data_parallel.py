@@ -59,6 +59,7 @@ import sys
 from s2e_jax import pretrain
 pid = int(sys.argv[1])
 pretrain.initialize_distributed(sys.argv[2], 2, pid)
+pretrain.initialize_distributed(sys.argv[2], 2, pid)   # again, as the next sweep run: no-op
 """
 
 WORKER = r"""

@@ -68,17 +68,20 @@ def test_finetune_run_over_two_processes_matches_four_devices(tmp_path):
 
 
 # `s2e pretrain` in 2 processes x 2 CPU devices (argv: process id, coordinator, shards, out):
-# a 6-step run, and the same run stopped at step 3 and resumed
+# a 6-step run (as the one run of an anchor sweep), and the same run stopped at step 3 and
+# resumed
 PRETRAIN_RUN = r"""
 import dataclasses, pathlib, sys
-from s2e_jax import pretrain
+from s2e_jax import pretrain, sweep
 from s2e_jax.data.loader import LoaderConfig
 pid, coordinator, shards, out = sys.argv[1:5]
-pretrain.initialize_distributed(coordinator, 2, int(pid))
 cfg = dataclasses.replace(pretrain.presets()["tiny"], steps=6, checkpoint_every=3,
                           eval_every=6, log_every=1,
-                          data=LoaderConfig(sources=(shards,), batch_size=4, threads=2))
-pretrain.run(dataclasses.replace(cfg, out_dir=f"{out}/a"))
+                          data=LoaderConfig(sources=(shards,), batch_size=4, threads=2),
+                          distributed=True, coordinator=coordinator, num_processes=2,
+                          process_id=int(pid))
+# the sweep joins the processes before its folder is agreed on; the later runs' joins no-ops
+sweep.run(sweep.SweepConfig(out_dir=f"{out}/a", counts=(cfg.model.num_anchors,), base=cfg))
 cfg_b = dataclasses.replace(cfg, out_dir=f"{out}/b", steps=3)
 pretrain.run(cfg_b)
 (run_b,) = pathlib.Path(out, "b").iterdir()
@@ -91,7 +94,8 @@ def test_pretrain_resume_over_two_processes_is_exact(tmp_path):
     """The multi-host pretraining path end to end: over loopback (2 processes x 2 CPU
     devices, each reading its share of the stream), a run stopped at step 3 and resumed
     (every process gets its own loader state back) ends with the parameters of the run that
-    did not stop; its checkpoints export from one process."""
+    did not stop; its checkpoints export from one process. The uninterrupted run is an anchor
+    sweep's one run: one sweep folder, its table written once."""
     import socket
 
     import jax
@@ -114,7 +118,9 @@ def test_pretrain_resume_over_two_processes_is_exact(tmp_path):
     for p, (out, err) in zip(procs, outs, strict=True):
         assert p.returncode == 0, err[-3000:]
         assert "OK" in out
-    runs = [sorted((tmp_path / "out" / x).iterdir()) for x in "ab"]
+    (sweep_dir,) = (tmp_path / "out" / "a").iterdir()
+    assert "| 4 |" in (sweep_dir / "anchors.md").read_text()
+    runs = [sorted(sweep_dir.glob("anchors-*")), sorted((tmp_path / "out" / "b").iterdir())]
     assert [len(r) for r in runs] == [1, 1], runs       # one folder per run, process 0's
     trees = []
     for x, (run_dir,) in zip("ab", runs, strict=True):
