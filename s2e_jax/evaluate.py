@@ -48,6 +48,10 @@ class NavBenchConfig:
     scenes: int = 26               # held-out streets
     routes: int = 4                # start/goal pairs per scene (each run on every task)
     steps: int = 250               # episode limit: 50 s at 5 Hz
+    # "train": the same seeds drawn from the train styles (palettes, widths, obstacle sizes
+    # seen in training; layouts still new): a diagnostic of in-distribution success beside
+    # the benchmark, labelled as such; NavBench-MJX itself is "heldout"
+    split: Literal["heldout", "train"] = "heldout"
 
 
 @dataclasses.dataclass(frozen=True)
@@ -102,10 +106,15 @@ def suite(bench: NavBenchConfig, tasks: tuple[str, ...] = TASKS) -> dict[str, np
 
 
 def bench_env(robot: str = "wheeled", image_size: int = 64, history: int = 10,
-              horizon: int = 10) -> EnvConfig:
-    """The env of the suite: held-out split, evaluation mode, the given camera and action
-    horizon (waypoints per action)."""
-    return closed_loop.eval_env(image_size, history, horizon, robot=robot, split="heldout")
+              horizon: int = 10, split: str = "heldout") -> EnvConfig:
+    """The env of the suite: held-out split (or ``split``), evaluation mode, the given camera
+    and action horizon (waypoints per action)."""
+    return closed_loop.eval_env(image_size, history, horizon, robot=robot, split=split)
+
+
+def suite_name(bench: NavBenchConfig) -> str:
+    """``VERSION``, marked when the episodes are not the benchmark's held-out styles."""
+    return VERSION if bench.split == "heldout" else f"{VERSION} ({bench.split} styles)"
 
 
 def layouts(env_cfg: EnvConfig, episodes: dict[str, np.ndarray]):
@@ -257,14 +266,14 @@ def policy_entries(specs: tuple[str, ...]) -> list[tuple[str, str]]:
 
 
 def load_driver(path: str, robot: str, goal: str, spacing: float,
-                sample: bool = False) -> tuple[Driver, dict]:
+                sample: bool = False, split: str = "heldout") -> tuple[Driver, dict]:
     """``(driver, header)`` of a BC or RL policy, with an env matching its camera and horizon."""
     import jax.numpy as jp
 
     from s2e_jax.export import load_any
 
     params, anchors, model, header = load_any(path)
-    env_cfg = bench_env(robot, model.image_size, model.context, model.horizon)
+    env_cfg = bench_env(robot, model.image_size, model.context, model.horizon, split)
     weights = {"params": params, "anchors": jp.asarray(anchors)}
     return Driver(kind=header["kind"], env_cfg=env_cfg, model=model,
                   spacing=spacing or header["spacing"], goal=goal, sample=sample,
@@ -335,7 +344,7 @@ def markdown(results: dict, header: str = "") -> str:
     return "\n".join(lines)
 
 
-def sr_plot(path, results: dict) -> None:
+def sr_plot(path, results: dict, suite: str = VERSION) -> None:
     """Grouped bars: SR per task, one bar per controller, with the 95% interval."""
     import matplotlib
 
@@ -358,7 +367,7 @@ def sr_plot(path, results: dict) -> None:
     ax.set_xticks(np.arange(len(tasks)), tasks)
     ax.set_ylim(0, 1)
     ax.set_ylabel("success rate")
-    ax.set_title(f"{VERSION} ({robot})")
+    ax.set_title(f"{suite} ({robot})")
     ax.legend(fontsize=7, ncol=min(len(ctrls), 4))
     fig.tight_layout()
     fig.savefig(path, dpi=120)
@@ -381,15 +390,17 @@ def run(cfg: EvalConfig) -> dict:
                 for label, path in entries + [(r, None) for r in cfg.references]]
         for i, (label, path, robot) in enumerate(jobs):
             if path is None:
-                driver = Driver(kind=label, env_cfg=bench_env(robot, cfg.image_size))
+                driver = Driver(kind=label, env_cfg=bench_env(robot, cfg.image_size,
+                                                              split=cfg.bench.split))
             else:
-                driver, _ = load_driver(path, robot, cfg.goal, cfg.spacing, cfg.sample)
+                driver, _ = load_driver(path, robot, cfg.goal, cfg.spacing, cfg.sample,
+                                        cfg.bench.split)
             print(f"[{i + 1}/{len(jobs)}] {label} ({driver.kind}) on {robot}: {n} episodes")
             metrics, traj, lay = run_suite(driver, episodes, cfg.bench.steps, cfg.batch,
                                            progress=progress)
             for j in range(n):
                 ej.write(json.dumps({
-                    "controller": label, "robot": robot, "suite": VERSION,
+                    "controller": label, "robot": robot, "suite": suite_name(cfg.bench),
                     "task": TASKS[int(episodes["task"][j])], "scene": int(episodes["scene"][j]),
                     "route": int(episodes["route"][j]),
                     **{k: float(v[j]) for k, v in metrics.items()}}) + "\n")
@@ -406,7 +417,10 @@ def run(cfg: EvalConfig) -> dict:
                           f"CT {metrics['collisions'][j]:.0f}")
             if cfg.videos:
                 _videos(cfg, run_, viz, driver, episodes, label)
-        head = (f"{VERSION}: {cfg.bench.scenes} held-out scenes x {cfg.bench.routes} routes "
+        where = "held-out" if cfg.bench.split == "heldout" else (
+            f"{cfg.bench.split}-style (not the benchmark's held-out)")
+        head = (f"{suite_name(cfg.bench)}: {cfg.bench.scenes} {where} scenes x "
+                f"{cfg.bench.routes} routes "
                 f"per task, episodes of at most {cfg.bench.steps} steps "
                 f"({cfg.bench.steps / 5:.0f} s at 5 Hz); policies act with "
                 f"{'a draw from' if cfg.sample else 'the most likely trajectory of'} their "
@@ -415,13 +429,14 @@ def run(cfg: EvalConfig) -> dict:
         table = markdown(results, head)
         run_.path("results.md").write_text(table)
         run_.path("results.json").write_text(json.dumps(
-            {"suite": VERSION, "config": dataclasses.asdict(cfg), "results": results}, indent=2))
+            {"suite": suite_name(cfg.bench), "config": dataclasses.asdict(cfg),
+             "results": results}, indent=2))
         with open(run_.path("results.csv"), "w", newline="") as f:
             rows = rows_of(results)
             w = csv.DictWriter(f, fieldnames=list(rows[0]))
             w.writeheader()
             w.writerows(rows)
-        sr_plot(run_.path("sr.png"), results)
+        sr_plot(run_.path("sr.png"), results, suite_name(cfg.bench))
         print(table)
         print(f"eval outputs: {run_.dir} (results.md/.csv/.json, episodes.jsonl, sr.png, "
               f"topdown/)")

@@ -146,6 +146,28 @@ def test_suite_is_held_out_never_training(suite_layouts):
         finetune.Setup(bad)
 
 
+def test_train_style_diagnostic_keeps_the_seeds_and_says_so(tmp_path):
+    """``bench.split=train``: the suite's episode keys with the train styles (a diagnostic of
+    in-distribution success), labelled as not the benchmark in every output."""
+    bench = evaluate.NavBenchConfig(scenes=2, routes=1, steps=8, split="train")
+    eps = evaluate.suite(bench, ("empty",))
+    lay = evaluate.layouts(evaluate.bench_env(split="train"), eps)
+    held = evaluate.layouts(evaluate.bench_env(), eps)
+    c = np.asarray(lay.palette.sidewalk)     # training's grey concrete box (envs/scene.py)
+    assert ((c >= np.array([0.60, 0.59, 0.56]) - 1e-4) & (c <= np.array([0.72, 0.71, 0.68])
+                                                          + 1e-4)).all()
+    assert not np.allclose(c, np.asarray(held.palette.sidewalk))
+    cfg = evaluate.presets()["tiny"]
+    cfg = type(cfg)(**{**cfg.__dict__, "out_dir": str(tmp_path), "bench": bench,
+                       "tasks": ("empty",), "references": ("straight",), "plots_per_task": 0})
+    evaluate.run(cfg)
+    (run,) = tmp_path.iterdir()
+    assert "train-style (not the benchmark's held-out) scenes" in (run / "results.md").read_text()
+    label = f"{evaluate.VERSION} (train styles)"
+    assert json.loads((run / "results.json").read_text())["suite"] == label
+    assert {json.loads(x)["suite"] for x in (run / "episodes.jsonl").open()} == {label}
+
+
 def test_reset_to_builds_the_suite_episode():
     env = SidewalkEnv(evaluate.bench_env(image_size=16, history=2))
     eps = evaluate.suite(evaluate.NavBenchConfig(scenes=1, routes=1))

@@ -1,0 +1,192 @@
+"""What a RAM-PPO run's residual branches add to the frozen decoder (CPU or GPU, a minute).
+
+    python -m experiments.ram_gate_stats runs/finetune-<stamp> [--envs 16] [--out stats.md]
+    python -m experiments.ram_gate_stats rl.msgpack --bc bc.msgpack [--task mixed]
+
+Observations: one rollout (``ppo.horizon`` steps in ``--envs`` worlds of the run's own train
+scenes and task, or for an exported RL policy the default finetune scenes of ``--task``
+from its BC policy ``--bc``) of the run's latest checkpoint. Per decoder layer (means over the
+rollout's samples):
+
+- ``|W_in|``, ``|W_out|``: Frobenius norms of the zero-initialised gates (and their biases);
+- ``|z_in| / |h|``: size of the RAM branch's queries Z_in(h) against its input h (the
+  normalised anchor features); near 0 the branch attends almost uniformly;
+- ``H_att / log N``: the RAM branch's attention entropy over the encoder tokens against the
+  uniform attention's (1 = uniform, the same for every anchor query);
+- ``|r| / |c|``: RMS of the RAM residual r against the frozen cross-attention output c;
+- ``shared(r)``, ``shared(c)``: fraction of r's (c's) energy in its mean over the M anchor
+  queries, i.e. the part that moves every mode's features alike (1 = mode-agnostic).
+
+And for the policy head (last layer, RAM against the same weights with every RAM gate_out
+zeroed, i.e. the pretrained policy): the std over the M modes of the logit change (what
+changes the mode weights; a shift shared by all modes does not), the mean absolute logit
+change, the KL between the two mode distributions, how often their argmax agrees, the RMS
+change of the modes' mean waypoints (metres, x velocity scale x spacing) and the mean ratio
+of the velocity scales; the std head's log sigma (it starts at ``init_log_std``
+everywhere).
+"""
+
+from __future__ import annotations
+
+import argparse
+import pathlib
+
+import numpy as np
+
+
+def _ram_off(params):
+    """``params`` with every RAM branch's output gate zeroed: the pretrained policy's outputs."""
+    import jax
+
+    base = dict(params["base"])
+    for name, layer in base.items():
+        if isinstance(layer, dict) and "ram" in layer:
+            ram = dict(layer["ram"])
+            ram["gate_out"] = jax.tree.map(lambda x: x * 0, ram["gate_out"])
+            base[name] = dict(layer, ram=ram)
+    return dict(params, base=base)
+
+
+def stats(run: str, envs: int = 16, seed: int = 0, bc: str = "",
+          task: str = "mixed") -> tuple[list[dict], dict]:
+    """(per-layer rows, head row) of ``run`` (a finetune run folder with checkpoints/, or an
+    exported RL policy with the BC export ``bc`` it started from)."""
+    import dataclasses
+
+    import jax
+
+    from s2e_jax import config as config_lib
+    from s2e_jax import finetune
+    from s2e_jax.export import load_any
+    from s2e_jax.models.rl import RLPolicy
+
+    run_dir = pathlib.Path(run)
+    params, _, _, header = load_any(run_dir)
+    if (run_dir / "config.json").is_file():
+        cfg = config_lib.load_json(finetune.FinetuneConfig, run_dir / "config.json")
+    elif not bc:
+        raise SystemExit(f"{run}: an exported policy; give the BC policy it started from, --bc")
+    else:
+        cfg = config_lib.apply_overrides(finetune.FinetuneConfig(), [
+            f"policy={bc}", f"mode={header.get('mode', '')}", f"env.task={task}"])
+    if cfg.mode != "ram":
+        raise SystemExit(f"{run}: mode={cfg.mode!r}, not a RAM-PPO run")
+    cfg = dataclasses.replace(cfg, envs=envs, seed=seed, resume="", distributed=False)
+    s = finetune.Setup(cfg)
+    ts, env_state = finetune.init_state(cfg, s)
+    ts = ts.replace(params=params)
+    _, (traj, _, _), _, _ = jax.jit(lambda t, e: finetune.rollout(cfg, s, t, e))(ts, env_state)
+    memory, mask = traj.memory, traj.mask
+    if memory.ndim != 3:
+        raise SystemExit(f"{run}: the rollout stores observations, not encoder memory; "
+                         "rerun with the default cache settings")
+
+    def heads(p):
+        out = s.rl.apply({"params": p}, memory, mask, s.anchors, method=RLPolicy.heads,
+                         capture_intermediates=True, mutable=["intermediates"])
+        return out
+
+    (gmm, scale, _), inter = jax.jit(heads)(params)
+    (gmm0, scale0, _), _ = jax.jit(heads)(_ram_off(params))
+    inter = inter["intermediates"]["base"]
+    m = s.model_cfg
+    n_tok = np.asarray(mask).sum(-1).astype(np.float64)                        # [B]
+    rows = []
+    for i in range(m.decoder_layers):
+        layer = inter[f"decoder{i}"]
+        g = params["base"][f"decoder{i}"]["ram"]
+        c = np.asarray(layer["cross_attn"]["__call__"][0], np.float64)        # [B, M, d]
+        r = np.asarray(layer["ram"]["__call__"][0], np.float64)
+        zin = np.asarray(layer["ram"]["gate_in"]["__call__"][0], np.float64)
+        h = _ln2_input(layer)
+        att = _attention(s, params, i, zin, memory, mask)                      # [B, heads, M, N]
+        ent = -(att * np.log(np.where(att > 0, att, 1.0))).sum(-1)             # [B, heads, M]
+        rows.append({
+            "layer": i,
+            "|W_in|": float(np.linalg.norm(np.asarray(g["gate_in"]["kernel"]))),
+            "|b_in|": float(np.linalg.norm(np.asarray(g["gate_in"]["bias"]))),
+            "|W_out|": float(np.linalg.norm(np.asarray(g["gate_out"]["kernel"]))),
+            "|b_out|": float(np.linalg.norm(np.asarray(g["gate_out"]["bias"]))),
+            "|z_in|/|h|": _rms(zin) / _rms(h) if h is not None else float("nan"),
+            "H_att/log N": float((ent / np.log(n_tok)[:, None, None]).mean()),
+            "|r|/|c|": _rms(r) / _rms(c),
+            "shared(r)": _shared(r), "shared(c)": _shared(c)})
+    dl = np.asarray(gmm.logits - gmm0.logits, np.float64)                      # [B, M]
+    lq, lq0 = (np.asarray(jax.nn.log_softmax(x.logits), np.float64) for x in (gmm, gmm0))
+    metres = [np.asarray(g.mean, np.float64) * np.asarray(v, np.float64)[..., None, None]
+              * cfg.spacing for g, v in ((gmm, scale), (gmm0, scale0))]
+    dmu = metres[0] - metres[1]                                                # [B, M, T, 2]
+    head = {"logit change, std over modes": float(dl.std(-1).mean()),
+            "logit change, mean |.|": float(np.abs(dl).mean()),
+            "KL(q_RAM || q_BC)": float((np.exp(lq) * (lq - lq0)).sum(-1).mean()),
+            "argmax agrees": float((lq.argmax(-1) == lq0.argmax(-1)).mean()),
+            "mode mean waypoints, RMS change (m)": float(np.sqrt((dmu ** 2).sum(-1).mean())),
+            "velocity scale, mean ratio": float((np.asarray(scale) / np.asarray(scale0)).mean()),
+            "std head log sigma: mean": float(np.asarray(gmm.log_std).mean()),
+            "std head log sigma: std over samples, modes": float(
+                np.asarray(gmm.log_std).mean((-1, -2)).std()),
+            "samples": int(dl.shape[0])}
+    return rows, head
+
+
+def _rms(x) -> float:
+    return float(np.sqrt((np.asarray(x, np.float64) ** 2).mean()))
+
+
+def _shared(x) -> float:
+    """Energy fraction of ``x [B, M, d]`` in its mean over M."""
+    mean = x.mean(1, keepdims=True)
+    return float((np.broadcast_to(mean, x.shape) ** 2).sum() / max((x ** 2).sum(), 1e-30))
+
+
+def _ln2_input(layer):
+    """The normalised anchor features the cross-attentions read (``ln2``'s output)."""
+    ln = layer.get("ln2", {}).get("__call__")
+    return None if ln is None else np.asarray(ln[0], np.float64)
+
+
+def _attention(s, params, i, zin, memory, mask):
+    """Attention weights ``[B, heads, M, N]`` of decoder layer ``i``'s RAM branch on ``zin``."""
+    import jax
+    import jax.numpy as jp
+
+    m = s.model_cfg
+    p = params["base"][f"decoder{i}"]["ram"]["cross_attn"]["attn"]
+    q = jp.einsum("bmd,dhk->bhmk", zin, p["query"]["kernel"]) + p["query"]["bias"][:, None]
+    k = jp.einsum("bnd,dhk->bhnk", memory.astype(jp.float32), p["key"]["kernel"]) \
+        + p["key"]["bias"][:, None]
+    logits = jp.einsum("bhmk,bhnk->bhmn", q, k) / np.sqrt(m.d_model // m.heads)
+    logits = jp.where(mask[:, None, None, :], logits, -1e30)
+    return np.asarray(jax.nn.softmax(logits, axis=-1), np.float64)
+
+
+def table(rows: list[dict], head: dict) -> str:
+    cols = list(rows[0])
+    out = ["| " + " | ".join(cols) + " |", "|" + "---:|" * len(cols)]
+    out += ["| " + " | ".join(f"{r[c]:.4g}" if isinstance(r[c], float) else str(r[c])
+                              for c in cols) + " |" for r in rows]
+    out += ["", "| policy head (last layer), RAM vs pretrained | value |", "|---|---:|"]
+    out += [f"| {k} | {v:.4g} |" if isinstance(v, float) else f"| {k} | {v} |"
+            for k, v in head.items()]
+    return "\n".join(out) + "\n"
+
+
+def main(argv=None) -> None:
+    ap = argparse.ArgumentParser(description=__doc__.split("\n\n")[0],
+                                 formatter_class=argparse.RawDescriptionHelpFormatter)
+    ap.add_argument("run", help="a RAM-PPO run folder (s2e finetune mode=ram) or its export")
+    ap.add_argument("--bc", default="", help="with an exported policy: the BC it started from")
+    ap.add_argument("--task", default="mixed", help="with an exported policy: env.task")
+    ap.add_argument("--envs", type=int, default=16, help="worlds of the one rollout")
+    ap.add_argument("--seed", type=int, default=0)
+    ap.add_argument("--out", default="", help="also write the tables to this Markdown file")
+    a = ap.parse_args(argv)
+    rows, head = stats(a.run, a.envs, a.seed, a.bc, a.task)
+    text = table(rows, head)
+    print(text)
+    if a.out:
+        pathlib.Path(a.out).write_text(text)
+
+
+if __name__ == "__main__":
+    main()
