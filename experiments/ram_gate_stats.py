@@ -91,7 +91,7 @@ def stats(run: str, envs: int = 16, seed: int = 0, bc: str = "",
     inter = inter["intermediates"]["base"]
     m = s.model_cfg
     n_tok = np.asarray(mask).sum(-1).astype(np.float64)                        # [B]
-    rows = []
+    rows, check = [], 0.0
     for i in range(m.decoder_layers):
         layer = inter[f"decoder{i}"]
         g = params["base"][f"decoder{i}"]["ram"]
@@ -100,6 +100,8 @@ def stats(run: str, envs: int = 16, seed: int = 0, bc: str = "",
         zin = np.asarray(layer["ram"]["gate_in"]["__call__"][0], np.float64)
         h = _ln2_input(layer)
         att = _attention(s, params, i, zin, memory, mask)                      # [B, heads, M, N]
+        check = max(check, _recompose_error(params, i, att, memory,
+                                            layer["ram"]["cross_attn"]["__call__"][0]))
         ent = -(att * np.log(np.where(att > 0, att, 1.0))).sum(-1)             # [B, heads, M]
         rows.append({
             "layer": i,
@@ -125,7 +127,9 @@ def stats(run: str, envs: int = 16, seed: int = 0, bc: str = "",
             "std head log sigma: mean": float(np.asarray(gmm.log_std).mean()),
             "std head log sigma: std over samples, modes": float(
                 np.asarray(gmm.log_std).mean((-1, -2)).std()),
-            "samples": int(dl.shape[0])}
+            "samples": int(dl.shape[0]),
+            # the attention weights above, times the values, reproduce the branch's output
+            "attention recomputation error (check)": check}
     return rows, head
 
 
@@ -158,6 +162,18 @@ def _attention(s, params, i, zin, memory, mask):
     logits = jp.einsum("bhmk,bhnk->bhmn", q, k) / np.sqrt(m.d_model // m.heads)
     logits = jp.where(mask[:, None, None, :], logits, -1e30)
     return np.asarray(jax.nn.softmax(logits, axis=-1), np.float64)
+
+
+def _recompose_error(params, i, att, memory, out) -> float:
+    """Max abs difference between ``att`` x values -> output projection and ``out``."""
+    p = params["base"][f"decoder{i}"]["ram"]["cross_attn"]["attn"]
+    mem = np.asarray(memory, np.float64)
+    v = np.einsum("bnd,dhk->bhnk", mem, np.asarray(p["value"]["kernel"], np.float64)) \
+        + np.asarray(p["value"]["bias"], np.float64)[:, None]
+    o = np.einsum("bhmn,bhnk->bmhk", att, v)
+    o = np.einsum("bmhk,hkd->bmd", o, np.asarray(p["out"]["kernel"], np.float64)) \
+        + np.asarray(p["out"]["bias"], np.float64)
+    return float(np.abs(o - np.asarray(out, np.float64)).max())
 
 
 def table(rows: list[dict], head: dict) -> str:

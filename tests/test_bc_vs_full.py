@@ -1,11 +1,12 @@
 """experiments/bc_vs_full.py end to end at a tiny size: one RL method, curves, NavBench-MJX;
-experiments/mixture_stats.py on a hand-made mixture."""
+experiments/mixture_stats.py on a hand-made mixture; experiments/ram_gate_stats.py."""
 
 from __future__ import annotations
 
 import dataclasses
 import json
 
+import numpy as np
 import pytest
 
 from experiments import bc_vs_full
@@ -51,6 +52,28 @@ def test_full_from_a_bc_export_trains_evaluates_and_summarises(exported, tmp_pat
     assert "not run" not in drawn
     (ev,) = [p for p in root.iterdir() if p.name.startswith("navbench-sampled")]
     assert "draw from their mixture" in (ev / "results.md").read_text()
+    # what the run's RAM branches add (experiments/ram_gate_stats.py) on one rollout
+    from experiments import ram_gate_stats
+
+    layers, head = ram_gate_stats.stats(str(run), envs=4)
+    assert [r["layer"] for r in layers] == [0, 1]                 # tiny: 2 decoder layers
+    for r in layers:
+        assert r["|W_out|"] > 0 and r["|r|/|c|"] > 0              # one iteration moved them
+        assert 0 <= r["shared(r)"] <= 1 + 1e-9 and 0 < r["H_att/log N"] <= 1 + 1e-6
+    assert head["attention recomputation error (check)"] < 1e-4
+    assert head["KL(q_RAM || q_BC)"] >= -1e-9 and 0 <= head["argmax agrees"] <= 1
+    assert "| policy head" in ram_gate_stats.table(layers, head)
+
+
+def test_shared_fraction_by_hand():
+    from experiments.ram_gate_stats import _shared
+
+    same = np.ones((2, 3, 4))                      # every query alike: all of it shared
+    assert _shared(same) == pytest.approx(1.0)
+    opposite = np.stack([np.ones((2, 4)), -np.ones((2, 4))], 1)   # mean over M is zero
+    assert _shared(opposite) == pytest.approx(0.0)
+    mixed = np.stack([np.array([[2.0, 0.0]]), np.array([[0.0, 0.0]])], 1)  # mean (1, 0)
+    assert _shared(mixed) == pytest.approx(2 * 1.0 / 4.0)
 
 
 def test_mixture_stats_by_hand():
