@@ -2,7 +2,7 @@
 is on NavBench-MJX observations (CPU or GPU, a few minutes).
 
     python -m experiments.mixture_stats bc=BC.msgpack full=runs/finetune-<stamp> \\
-        [--steps 0,20,60] [--scenes 26] [--routes 1] [--out stats.md]
+        [--steps 0,20,60] [--scenes 26] [--routes 1] [--split heldout|train] [--out stats.md]
 
 Observations: the held-out suite's episodes driven by the first policy (its most likely
 trajectory) for each number of steps; episodes that ended before are left out. Per policy,
@@ -80,15 +80,18 @@ def mixture_stats(gmm, scale, spacing: float, ref_mode=None, ref_last=None) -> d
     return out, h, last[rows, h]
 
 
-def run(policies: list[tuple[str, str]], steps=(0, 20, 60), scenes: int = 26, routes: int = 1):
-    """Markdown table of the statistics of every policy (the first drives)."""
+def run(policies: list[tuple[str, str]], steps=(0, 20, 60), scenes: int = 26, routes: int = 1,
+        split: str = "heldout"):
+    """Markdown table of the statistics of every policy (the first drives), on the suite's
+    episodes in the held-out styles or (``split="train"``) the train styles."""
     import jax
 
     from s2e_jax import evaluate
     from s2e_jax.models.inference import make_mixture
 
     episodes = evaluate.suite(evaluate.NavBenchConfig(scenes=scenes, routes=routes))
-    drivers = [evaluate.load_driver(path, "wheeled", "both", 0.0)[0] for _, path in policies]
+    drivers = [evaluate.load_driver(path, "wheeled", "both", 0.0, split=split)[0]
+               for _, path in policies]
     mixtures = [jax.jit(make_mixture(d.model, d.weights["params"], d.weights["anchors"],
                                      kind=d.kind, spacing=d.spacing)) for d in drivers]
     lines = ["| policy | steps | task | n | " + " | ".join(COLUMNS) + " |",
@@ -139,6 +142,8 @@ def main(argv=None) -> str:
     p.add_argument("--steps", default="0,20,60", help="comma-separated step counts")
     p.add_argument("--scenes", type=int, default=26)
     p.add_argument("--routes", type=int, default=1)
+    p.add_argument("--split", default="heldout", choices=("heldout", "train"),
+                   help="the suite's episodes in the held-out (benchmark) or the train styles")
     p.add_argument("--out", default=None, help="also write the table to this file")
     p.add_argument("--data", default=None, help="a shard folder: its loader goal distances")
     p.add_argument("--goal-max", type=int, default=250, help="loader goal offset limit (steps)")
@@ -146,7 +151,8 @@ def main(argv=None) -> str:
     from s2e_jax.evaluate import policy_entries
 
     entries = policy_entries(tuple(a.policy))     # checked before anything compiles
-    table = run(entries, tuple(int(s) for s in a.steps.split(",")), a.scenes, a.routes)
+    table = run(entries, tuple(int(s) for s in a.steps.split(",")), a.scenes, a.routes,
+                a.split)
     if a.data:
         table += "\n\n" + data_goal_distances(a.data, a.goal_max)
     print(table)
