@@ -24,7 +24,8 @@ Outputs (``runs/bc-vs-full-<stamp>/``): one run folder per method (TensorBoard, 
 ``curves.png`` (training success rate and return against env steps and wall clock),
 ``curves_tasks.png`` (training success per task: the methods train on all four tasks),
 the NavBench-MJX eval folders (tables, per-episode JSONL, plots; ``navbench-sampled``: the
-policies again with drawn actions) and ``summary.md`` (both tables).
+policies again with drawn actions; ``navbench-train-styles``: the same episodes in the train
+styles, a diagnostic) and ``summary.md`` (the tables, and the train-style paired test).
 """
 
 from __future__ import annotations
@@ -69,6 +70,10 @@ class BCvsFullConfig:
     sft_lr: float = 5e-5
     eval: evaluate.EvalConfig = evaluate.EvalConfig()
     eval_sampled: bool = True                # also evaluate the policies with drawn actions
+    # also the suite's episode keys in the train styles (bench.split=train; not the
+    # benchmark): 2026-12-14, fifth session, the 5-min RAM-PPO policy beat BC there (17 vs 4
+    # episodes, p = 0.007) and not in the held-out styles (5 vs 5), so both are reported
+    eval_train_styles: bool = True
 
 
 def presets() -> dict[str, BCvsFullConfig]:
@@ -151,6 +156,21 @@ def _sft(cfg: BCvsFullConfig, root: pathlib.Path) -> pathlib.Path:
     return export.run(export.ExportConfig(run=str(run)))
 
 
+def _paired(pattern: pathlib.Path, labels: list[str]) -> str:
+    """Each method against BC on the episodes of the eval folder matching ``pattern``."""
+    from experiments import paired_success
+
+    (folder,) = sorted(pattern.parent.glob(pattern.name))
+    eps = paired_success.load([folder / "episodes.jsonl"])
+    lines = ["", "", "Paired against BC (all tasks; exact McNemar test):", ""]
+    for m in labels[1:]:
+        row = paired_success.compare(eps, labels[0], m)[-1]
+        lines.append(f"- {m}: SR {row[f'SR {labels[0]}']:.2f} -> {row[f'SR {m}']:.2f}, "
+                     f"{row[f'{m} only']} episodes won, {row[f'{labels[0]} only']} lost, "
+                     f"p = {row['p (exact McNemar)']:.3g}")
+    return "\n".join(lines)
+
+
 def run(cfg: BCvsFullConfig) -> dict:
     from s2e_jax import finetune
     from s2e_jax.config import ConfigError
@@ -194,6 +214,15 @@ def run(cfg: BCvsFullConfig) -> dict:
                                                      sample=True, references=()))
             md += ("\n\nDrawn actions (`sample=true`, as the RL methods train):\n\n"
                    + table(drawn, ecfg.tasks, only_given=True))
+        if cfg.eval_train_styles:
+            bench = dataclasses.replace(ecfg.bench, split="train")
+            tcfg = dataclasses.replace(ecfg, name="navbench-train-styles", bench=bench,
+                                       references=())
+            train = evaluate.run(tcfg)
+            md += ("\n\nTrain styles (`bench.split=train`: the suite's episode keys with the "
+                   "train palettes and widths; not the benchmark), most likely trajectory:"
+                   "\n\n" + table(train, ecfg.tasks, only_given=True)
+                   + _paired(root / f"{tcfg.name}-*", [e.split("=", 1)[0] for e in entries]))
         run_.path("summary.md").write_text(md)
         print(md)
         print(f"bc-vs-full outputs: {root}")

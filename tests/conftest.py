@@ -9,7 +9,10 @@ os.environ.setdefault("S2E_QUIET", "1")
 import jax  # noqa: E402
 import pytest  # noqa: E402
 
-_CACHE = os.path.join(tempfile.gettempdir(), "s2e-jax-test-compile-cache")
+# one cache per xdist worker: JAX writes entries in place, and a worker that reads an entry
+# the other is still writing can crash in deserialisation (seen once, a segfault)
+_CACHE = os.path.join(tempfile.gettempdir(), "s2e-jax-test-compile-cache-"
+                      + os.environ.get("PYTEST_XDIST_WORKER", "main"))
 jax.config.update("jax_compilation_cache_dir", _CACHE)
 jax.config.update("jax_persistent_cache_min_compile_time_secs", 0.5)
 jax.config.update("jax_persistent_cache_min_entry_size_bytes", 0)

@@ -50,6 +50,10 @@ def test_full_from_a_bc_export_trains_evaluates_and_summarises(exported, tmp_pat
     drawn = summary.split("Drawn actions")[1]
     assert "| S2E-Full (BC + RAM-PPO) |" in drawn and "Expert" not in drawn
     assert "not run" not in drawn
+    # the third table: the same episodes in the train styles, paired against BC
+    train = summary.split("Train styles")[1]
+    assert "| S2E-Full (BC + RAM-PPO) |" in train and "Expert" not in train
+    assert "- full: SR" in train and "p = " in train
     (ev,) = [p for p in root.iterdir() if p.name.startswith("navbench-sampled")]
     assert "draw from their mixture" in (ev / "results.md").read_text()
     # what the run's RAM branches add (experiments/ram_gate_stats.py) on one rollout
