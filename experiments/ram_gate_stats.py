@@ -98,7 +98,7 @@ def stats(run: str, envs: int = 16, seed: int = 0, bc: str = "",
         c = np.asarray(layer["cross_attn"]["__call__"][0], np.float64)        # [B, M, d]
         r = np.asarray(layer["ram"]["__call__"][0], np.float64)
         zin = np.asarray(layer["ram"]["gate_in"]["__call__"][0], np.float64)
-        h = _ln2_input(layer)
+        h = np.asarray(layer["ln2"]["__call__"][0], np.float64)   # what the branches read
         att = _attention(s, params, i, zin, memory, mask)                      # [B, heads, M, N]
         check = max(check, _recompose_error(params, i, att, memory,
                                             layer["ram"]["cross_attn"]["__call__"][0]))
@@ -109,7 +109,7 @@ def stats(run: str, envs: int = 16, seed: int = 0, bc: str = "",
             "|b_in|": float(np.linalg.norm(np.asarray(g["gate_in"]["bias"]))),
             "|W_out|": float(np.linalg.norm(np.asarray(g["gate_out"]["kernel"]))),
             "|b_out|": float(np.linalg.norm(np.asarray(g["gate_out"]["bias"]))),
-            "|z_in|/|h|": _rms(zin) / _rms(h) if h is not None else float("nan"),
+            "|z_in|/|h|": _rms(zin) / _rms(h),
             "H_att/log N": float((ent / np.log(n_tok)[:, None, None]).mean()),
             "|r|/|c|": _rms(r) / _rms(c),
             "shared(r)": _shared(r), "shared(c)": _shared(c)})
@@ -141,12 +141,6 @@ def _shared(x) -> float:
     """Energy fraction of ``x [B, M, d]`` in its mean over M."""
     mean = x.mean(1, keepdims=True)
     return float((np.broadcast_to(mean, x.shape) ** 2).sum() / max((x ** 2).sum(), 1e-30))
-
-
-def _ln2_input(layer):
-    """The normalised anchor features the cross-attentions read (``ln2``'s output)."""
-    ln = layer.get("ln2", {}).get("__call__")
-    return None if ln is None else np.asarray(ln[0], np.float64)
 
 
 def _attention(s, params, i, zin, memory, mask):
