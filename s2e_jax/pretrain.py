@@ -23,7 +23,7 @@ import numpy as np
 import optax
 from flax import struct
 
-from s2e_jax import losses
+from s2e_jax import augment, losses
 from s2e_jax.config import ConfigError
 from s2e_jax.data.loader import LoaderConfig
 from s2e_jax.models.config import ModelConfig, named
@@ -45,6 +45,9 @@ class PretrainConfig:
     warmup: int = 500
     weight_decay: float = 0.05
     grad_clip: float = 1.0
+    # photometric augmentation strength in [0, 1] (s2e_jax/augment.py): one random colour
+    # transform per sample on its frames and goal image; 0: off (the rng stream is unchanged)
+    color_jitter: float = 0.0
     log_every: int = 50
     eval_every: int = 1000
     eval_batches: int = 8
@@ -128,6 +131,9 @@ def train_step(cfg: PretrainConfig, state: TrainState, batch: dict, anchors: jax
     model = S2EPolicy(cfg.model)
     rng, k_goal = jax.random.split(state.rng)
     goal_mode = sample_goal_mode(k_goal, batch["waypoints"].shape[0], cfg.model.goal_mask_probs)
+    if cfg.color_jitter > 0:
+        rng, k_aug = jax.random.split(rng)
+        batch = augment.augment_batch(k_aug, batch, cfg.color_jitter)
 
     def loss_fn(params):
         out = model.apply({"params": params}, batch, anchors, goal_mode, train=True)
@@ -342,6 +348,8 @@ def run(cfg: PretrainConfig) -> dict[str, float]:
     if cfg.init:
         cfg = _with_init_model(cfg)
     check(cfg.model)
+    if not 0.0 <= cfg.color_jitter <= 1.0:
+        raise ConfigError(f"color_jitter={cfg.color_jitter} must lie in [0, 1]")
     if cfg.distributed:
         initialize_distributed(cfg.coordinator, cfg.num_processes, cfg.process_id)
     if cfg.data.batch_size % jax.device_count():
