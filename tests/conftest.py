@@ -1,5 +1,6 @@
 """Shared test set-up: CPU only, a persistent compilation cache in a temp folder, quiet progress."""
 
+import gc
 import os
 import tempfile
 
@@ -9,13 +10,27 @@ os.environ.setdefault("S2E_QUIET", "1")
 import jax  # noqa: E402
 import pytest  # noqa: E402
 
-# one cache per xdist worker: JAX writes entries in place, and a worker that reads an entry
-# the other is still writing can crash in deserialisation (seen once, a segfault)
-_CACHE = os.path.join(tempfile.gettempdir(), "s2e-jax-test-compile-cache-"
-                      + os.environ.get("PYTEST_XDIST_WORKER", "main"))
-jax.config.update("jax_compilation_cache_dir", _CACHE)
-jax.config.update("jax_persistent_cache_min_compile_time_secs", 0.5)
-jax.config.update("jax_persistent_cache_min_entry_size_bytes", 0)
+# one cache for both xdist workers and the subprocesses the tests start (through the
+# environment); an entry read while it is still being written fails its zlib check and is
+# recompiled (jax/_src/compiler.py `_cache_read`)
+_CACHE = os.path.join(tempfile.gettempdir(), "s2e-jax-test-compile-cache")
+for _name, _value in (("jax_compilation_cache_dir", _CACHE),
+                      ("jax_persistent_cache_min_compile_time_secs", 0.5),
+                      ("jax_persistent_cache_min_entry_size_bytes", 0)):
+    jax.config.update(_name, _value)
+    os.environ.setdefault(_name.upper(), str(_value))
+
+
+@pytest.fixture(scope="module", autouse=True)
+def _free_executables():
+    """Drop every compiled executable after each test file. A live CPU executable holds
+    about three memory maps per kernel it links (thousands for an env rollout); a worker that
+    keeps all of them passes Linux's default vm.max_map_count (65,530) late in the suite, and
+    the next link segfaults (seen in XLA's deserialisation of a cache entry). Cached
+    functions that a later file needs come back from the persistent cache."""
+    yield
+    jax.clear_caches()
+    gc.collect()
 
 
 @pytest.fixture
@@ -48,3 +63,4 @@ def exported(tmp_path_factory):
     export_policy(path, {"params": jax.device_get(params), "anchors": anchors},
                   {"model": to_dict(model), "step": 0})
     return str(path), params
+

@@ -1,7 +1,9 @@
 #!/bin/bash
 # Device call after call_bc.sh on the warm machine (its expert data in /tmp/data, its BC in
 # /tmp/bc_small.msgpack): the same `small` BC pretraining with photometric augmentation
-# (`color_jitter`, s2e_jax/augment.py; JITTER, default 0.3), then NavBench-MJX of both BC
+# (`color_jitter`, s2e_jax/augment.py; JITTER, default 0.5: the strength at which 82% of
+# the held-out frames are as close in colour to jittered train frames as unseen train frames
+# are, experiments/jitter_coverage.py, RESULTS.md), then NavBench-MJX of both BC
 # policies in the held-out styles (the benchmark) and in the train styles (bench.split=train),
 # most likely trajectory. Question: does colour variety in pretraining make the CNN's mode
 # weights carry to the held-out palettes (RESULTS.md, 2026-12-14: peaked in train styles,
@@ -13,7 +15,7 @@ BUDGET=${BUDGET:-575} source experiments/device/common.sh
 bc_policy
 SRC=$(ls -d /tmp/data/*/MANIFEST.json 2>/dev/null | xargs -n1 dirname | paste -sd,); echo "sources: $SRC" | tee -a $L
 PT=$(awk "BEGIN{print int(${PRE_MIN:-2.6}*60+80)}")
-timeout $(left $PT) $S2E pretrain --preset small name=pretrain-jitter out_dir=/tmp/runs data.sources=$SRC steps=${STEPS:-6000} max_minutes=${PRE_MIN:-2.6} color_jitter=${JITTER:-0.3} ${PRE_EXTRA:-} warmup=200 log_every=100 checkpoint_every=1000 eval_every=1000 eval_batches=4 2>&1 | grep -v -i warp | grep -v "it/s" | tail -6 | tee -a $L; t pretrain_jitter
+timeout $(left $PT) $S2E pretrain --preset small name=pretrain-jitter out_dir=/tmp/runs data.sources=$SRC steps=${STEPS:-6000} max_minutes=${PRE_MIN:-2.6} color_jitter=${JITTER:-0.5} ${PRE_EXTRA:-} warmup=200 log_every=100 checkpoint_every=1000 eval_every=1000 eval_batches=4 2>&1 | grep -v -i warp | grep -v "it/s" | tail -6 | tee -a $L; t pretrain_jitter
 P=$(ls -d /tmp/runs/pretrain-jitter-* | tail -1); cp $P/metrics.jsonl $OUT/pretrain_jitter_metrics.jsonl
 $S2E export $P out=/tmp/bc_jitter.msgpack 2>&1 | tail -1 | tee -a $L; t export
 for S in heldout train; do
