@@ -6,6 +6,9 @@ import tempfile
 
 os.environ.setdefault("JAX_PLATFORMS", "cpu")
 os.environ.setdefault("S2E_QUIET", "1")
+# LLVM at -O0: compiling dominates the suite (tiny shapes, short runs)
+os.environ["XLA_FLAGS"] = " ".join(
+    [os.environ.get("XLA_FLAGS", ""), "--xla_backend_optimization_level=0"]).strip()
 
 import jax  # noqa: E402
 import pytest  # noqa: E402
