@@ -175,7 +175,7 @@ def run(cfg: BCvsFullConfig) -> dict:
     from s2e_jax import finetune
     from s2e_jax.config import ConfigError
     from s2e_jax.export import load_any
-    from s2e_jax.run import Run
+    from s2e_jax.run import Run, free_compiled
 
     if not cfg.policy:
         raise ConfigError("policy: give the exported BC policy (s2e export RUN)")
@@ -197,6 +197,7 @@ def run(cfg: BCvsFullConfig) -> dict:
                                        policy="" if scratch else cfg.policy, mode=mode,
                                        scratch=scratch, model=model, max_minutes=cfg.minutes)
             finetune.run(fcfg)
+            free_compiled()
             (runs[m],) = [p for p in root.iterdir() if p.name.startswith(f"{m}-")]
             entries.append(f"{m}={runs[m]}")
         if runs:
@@ -204,6 +205,7 @@ def run(cfg: BCvsFullConfig) -> dict:
         ecfg = dataclasses.replace(cfg.eval, out_dir=str(root), name="navbench",
                                    policy=tuple(entries))
         results = evaluate.run(ecfg)
+        free_compiled()
         from experiments.navbench import table
 
         md = (f"BC vs Full from `{cfg.policy}`, {cfg.minutes} min per RL method "
@@ -212,6 +214,7 @@ def run(cfg: BCvsFullConfig) -> dict:
         if cfg.eval_sampled:      # as RL acts: a draw from the mixture per step
             drawn = evaluate.run(dataclasses.replace(ecfg, name="navbench-sampled",
                                                      sample=True, references=()))
+            free_compiled()
             md += ("\n\nDrawn actions (`sample=true`, as the RL methods train):\n\n"
                    + table(drawn, ecfg.tasks, only_given=True))
         if cfg.eval_train_styles:

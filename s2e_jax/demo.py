@@ -81,7 +81,7 @@ def run(cfg: DemoConfig) -> dict:
     from s2e_jax import pretrain
     from s2e_jax.checkpoint import Checkpointer
     from s2e_jax.data import collect
-    from s2e_jax.run import Run, progress
+    from s2e_jax.run import Run, free_compiled, progress
 
     for c in cfg.controllers:
         if c != "bc" and c not in expert.CONTROLLERS:
@@ -96,11 +96,13 @@ def run(cfg: DemoConfig) -> dict:
                                   width=model.image_size)
         collect.run(dataclasses.replace(cfg.collect, out=data_dir, camera=cam, seed=cfg.seed,
                                         overwrite=True))
+        free_compiled()
         # 2-3. anchors (computed by pretraining when missing) and BC pretraining
         pcfg = dataclasses.replace(cfg.pretrain, name="pretrain", out_dir=str(run_.dir),
                                    data=dataclasses.replace(cfg.pretrain.data,
                                                             sources=(data_dir,)))
         offline = pretrain.run(pcfg)
+        free_compiled()
         (pdir,) = [p for p in run_.dir.iterdir() if p.name.startswith("pretrain-")]
         anchors = pretrain.load_anchors(pcfg)
         target = jax.eval_shape(lambda: pretrain.init_state(pcfg, anchors))
@@ -117,6 +119,7 @@ def run(cfg: DemoConfig) -> dict:
                                        policy=str(policy_file), scratch=False,
                                        spacing=cfg.collect.spacing)
             finetune.run(fcfg)
+            free_compiled()
             (fdir,) = [p for p in run_.dir.iterdir() if p.name.startswith("finetune-")]
             fs = finetune.Setup(fcfg)
             ts, env_state = finetune.init_state(fcfg, fs)

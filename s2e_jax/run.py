@@ -78,6 +78,16 @@ class StopSignal:
         self._old = {}
 
 
+def free_compiled() -> None:
+    """Drop every compiled program (``jax.clear_caches``) between the stages of a pipeline
+    that never reuse each other's: on a CPU each live executable holds memory maps per
+    kernel, and a process that keeps a whole pipeline's can pass Linux's vm.max_map_count
+    (65,530 by default) and segfault in the next compile."""
+    import jax
+
+    jax.clear_caches()
+
+
 def _scalar(v: Any) -> float | None:
     try:
         a = np.asarray(v)
