@@ -28,20 +28,19 @@ import pathlib
 import numpy as np
 
 
-def frames(split: str, scenes: int, first_scene: int = 0) -> np.ndarray:
-    """The first camera frame of each suite episode of streets ``first_scene ..`` in
-    ``split``'s styles -> uint8 [N, H, W, 3]."""
+def frames(split: str, scenes: int) -> tuple[np.ndarray, np.ndarray]:
+    """The first camera frame of each suite episode of streets ``0 .. scenes - 1`` in
+    ``split``'s styles -> (uint8 [N, H, W, 3], each frame's street [N])."""
     import jax
 
     from envs.sidewalk import SidewalkEnv
     from s2e_jax import evaluate
 
-    eps = evaluate.suite(evaluate.NavBenchConfig(scenes=first_scene + scenes))
-    keep = eps["scene"] >= first_scene
+    eps = evaluate.suite(evaluate.NavBenchConfig(scenes=scenes))
     env = SidewalkEnv(evaluate.bench_env(split=split))
-    reset = jax.jit(jax.vmap(env.reset_to))
-    state = reset(*(eps[k][keep] for k in ("scene_key", "route_key", "task", "rng")))
-    return np.asarray(state.obs["frames"][:, -1])
+    state = jax.jit(jax.vmap(env.reset_to))(
+        *(eps[k] for k in ("scene_key", "route_key", "task", "rng")))
+    return np.asarray(state.obs["frames"][:, -1]), eps["scene"]
 
 
 def descriptor(images: np.ndarray, grid: int = 4) -> np.ndarray:
@@ -72,9 +71,9 @@ def jittered(images: np.ndarray, strength: float, draws: int, seed: int) -> np.n
 
 
 def run(strengths=(0.0, 0.1, 0.2, 0.3, 0.5), scenes: int = 26, draws: int = 4) -> str:
-    ref = frames("train", scenes)
-    query_in = frames("train", scenes, first_scene=scenes)
-    query_out = descriptor(frames("heldout", scenes))
+    train, street = frames("train", 2 * scenes)       # one compile for both train sets
+    ref, query_in = train[street < scenes], train[street >= scenes]
+    query_out = descriptor(frames("heldout", scenes)[0])
     lines = [f"jitter coverage: {len(ref)} train-style reference frames x {draws} draws, "
              f"{len(query_in)} train-style and {len(query_out)} held-out queries", "",
              "| color_jitter | d_in (median) | d_in (p95) | d_out (median) | covered |",

@@ -31,8 +31,10 @@ def _free_executables():
     keeps all of them passes Linux's default vm.max_map_count (65,530) late in the suite, and
     the next link segfaults (seen in XLA's deserialisation of a cache entry). Cached
     functions that a later file needs come back from the persistent cache."""
+    from s2e_jax.run import free_compiled
+
     yield
-    jax.clear_caches()
+    free_compiled()
     gc.collect()
 
 
