@@ -353,7 +353,7 @@ def jit_iteration(cfg: FinetuneConfig, s: Setup, ts: ppo.TrainState, env_state):
 def run(cfg: FinetuneConfig) -> dict[str, float]:
     from s2e_jax.checkpoint import Checkpointer
     from s2e_jax.config import to_dict
-    from s2e_jax.run import Run, StopSignal, agreed, progress
+    from s2e_jax.run import Run, StopSignal, agreed, progress, synced
 
     t0 = time.monotonic()            # wall_s / max_minutes: the whole run, setup included
     if cfg.distributed:
@@ -376,7 +376,7 @@ def run(cfg: FinetuneConfig) -> dict[str, float]:
             r = ckpt.restore({"train": ts, "env": env_state})
             ts, env_state = r.state["train"], r.state["env"]
             print(f"resumed {run_.dir} at iteration {r.step}")
-        it_fn = jit_iteration(cfg, s, ts, env_state)
+        it_fn = synced(jit_iteration(cfg, s, ts, env_state), "finetune/iteration")
         start = int(ts.iteration)
         for _ in progress(range(start, cfg.iterations), total=cfg.iterations, initial=start,
                           desc="finetune"):

@@ -265,10 +265,10 @@ def load_anchors(cfg: PretrainConfig) -> np.ndarray:
     if not path.is_file() and jax.process_index() == 0:
         anchors_lib.run(anchors_lib.AnchorConfig(sources=cfg.data.sources, num_anchors=m,
                                                  horizon=cfg.model.horizon, out=str(path)))
-    if jax.process_count() > 1:
-        from jax.experimental import multihost_utils
+    if jax.process_count() > 1:   # a barrier without collectives: K-means may take minutes
+        from s2e_jax.run import sync
 
-        multihost_utils.sync_global_devices(f"anchors {path}")
+        sync(f"anchors {path}")
     end = anchors_lib.load(path)["end"]
     if end.shape != (m, 2):
         raise ConfigError(f"anchors: {path} holds {end.shape[0]} anchors but "
@@ -308,6 +308,9 @@ def _all_rows(x: np.ndarray) -> np.ndarray:
         return x
     from jax.experimental import multihost_utils
 
+    from s2e_jax.run import sync
+
+    sync("all_rows")
     return np.asarray(multihost_utils.process_allgather(x, tiled=True))
 
 
@@ -342,7 +345,7 @@ def run(cfg: PretrainConfig) -> dict[str, float]:
     from s2e_jax.config import to_dict
     from s2e_jax.data.loader import make_loader
     from s2e_jax.models.config import check
-    from s2e_jax.run import Run, StopSignal, agreed, progress
+    from s2e_jax.run import Run, StopSignal, agreed, progress, synced
 
     t0 = time.monotonic()            # wall_s / max_minutes: the whole run, setup included
     if cfg.init:
@@ -389,8 +392,9 @@ def run(cfg: PretrainConfig) -> dict[str, float]:
             table = jax.device_put(loader.frame_table(), repl)
             eval_table = table if not cfg.eval_sources else jax.device_put(
                 eval_loader.frame_table(), repl)
-        step_fn = jax.jit(lambda s, b, a: train_step(cfg, s, b, a), donate_argnums=0)
-        eval_fn = jax.jit(lambda p, b, a: eval_step(cfg, p, b, a))
+        step_fn = synced(jax.jit(lambda s, b, a: train_step(cfg, s, b, a), donate_argnums=0),
+                         "pretrain/step")
+        eval_fn = synced(jax.jit(lambda p, b, a: eval_step(cfg, p, b, a)), "pretrain/eval")
         start = int(state.step)
         last: dict[str, float] = {}
         t_log = time.monotonic()

@@ -7,6 +7,7 @@
 from __future__ import annotations
 
 import datetime as _dt
+import itertools
 import json
 import math
 import os
@@ -116,11 +117,57 @@ def _new_directory(root: str | os.PathLike, name: str) -> pathlib.Path:
     return directory
 
 
+# Collectives between processes open their communicators lazily, at the first program
+# that needs them, and gloo (JAX's CPU collectives) waits only 30 s there for the other
+# processes (a fixed timeout in XLA). Processes that compile or build an env at different
+# speeds (a loaded host, a cold compile cache) drift further apart than that. So every
+# program with collectives first meets the other processes at a coordination-service
+# barrier, whose timeout is ours.
+_BARRIERS = itertools.count()
+SYNC_TIMEOUT_S = 3600.0
+
+
+def sync(name: str, timeout_s: float = SYNC_TIMEOUT_S) -> None:
+    """Wait until every process of a ``jax.distributed`` run gets here (no-op in one
+    process). Every process must call ``sync`` the same number of times, in the same order."""
+    if _processes()[1] == 1:
+        return
+    from jax._src import distributed  # the client's barrier has no public wrapper
+
+    distributed.global_state.client.wait_at_barrier(
+        f"s2e:{next(_BARRIERS)}:{name}", int(timeout_s * 1000))
+
+
+def synced(jitted, name: str):
+    """``jitted`` (a ``jax.jit`` function) in one process. With several: a function that,
+    for each new input signature, compiles ahead of time (``lower(...).compile()``), waits
+    at ``sync(name)`` and only then runs, so that no process enters the program's
+    collectives long after the others."""
+    if _processes()[1] == 1:
+        return jitted
+    import jax
+
+    compiled: dict = {}
+
+    def call(*args):
+        leaves, treedef = jax.tree.flatten(args)
+        key = (treedef, tuple((getattr(x, "shape", None), str(getattr(x, "dtype", type(x))),
+                               getattr(x, "sharding", None)) for x in leaves))
+        if key not in compiled:
+            compiled[key] = jitted.lower(*args).compile()
+            sync(name)
+        return compiled[key](*args)
+
+    return call
+
+
 def gathered(text: str) -> list[str]:
     """Every process's ``text``, in process order (``[text]`` in a one-process run)."""
     if _processes()[1] == 1:
         return [text]
     from jax.experimental import multihost_utils
+
+    sync("gathered")
 
     b = np.frombuffer(text.encode(), np.uint8)
     n = int(np.max(multihost_utils.process_allgather(np.asarray([len(b)], np.int64))))

@@ -161,3 +161,44 @@ def test_benchmarks_scale_over_devices(tmp_path):
         one, two = rows
         assert one["scaling_efficiency"] == 1.0
         assert two["scaling_efficiency"] == two[key] / (2 * one[key]) > 0
+
+
+# 2 processes x 2 CPU devices (argv: process id, coordinator, delay): process 1 starts its
+# collectives `delay` s after process 0, as a slow compile or env build on a loaded host does
+DRIFT_RUN = r"""
+import sys, time, jax, numpy as np
+from jax.sharding import Mesh, NamedSharding, PartitionSpec as P
+from s2e_jax import run
+from s2e_jax.pretrain import initialize_distributed
+pid, coordinator, delay = int(sys.argv[1]), sys.argv[2], float(sys.argv[3])
+initialize_distributed(coordinator, 2, pid)
+mesh = Mesh(np.array(jax.devices()), ("data",))
+x = jax.make_array_from_callback((4,), NamedSharding(mesh, P("data")),
+                                 lambda i: np.arange(1.0, 5.0)[i])
+time.sleep(delay * pid)
+names = run.gathered(f"p{pid}")              # one device per process: a first communicator
+time.sleep(delay * pid)
+total = run.synced(jax.jit(lambda a: a.sum(), out_shardings=NamedSharding(mesh, P())),
+                   "sum")(x)                 # all four devices: a second one
+print("OUT", names, float(total))
+"""
+
+
+def test_processes_far_apart_meet_before_collectives():
+    """gloo (JAX's CPU collectives) waits 30 s for the other processes when a communicator
+    opens. `gathered` and `synced` programs meet the other processes at a coordination-service
+    barrier first, so one process 35 s behind the other (twice) still gets its results."""
+    import socket
+
+    with socket.socket() as s:
+        s.bind(("127.0.0.1", 0))
+        port = s.getsockname()[1]
+    env = dict(os.environ, XLA_FLAGS="--xla_force_host_platform_device_count=2",
+               JAX_PLATFORMS="cpu", PYTHONPATH=str(ROOT), S2E_QUIET="1")
+    procs = [subprocess.Popen([sys.executable, "-c", DRIFT_RUN, str(i), f"127.0.0.1:{port}",
+                               "35"], env=env, stdout=subprocess.PIPE, stderr=subprocess.PIPE,
+                              text=True) for i in range(2)]
+    outs = [p.communicate(timeout=600) for p in procs]
+    for p, (out, err) in zip(procs, outs, strict=True):
+        assert p.returncode == 0, err[-3000:]
+        assert "OUT ['p0', 'p1'] 10.0" in out, out
