@@ -73,7 +73,8 @@ batch_sh, repl = pretrain.shardings(pretrain.data_mesh())
 local = {k: v[pid * B // 2:(pid + 1) * B // 2] for k, v in batch.items()}
 db = pretrain.device_batch(local, batch_sh)
 assert db["frames"].shape[0] == B and len(db["frames"].sharding.device_set) == 4
-s2, m2 = step(jax.device_put(state, repl), db, jax.device_put(anchors, repl))
+from s2e_jax.run import synced   # compiled, then a barrier: gloo gives a new communicator 30 s
+s2, m2 = synced(step, "dp step")(jax.device_put(state, repl), db, jax.device_put(anchors, repl))
 loss2 = float(np.asarray(m2["loss/total"].addressable_data(0)))
 np.testing.assert_allclose(float(m1["loss/total"]), loss2, rtol=1e-5)
 for a, b in zip(jax.tree.leaves(s1.params), jax.tree.leaves(s2.params), strict=True):
