@@ -52,7 +52,7 @@ def observations(driver, episodes: dict, steps: int):
         state = jax.vmap(env.reset_to)(ks, kr, t, rng)
         if steps == 0:
             return state
-        return rollout.episodes_from(env, evaluate._controller(driver, weights), state, steps,
+        return rollout.episodes_from(env, evaluate.driver_controller(driver, weights), state, steps,
                                      record=False)[2]
 
     state = run(driver.weights, episodes["scene_key"], episodes["route_key"], episodes["task"],

@@ -158,7 +158,8 @@ class Driver:
     cache: bool = True             # carry the past frames' features (same actions, faster)
 
 
-def _controller(d: Driver, weights):
+def driver_controller(d: Driver, weights):
+    """The ``envs`` controller of ``d`` with ``weights`` (``d.weights`` or traced ones)."""
     if d.kind in REFERENCES:
         return expert.CONTROLLERS[d.kind]
     return closed_loop.controller(d.kind, weights["params"], weights["anchors"], d.model,
@@ -176,7 +177,7 @@ def _suite_fn(d: Driver, steps: int, record: bool):
 
     def chunk(weights, ks, kr, t, rng):
         state = jax.vmap(env.reset_to)(ks, kr, t, rng)
-        m, traj, final = rollout.episodes_from(env, _controller(d, weights), state, steps,
+        m, traj, final = rollout.episodes_from(env, driver_controller(d, weights), state, steps,
                                                record=record)
         m["steps"] = final.info["steps"].astype(np.float32)
         m["path_len"] = final.info["layout"].path_len
