@@ -204,8 +204,7 @@ def run(cfg: BCvsFullConfig) -> dict:
             curves(run_.path("curves.png"), runs)
         ecfg = dataclasses.replace(cfg.eval, out_dir=str(root), name="navbench",
                                    policy=tuple(entries))
-        results = evaluate.run(ecfg)
-        free_compiled()
+        results = evaluate.run(ecfg)      # its policies' programs serve the drawn actions too
         from experiments.navbench import table
 
         md = (f"BC vs Full from `{cfg.policy}`, {cfg.minutes} min per RL method "
@@ -214,9 +213,9 @@ def run(cfg: BCvsFullConfig) -> dict:
         if cfg.eval_sampled:      # as RL acts: a draw from the mixture per step
             drawn = evaluate.run(dataclasses.replace(ecfg, name="navbench-sampled",
                                                      sample=True, references=()))
-            free_compiled()
             md += ("\n\nDrawn actions (`sample=true`, as the RL methods train):\n\n"
                    + table(drawn, ecfg.tasks, only_given=True))
+        free_compiled()
         if cfg.eval_train_styles:
             bench = dataclasses.replace(ecfg.bench, split="train")
             tcfg = dataclasses.replace(ecfg, name="navbench-train-styles", bench=bench,

@@ -158,12 +158,14 @@ class Driver:
     cache: bool = True             # carry the past frames' features (same actions, faster)
 
 
-def driver_controller(d: Driver, weights):
-    """The ``envs`` controller of ``d`` with ``weights`` (``d.weights`` or traced ones)."""
+def driver_controller(d: Driver, weights, sample=None):
+    """The ``envs`` controller of ``d`` with ``weights`` (``d.weights`` or traced ones);
+    ``sample``: ``d.sample``, or a traced bool that overrides it."""
     if d.kind in REFERENCES:
         return expert.CONTROLLERS[d.kind]
     return closed_loop.controller(d.kind, weights["params"], weights["anchors"], d.model,
-                                  d.env_cfg, d.spacing, d.goal, d.sample, d.cache)
+                                  d.env_cfg, d.spacing, d.goal,
+                                  d.sample if sample is None else sample, d.cache)
 
 
 @functools.lru_cache(maxsize=16)
@@ -175,10 +177,10 @@ def _suite_fn(d: Driver, steps: int, record: bool):
 
     env = SidewalkEnv(d.env_cfg)
 
-    def chunk(weights, ks, kr, t, rng):
+    def chunk(weights, sample, ks, kr, t, rng):
         state = jax.vmap(env.reset_to)(ks, kr, t, rng)
-        m, traj, final = rollout.episodes_from(env, driver_controller(d, weights), state, steps,
-                                               record=record)
+        m, traj, final = rollout.episodes_from(env, driver_controller(d, weights, sample),
+                                               state, steps, record=record)
         m["steps"] = final.info["steps"].astype(np.float32)
         m["path_len"] = final.info["layout"].path_len
         m["travelled"] = final.info["travelled"]
@@ -192,11 +194,14 @@ def run_suite(driver: Driver, episodes: dict[str, np.ndarray], steps: int, batch
     """Run every episode of ``episodes`` with ``driver``, ``batch`` worlds per call.
 
     Returns ``(metrics {name: [N]}, traj {xy, yaw, ped, done[, frame]: [T, N, ...]}, layouts)``.
-    One compile per (driver kind, model, env, steps, batch): the last chunk is padded.
+    One compile per (driver kind, model, env, steps, batch): the last chunk is padded; the
+    weights and ``driver.sample`` are arguments (drawn and most likely actions share it).
     """
     import jax
+    import jax.numpy as jp
 
-    fn = _suite_fn(dataclasses.replace(driver, weights=None), steps, record)
+    fn = _suite_fn(dataclasses.replace(driver, weights=None, sample=False), steps, record)
+    sample = jp.asarray(driver.sample, bool)
     n = len(episodes["scene"])
     batch = min(batch, n)
     outs = []
@@ -205,7 +210,7 @@ def run_suite(driver: Driver, episodes: dict[str, np.ndarray], steps: int, batch
         ix = np.minimum(np.arange(s, s + batch), n - 1)
         args = (episodes["scene_key"][ix], episodes["route_key"][ix], episodes["task"][ix],
                 episodes["rng"][ix])
-        m, traj, lay = jax.device_get(fn(driver.weights, *args))
+        m, traj, lay = jax.device_get(fn(driver.weights, sample, *args))
         keep = min(batch, n - s)
         outs.append((jax.tree.map(lambda a, k=keep: a[:k], m),
                      jax.tree.map(lambda a, k=keep: a[:, :k], traj),

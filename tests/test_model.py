@@ -166,3 +166,30 @@ def test_vit_encoder_behind_the_same_interface():
     assert "patch_embed" in params["params"]["visual_encoder"]
     with pytest.raises(ConfigError, match="vit_patch"):
         check(dataclasses.replace(cfg, vit_patch=3))
+
+
+def test_gmm_action_static_and_traced_flag_by_hand():
+    """Two modes, weights 0.6 / 0.4, means (1, 0) / (0, 1), std 0.01, scales 2 / 3: the most
+    likely action is (2, 0) from mode 0; draws take mode 1 40% of the time, near (0, 3). A
+    traced ``sample`` flag (one program for both ways) gives the same as the Python bool."""
+    from s2e_jax import distributions as dist
+
+    gmm = dist.GMM(logits=jp.log(jp.array([[0.6, 0.4]])),
+                   mean=jp.array([[[[1.0, 0.0]], [[0.0, 1.0]]]]),
+                   log_std=jp.full((1, 2, 1, 2), jp.log(0.01)), rho=jp.zeros((1, 2, 1)))
+    scale = jp.array([[2.0, 3.0]])
+    wp, mode = inference.gmm_action(gmm, scale, jax.random.PRNGKey(0), False)
+    np.testing.assert_allclose(np.asarray(wp), [[[2.0, 0.0]]])
+    assert int(mode[0]) == 0
+    traced = jax.jit(lambda s, k: inference.gmm_action(gmm, scale, k, s))
+    keys = jax.random.split(jax.random.PRNGKey(1), 4000)
+    for flag in (False, True):
+        a = jax.vmap(lambda k, f=flag: inference.gmm_action(gmm, scale, k, f))(keys)
+        b = jax.vmap(lambda k, f=flag: traced(jp.asarray(f), k))(keys)
+        np.testing.assert_array_equal(np.asarray(a[1]), np.asarray(b[1]))
+        np.testing.assert_allclose(np.asarray(a[0]), np.asarray(b[0]), atol=1e-6)
+    wp, mode = (np.asarray(x) for x in b)
+    assert abs(mode.mean() - 0.4) < 0.03
+    for m, want in ((1, [0.0, 3.0]), (0, [2.0, 0.0])):        # within 5 std of the mean
+        got = wp[mode[:, 0] == m][:, 0, 0]
+        np.testing.assert_allclose(got, np.broadcast_to(want, got.shape), atol=0.15)

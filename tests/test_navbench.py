@@ -239,7 +239,8 @@ def test_eval_end_to_end_with_an_exported_policy(tmp_path):
 
 def test_sampled_actions_are_reproducible_draws(exported):
     """``sample=True``: the episodes differ from the most-likely ones, and the same episode
-    rng gives the same draws (a rerun of the suite repeats them exactly)."""
+    rng gives the same draws (a rerun of the suite repeats them exactly); both ways run one
+    compiled suite program (``sample`` is its argument)."""
     import dataclasses
 
     cfg = evaluate.presets()["tiny"]
@@ -250,6 +251,8 @@ def test_sampled_actions_are_reproducible_draws(exported):
     xy_det, xy_a, xy_b = (run(d)["xy"] for d in (det, drawn, drawn))
     np.testing.assert_array_equal(xy_a, xy_b)
     assert np.abs(xy_a - xy_det).max() > 1e-3
+    fn = evaluate._suite_fn(dataclasses.replace(det, weights=None), cfg.bench.steps, True)
+    assert fn._cache_size() == 1
 
 
 def test_feature_cache_gives_the_stateless_policy_episodes(exported):

@@ -27,12 +27,15 @@ def model_obs(obs: dict, spacing: float) -> dict:
                 goal_point=obs["goal_point"] / spacing)
 
 
-def gmm_action(gmm: dist.GMM, scale: jax.Array, rng: jax.Array, sample: bool):
-    """(normalised waypoints [B, T, 2] = shape x the mode's scale, mode [B])."""
-    if sample:
-        shape, mode = dist.sample(gmm, rng)
+def gmm_action(gmm: dist.GMM, scale: jax.Array, rng: jax.Array, sample):
+    """(normalised waypoints [B, T, 2] = shape x the mode's scale, mode [B]). ``sample``:
+    a Python bool, or a traced bool scalar (one program acts both ways; both are computed)."""
+    best = dist.most_likely(gmm), jp.argmax(gmm.logits, -1)
+    if isinstance(sample, bool):
+        shape, mode = dist.sample(gmm, rng) if sample else best
     else:
-        shape, mode = dist.most_likely(gmm), jp.argmax(gmm.logits, -1)
+        shape, mode = jax.tree.map(lambda a, b: jp.where(sample, a, b),
+                                   dist.sample(gmm, rng), best)
     sc = jp.take_along_axis(scale, mode[:, None], -1)
     return shape * sc[:, :, None], mode
 
