@@ -54,6 +54,7 @@ def stats(run: str, envs: int = 16, seed: int = 0, bc: str = "",
     import dataclasses
 
     import jax
+    from scipy.special import log_softmax
 
     from s2e_jax import config as config_lib
     from s2e_jax import finetune
@@ -114,7 +115,8 @@ def stats(run: str, envs: int = 16, seed: int = 0, bc: str = "",
             "|r|/|c|": _rms(r) / _rms(c),
             "shared(r)": _shared(r), "shared(c)": _shared(c)})
     dl = np.asarray(gmm.logits - gmm0.logits, np.float64)                      # [B, M]
-    lq, lq0 = (_log_softmax64(x.logits) for x in (gmm, gmm0))     # float64: KL >= 0 exactly
+    # in float64: the float32 log-softmax leaves the KL of two nearly equal mixtures at -1e-8
+    lq, lq0 = (log_softmax(np.asarray(x.logits, np.float64), axis=-1) for x in (gmm, gmm0))
     metres = [np.asarray(g.mean, np.float64) * np.asarray(v, np.float64)[..., None, None]
               * cfg.spacing for g, v in ((gmm, scale), (gmm0, scale0))]
     dmu = metres[0] - metres[1]                                                # [B, M, T, 2]
@@ -135,14 +137,6 @@ def stats(run: str, envs: int = 16, seed: int = 0, bc: str = "",
 
 def _rms(x) -> float:
     return float(np.sqrt((np.asarray(x, np.float64) ** 2).mean()))
-
-
-def _log_softmax64(logits) -> np.ndarray:
-    """log_softmax over the last axis in float64 (the float32 one leaves a KL of two nearly
-    equal mixtures at -1e-8)."""
-    x = np.asarray(logits, np.float64)
-    x = x - x.max(-1, keepdims=True)
-    return x - np.log(np.exp(x).sum(-1, keepdims=True))
 
 
 def _shared(x) -> float:

@@ -68,4 +68,3 @@ def exported(tmp_path_factory):
     export_policy(path, {"params": jax.device_get(params), "anchors": anchors},
                   {"model": to_dict(model), "step": 0})
     return str(path), params
-

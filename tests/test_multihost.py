@@ -12,6 +12,31 @@ import sys
 ROOT = pathlib.Path(__file__).resolve().parents[1]
 
 
+def _coordinator() -> str:
+    """``127.0.0.1:<a free port>`` for ``jax.distributed``."""
+    import socket
+
+    with socket.socket() as s:
+        s.bind(("127.0.0.1", 0))
+        return f"127.0.0.1:{s.getsockname()[1]}"
+
+
+def _run_together(script: str, jobs, timeout: float = 900) -> list[str]:
+    """``python -c script *argv`` for every ``(cpu_devices, argv)`` of ``jobs``, all at once;
+    waits for all of them, checks that each exited 0 -> their stdouts."""
+    procs = []
+    for devices, argv in jobs:
+        env = dict(os.environ, XLA_FLAGS=f"--xla_force_host_platform_device_count={devices}",
+                   JAX_PLATFORMS="cpu", PYTHONPATH=str(ROOT), S2E_QUIET="1")
+        procs.append(subprocess.Popen([sys.executable, "-c", script, *map(str, argv)], env=env,
+                                      stdout=subprocess.PIPE, stderr=subprocess.PIPE,
+                                      text=True))
+    outs = [p.communicate(timeout=timeout) for p in procs]
+    for p, (_, err) in zip(procs, outs, strict=True):
+        assert p.returncode == 0, err[-3000:]
+    return [out for out, _ in outs]
+
+
 # `s2e finetune` as one run of 2 processes x 2 CPU devices (argv: process id or "ref",
 # coordinator, out dir) and, as the reference, one process with 4 devices
 PPO_RUN = r"""
@@ -34,28 +59,16 @@ def test_finetune_run_over_two_processes_matches_four_devices(tmp_path):
     loopback (2 processes x 2 CPU devices) writes one run folder (process 0's) with one
     metrics log and a checkpoint per iteration, and logs what one 4-device process logs."""
     import json
-    import socket
 
     import numpy as np
 
     from s2e_jax.checkpoint import Checkpointer
     from s2e_jax.run import read_metrics
 
-    with socket.socket() as s:
-        s.bind(("127.0.0.1", 0))
-        port = s.getsockname()[1]
-    procs = []
-    for who, devices in (("0", 2), ("1", 2), ("ref", 4)):
-        env = dict(os.environ, XLA_FLAGS=f"--xla_force_host_platform_device_count={devices}",
-                   JAX_PLATFORMS="cpu", PYTHONPATH=str(ROOT), S2E_QUIET="1")
-        procs.append(subprocess.Popen(
-            [sys.executable, "-c", PPO_RUN, who, f"127.0.0.1:{port}", str(tmp_path)], env=env,
-            stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True))
-    outs = [p.communicate(timeout=900) for p in procs]
-    last = []
-    for p, (out, err) in zip(procs, outs, strict=True):
-        assert p.returncode == 0, err[-3000:]
-        last.append(json.loads(out.split("LAST ", 1)[1].splitlines()[0]))
+    coordinator = _coordinator()
+    outs = _run_together(PPO_RUN, [(devices, (who, coordinator, tmp_path))
+                                   for who, devices in (("0", 2), ("1", 2), ("ref", 4))])
+    last = [json.loads(out.split("LAST ", 1)[1].splitlines()[0]) for out in outs]
     mh = sorted(tmp_path.glob("mh-*"))
     assert len(mh) == 1, mh
     rows = read_metrics(mh[0])
@@ -96,8 +109,6 @@ def test_pretrain_resume_over_two_processes_is_exact(tmp_path):
     (every process gets its own loader state back) ends with the parameters of the run that
     did not stop; its checkpoints export from one process. The uninterrupted run is an anchor
     sweep's one run: one sweep folder, its table written once."""
-    import socket
-
     import jax
     import numpy as np
 
@@ -106,17 +117,10 @@ def test_pretrain_resume_over_two_processes_is_exact(tmp_path):
     from s2e_jax.export import run as export_run
 
     shards = data_bench.synthetic(str(tmp_path / "syn"), n=6, steps=24, size=16)
-    with socket.socket() as s:
-        s.bind(("127.0.0.1", 0))
-        port = s.getsockname()[1]
-    env = dict(os.environ, XLA_FLAGS="--xla_force_host_platform_device_count=2",
-               JAX_PLATFORMS="cpu", PYTHONPATH=str(ROOT), S2E_QUIET="1")
-    procs = [subprocess.Popen([sys.executable, "-c", PRETRAIN_RUN, str(i), f"127.0.0.1:{port}",
-                               shards, str(tmp_path / "out")], env=env, stdout=subprocess.PIPE,
-                              stderr=subprocess.PIPE, text=True) for i in range(2)]
-    outs = [p.communicate(timeout=900) for p in procs]
-    for p, (out, err) in zip(procs, outs, strict=True):
-        assert p.returncode == 0, err[-3000:]
+    coordinator = _coordinator()
+    outs = _run_together(PRETRAIN_RUN, [(2, (i, coordinator, shards, tmp_path / "out"))
+                                        for i in range(2)])
+    for out in outs:
         assert "OK" in out
     (sweep_dir,) = (tmp_path / "out" / "a").iterdir()
     assert "| 4 |" in (sweep_dir / "anchors.md").read_text()
@@ -147,12 +151,8 @@ def test_benchmarks_scale_over_devices(tmp_path):
     worlds / batch per device, the work really split, efficiency against one device."""
     import json
 
-    env = dict(os.environ, XLA_FLAGS="--xla_force_host_platform_device_count=4",
-               JAX_PLATFORMS="cpu", PYTHONPATH=str(ROOT), S2E_QUIET="1")
-    r = subprocess.run([sys.executable, "-c", BENCH_SCALING, str(tmp_path)], env=env,
-                       capture_output=True, text=True, timeout=900)
-    assert r.returncode == 0, r.stderr[-3000:]
-    ppo_rows, pre_rows = json.loads(r.stdout.split("ROWS ", 1)[1].splitlines()[0])
+    (out,) = _run_together(BENCH_SCALING, [(4, (tmp_path,))])
+    ppo_rows, pre_rows = json.loads(out.split("ROWS ", 1)[1].splitlines()[0])
     assert [(x["devices"], x["devices_used"], x["worlds"]) for x in ppo_rows] == [
         (1, 1, 4), (2, 2, 8)]
     assert [(x["devices"], x["devices_used"], x["batch"]) for x in pre_rows] == [
@@ -188,17 +188,6 @@ def test_processes_far_apart_meet_before_collectives():
     """gloo (JAX's CPU collectives) waits 30 s for the other processes when a communicator
     opens. `gathered` and `synced` programs meet the other processes at a coordination-service
     barrier first, so one process 35 s behind the other (twice) still gets its results."""
-    import socket
-
-    with socket.socket() as s:
-        s.bind(("127.0.0.1", 0))
-        port = s.getsockname()[1]
-    env = dict(os.environ, XLA_FLAGS="--xla_force_host_platform_device_count=2",
-               JAX_PLATFORMS="cpu", PYTHONPATH=str(ROOT), S2E_QUIET="1")
-    procs = [subprocess.Popen([sys.executable, "-c", DRIFT_RUN, str(i), f"127.0.0.1:{port}",
-                               "35"], env=env, stdout=subprocess.PIPE, stderr=subprocess.PIPE,
-                              text=True) for i in range(2)]
-    outs = [p.communicate(timeout=600) for p in procs]
-    for p, (out, err) in zip(procs, outs, strict=True):
-        assert p.returncode == 0, err[-3000:]
+    coordinator = _coordinator()
+    for out in _run_together(DRIFT_RUN, [(2, (i, coordinator, 35)) for i in range(2)], 600):
         assert "OUT ['p0', 'p1'] 10.0" in out, out

@@ -30,12 +30,14 @@ def model_obs(obs: dict, spacing: float) -> dict:
 def gmm_action(gmm: dist.GMM, scale: jax.Array, rng: jax.Array, sample):
     """(normalised waypoints [B, T, 2] = shape x the mode's scale, mode [B]). ``sample``:
     a Python bool, or a traced bool scalar (one program acts both ways; both are computed)."""
-    best = dist.most_likely(gmm), jp.argmax(gmm.logits, -1)
+    def best():
+        return dist.most_likely(gmm), jp.argmax(gmm.logits, -1)
+
     if isinstance(sample, bool):
-        shape, mode = dist.sample(gmm, rng) if sample else best
+        shape, mode = dist.sample(gmm, rng) if sample else best()
     else:
         shape, mode = jax.tree.map(lambda a, b: jp.where(sample, a, b),
-                                   dist.sample(gmm, rng), best)
+                                   dist.sample(gmm, rng), best())
     sc = jp.take_along_axis(scale, mode[:, None], -1)
     return shape * sc[:, :, None], mode
 
