@@ -269,7 +269,10 @@ def load_anchors(cfg: PretrainConfig) -> np.ndarray:
         from s2e_jax.run import sync
 
         sync(f"anchors {path}")
-    end = anchors_lib.load(path)["end"]
+    try:
+        end = anchors_lib.load(path)["end"]
+    except ValueError as e:
+        raise ConfigError(f"anchors: {e}") from None
     if end.shape != (m, 2):
         raise ConfigError(f"anchors: {path} holds {end.shape[0]} anchors but "
                           f"model.num_anchors={m}")

@@ -5,6 +5,7 @@ from __future__ import annotations
 import dataclasses
 import json
 
+import jax
 import numpy as np
 import pytest
 
@@ -30,6 +31,67 @@ def test_normalised_waypoints_hand_values(tmp_path):
     # heading-aligned straight line: waypoint k is (k+1) * 0.2 m / 0.25 m ahead, no lateral
     np.testing.assert_allclose(wps[0, :, 0], (np.arange(10) + 1) * 0.8, atol=1e-4)
     np.testing.assert_allclose(wps[..., 1], 0.0, atol=1e-4)
+
+
+def _arc(n, rate, speed=1.0, spacing=0.25, name="a"):
+    """Constant speed ``speed`` m/s and yaw rate ``rate`` rad/s from the origin, 5 Hz."""
+    yaw = np.arange(n) * rate * 0.2
+    step = speed * 0.2 * np.stack([np.cos(yaw), np.sin(yaw)], -1)
+    pos = np.concatenate([np.zeros((1, 2)), np.cumsum(step[:-1], 0)])
+    return Trajectory(positions=pos, yaw=yaw, timestamps=np.arange(n) * 0.2,
+                      frames=np.full((n, 16, 16, 3), 120, np.uint8), dataset="synthetic",
+                      spacing=spacing, name=name)
+
+
+def test_trajectory_shapes_hand_values():
+    # straight steps of 0.8 spacing units: velocity scale 0.8, shape k * 1.0
+    w = np.stack([(np.arange(10) + 1) * 0.8, np.zeros(10)], -1)[None]
+    np.testing.assert_allclose(anchors.trajectory_shapes(w)[0, :, 0], np.arange(10) + 1.0)
+    # a standing robot (scale 0) is divided by V_MIN, not by zero
+    assert np.isfinite(anchors.trajectory_shapes(np.zeros((1, 10, 2)))).all()
+
+
+def test_oracle_discrete_hits_end_points_when_scale_is_not_one(tmp_path):
+    """Anchors live in the loss's shape space: with the assigned anchor and the true velocity
+    scale, a Discrete model reproduces the end points of RECON-like data (velocity scale 0.8,
+    eight turn rates). Waypoint-space anchors (radius 8 here) miss them by about 2 units."""
+    import jax.numpy as jp
+
+    from s2e_jax import losses
+
+    rates = np.linspace(-0.6, 0.6, 8)
+    trajs = [_arc(14, r, speed=1.0, name=f"a{i}") for i, r in enumerate(rates)]
+    shards.convert(trajs, tmp_path / "s")
+    cfg = anchors.AnchorConfig(sources=(str(tmp_path / "s"),), num_anchors=8, iters=50,
+                               out=str(tmp_path / "s" / "a.npz"))
+    a = anchors.load(anchors.run(cfg))
+    assert str(a["space"]) == "shape"
+    wps = anchors.normalised_waypoints(shards.ShardReader(tmp_path / "s").index, 10)
+    scale = np.linalg.norm(np.diff(np.concatenate([np.zeros((len(wps), 1, 2)), wps], 1),
+                                   axis=1), axis=-1).mean(-1)
+    np.testing.assert_allclose(scale, 0.8, atol=1e-4)
+    # anchors at the shape end points: 10 steps of length 1 along an arc, radius < 10
+    assert np.all(np.linalg.norm(a["end"], axis=-1) > 9.0)
+
+    def oracle_fde(end):
+        h = losses.assign_modes(jp.asarray(end), losses.target_shape(jp.asarray(wps),
+                                                                     jp.asarray(scale)))
+        out = {"mean": jp.zeros((1, len(wps), 8, 10, 2)),
+               "scale": jp.broadcast_to(jp.asarray(scale)[None, :, None], (1, len(wps), 8)),
+               "logits": 10.0 * jax.nn.one_hot(h, 8)[None]}
+        traj, probs = losses.predicted_trajectories(out, jp.asarray(end), "discrete")
+        return np.asarray(losses.min_ade_fde(traj, probs, jp.asarray(wps), k=1)[1])
+
+    assert oracle_fde(a["end"]).max() < 0.05
+    waypoint_space = np.asarray(a["end"]) * 0.8       # the old anchors: K-means of w, not s
+    assert oracle_fde(waypoint_space).mean() > 1.0
+
+
+def test_waypoint_space_anchor_file_is_refused(tmp_path):
+    np.savez(tmp_path / "old.npz", end=np.zeros((4, 2)), start=np.zeros((4, 2)),
+             count=np.ones(4))
+    with pytest.raises(ValueError, match="old.npz.*s2e anchors"):
+        anchors.load(tmp_path / "old.npz")
 
 
 def test_kmeans_recovers_separated_clusters():

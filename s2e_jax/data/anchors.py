@@ -1,10 +1,13 @@
 """K-means anchors over the unified dataset (the paper's intention points).
 
 For every valid sample position (trajectory, t) the next ``horizon`` waypoints are taken in
-the robot frame at t, normalised by the dataset's spacing (as the loader does). K-means
-clusters their end points into ``num_anchors`` intention points; for the plot (the paper's
-anchor figure) each cluster also reports the mean first waypoint (its start point).
-Stored beside the shards as ``anchors-<K>.npz`` (end [K, 2], start [K, 2], count [K]).
+the robot frame at t, normalised by the dataset's spacing (as the loader does), then divided
+by their velocity scale (mean step norm, floored at ``losses.V_MIN``): the trajectory *shape*
+in which the AGDM loss assigns modes and the model reads its anchors. K-means clusters the
+shapes' end points into ``num_anchors`` intention points; for the plot (the paper's anchor
+figure) each cluster also reports the mean first shape point (its start point).
+Stored beside the shards as ``anchors-<K>.npz`` (end [K, 2], start [K, 2], count [K],
+space "shape"); a file without ``space`` (waypoint space, before 2026-12-16) is refused.
 """
 
 from __future__ import annotations
@@ -14,6 +17,10 @@ import json
 import pathlib
 
 import numpy as np
+
+from s2e_jax.losses import V_MIN
+
+SPACE = "shape"     # waypoints / spacing / velocity scale, as losses.target_shape
 
 
 @dataclasses.dataclass(frozen=True)
@@ -53,6 +60,14 @@ def normalised_waypoints(index: dict, horizon: int) -> np.ndarray:
     return np.concatenate(out).astype(np.float32)
 
 
+def trajectory_shapes(wps: np.ndarray) -> np.ndarray:
+    """``[S, T, 2]`` normalised waypoints -> shapes ``w / max(v, V_MIN)`` with ``v`` the mean
+    step norm (``w_0 = 0``), the loader's ``velocity_scale``."""
+    steps = np.diff(np.concatenate([np.zeros_like(wps[:, :1]), wps], 1), axis=1)
+    v = np.linalg.norm(steps, axis=-1).mean(-1)
+    return wps / np.maximum(v, V_MIN)[:, None, None]
+
+
 def kmeans(x: np.ndarray, k: int, iters: int, seed: int) -> tuple[np.ndarray, np.ndarray]:
     """Lloyd's K-means with k-means++ seeding -> (centres [k, D], labels [N])."""
     rng = np.random.default_rng(seed)
@@ -79,8 +94,8 @@ def kmeans(x: np.ndarray, k: int, iters: int, seed: int) -> tuple[np.ndarray, np
 def compute(cfg: AnchorConfig) -> dict[str, np.ndarray]:
     from s2e_jax.data.shards import ShardReader
 
-    wps = np.concatenate([normalised_waypoints(ShardReader(s).index, cfg.horizon)
-                          for s in cfg.sources])
+    wps = trajectory_shapes(np.concatenate(
+        [normalised_waypoints(ShardReader(s).index, cfg.horizon) for s in cfg.sources]))
     rng = np.random.default_rng(cfg.seed)
     if len(wps) > cfg.max_samples:
         wps = wps[rng.choice(len(wps), cfg.max_samples, replace=False)]
@@ -92,7 +107,8 @@ def compute(cfg: AnchorConfig) -> dict[str, np.ndarray]:
     start = np.stack([wps[labels == j, 0].mean(0) if (labels == j).any() else np.zeros(2)
                       for j in range(cfg.num_anchors)])
     count = np.bincount(labels, minlength=cfg.num_anchors)
-    return {"end": end.astype(np.float32), "start": start.astype(np.float32), "count": count}
+    return {"end": end.astype(np.float32), "start": start.astype(np.float32), "count": count,
+            "space": np.array(SPACE)}
 
 
 def plot(anchors: dict[str, np.ndarray], path: str | pathlib.Path, title: str = ""):
@@ -106,8 +122,8 @@ def plot(anchors: dict[str, np.ndarray], path: str | pathlib.Path, title: str = 
                label="end points")
     ax.scatter(anchors["start"][:, 1], anchors["start"][:, 0], marker="o", c="green", s=12,
                label="start points")
-    ax.set_xlabel("lateral (left +), normalised")
-    ax.set_ylabel("forward, normalised")
+    ax.set_xlabel("lateral (left +), shape units")
+    ax.set_ylabel("forward, shape units")
     ax.invert_xaxis()
     ax.set_aspect("equal")
     ax.legend(fontsize=8)
@@ -121,7 +137,12 @@ def load(path: str | pathlib.Path) -> dict[str, np.ndarray]:
     if not path.is_file():
         raise FileNotFoundError(f"anchors file not found: {path} (run `s2e anchors`)")
     with np.load(path) as z:
-        return {k: z[k] for k in z.files}
+        out = {k: z[k] for k in z.files}
+    if str(out.get("space", "")) != SPACE:
+        raise ValueError(f"anchors file {path} holds waypoint-space anchors (no space={SPACE!r}); "
+                         f"the loss reads anchors as trajectory shapes: delete it and rerun "
+                         f"`s2e anchors` (pretraining recomputes a missing file)")
+    return out
 
 
 def run(cfg: AnchorConfig) -> pathlib.Path:
@@ -132,7 +153,7 @@ def run(cfg: AnchorConfig) -> pathlib.Path:
         np.savez(f, **anchors)
     out.with_suffix(".json").write_text(json.dumps(
         {"sources": list(cfg.sources), "num_anchors": cfg.num_anchors,
-         "horizon": cfg.horizon, "seed": cfg.seed}, indent=2))
+         "horizon": cfg.horizon, "seed": cfg.seed, "space": SPACE}, indent=2))
     plot(anchors, out.with_suffix(".png"))
     print(f"anchors -> {out} (+ .png plot)")
     return out
