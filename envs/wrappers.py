@@ -59,20 +59,26 @@ class AutoResetWrapper(Wrapper):
     """Worlds that finish restart from a cached initial state (their own layout).
 
     The cache ``info["first"]`` is refreshed with new layouts by :func:`refresh_resets`
-    (e.g. once per training iteration, with a jitted reset), which keeps resets out of
-    the per-step cost.
+    (the finetune loop does so every ``refresh_every`` iterations, with a jitted reset),
+    which keeps resets out of the per-step cost. ``info["layouts"] [B]`` counts the layouts
+    each world has played (1 at reset, +1 at the first restart after a refresh);
+    ``info["cache_fresh"] [B]`` says the cache holds a layout the world has not played yet.
     Before restarting, the finished episode's metrics are kept in ``info["final_metrics"]``.
     """
+
+    OWN = ("first", "final_metrics", "layouts", "cache_fresh")
 
     def reset(self, rng):
         s = self.env.reset(rng)
         first = (s.data, s.obs, s.info)
-        return s.replace(info=dict(s.info, first=first, final_metrics=s.metrics))
+        b = s.done.shape
+        return s.replace(info=dict(s.info, first=first, final_metrics=s.metrics,
+                                   layouts=jp.ones(b, jp.int32),
+                                   cache_fresh=jp.zeros(b, bool)))
 
     def step(self, state, action):
         first = state.info["first"]
-        inner = state.replace(info={k: v for k, v in state.info.items()
-                                    if k not in ("first", "final_metrics")})
+        inner = state.replace(info={k: v for k, v in state.info.items() if k not in self.OWN})
         s = self.env.step(inner, action)
         done = s.done > 0
 
@@ -84,13 +90,19 @@ class AutoResetWrapper(Wrapper):
         obs = jax.tree.map(pick, first[1], s.obs)
         kept = {k: s.info[k] for k in ("truncation",) if k in s.info}
         info = jax.tree.map(pick, first[2], {k: v for k, v in s.info.items() if k in first[2]})
-        info.update(kept, first=first, final_metrics=s.metrics)
+        fresh = state.info["cache_fresh"]
+        info.update(kept, first=first, final_metrics=s.metrics,
+                    layouts=state.info["layouts"] + (done & fresh).astype(jp.int32),
+                    cache_fresh=fresh & ~done)
         return s.replace(data=data, obs=obs, info=info)
 
 
 def refresh_resets(state: State, fresh: State) -> State:
-    """Swap in new cached initial states (new layouts): ``fresh = jit(env.reset)(new_keys)``."""
-    return state.replace(info=dict(state.info, first=fresh.info["first"]))
+    """Swap in new cached initial states (new layouts, routes, pedestrian starts):
+    ``fresh = env.reset(new_keys)`` of the same wrapped env. Episodes under way go on; each
+    world's next restart plays its new layout."""
+    return state.replace(info=dict(state.info, first=fresh.info["first"],
+                                   cache_fresh=jp.ones_like(state.info["cache_fresh"])))
 
 
 def wrap_for_training(env, episode_steps: int | None = None):

@@ -45,6 +45,9 @@ class FinetuneConfig:
     env: EnvConfig = EnvConfig(task="both", mode="train")   # camera follows the model
     ppo: ppo.PPOConfig = ppo.PPOConfig()
     seed: int = 0
+    # new layouts, routes and pedestrian starts for the worlds' next restarts (the
+    # auto-reset cache) every this many iterations; 0: each world replays its first layout
+    refresh_every: int = 1
     checkpoint_every: int = 25
     keep: int = 3
     resume: str = ""
@@ -321,8 +324,27 @@ def update(cfg: FinetuneConfig, s: Setup, ts: ppo.TrainState, flat, k_perm):
     return params, opt_state, lr, {k: v.mean() for k, v in ms.items()}
 
 
+def refresh_layouts(cfg: FinetuneConfig, s: Setup, ts: ppo.TrainState, env_state):
+    """Every ``cfg.refresh_every`` iterations, new cached resets for the worlds' next restarts
+    (new layouts, routes, pedestrian starts), drawn from ``(seed, iteration)``."""
+    from envs import wrappers
+
+    if cfg.refresh_every <= 0:
+        return env_state
+
+    def fresh(es):
+        key = jax.random.fold_in(jax.random.PRNGKey(cfg.seed + 2), ts.iteration)
+        return wrappers.refresh_resets(es, s.env.reset(jax.random.split(key, cfg.envs)))
+
+    if cfg.refresh_every == 1:
+        return fresh(env_state)
+    return jax.lax.cond(ts.iteration % cfg.refresh_every == 0, fresh, lambda es: es, env_state)
+
+
 def iteration(cfg: FinetuneConfig, s: Setup, ts: ppo.TrainState, env_state):
-    """One PPO iteration (``rollout`` then ``update``) -> (train state, env state, metrics)."""
+    """One PPO iteration (layout refresh, ``rollout``, ``update``) -> (train state, env state,
+    metrics)."""
+    env_state = refresh_layouts(cfg, s, ts, env_state)
     env_state, flat, infos, (key, k_perm) = rollout(cfg, s, ts, env_state)
     params, opt_state, lr, metrics = update(cfg, s, ts, flat, k_perm)
     episodes = jp.maximum(infos["episodes"].sum(), 1.0)
@@ -336,6 +358,7 @@ def iteration(cfg: FinetuneConfig, s: Setup, ts: ppo.TrainState, env_state):
         metrics[f"episode/success_{name}"] = (infos[f"task_success/{name}"].sum()
                                               / jp.maximum(n_task, 1.0))
     metrics["ppo/advantage_std"] = infos["ppo/advantage_std"]
+    metrics["layouts_seen"] = env_state.info["layouts"].sum()   # distinct layouts played
     ts = ppo.TrainState(params=params, opt_state=opt_state, lr=lr, rng=key,
                         iteration=ts.iteration + 1)
     return ts, env_state, metrics

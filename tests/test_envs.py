@@ -253,8 +253,17 @@ def test_wrappers_truncate_and_autoreset(eval_env):
     assert np.asarray(s.info["truncation"]).tolist() == [1.0, 1.0]
     assert np.asarray(s.info["steps"]).tolist() == [0, 0]
     np.testing.assert_allclose(np.asarray(s.data.qpos[:, :2]), start, atol=1e-6)
-    s2 = wrappers.refresh_resets(s, reset(jax.random.split(jax.random.PRNGKey(5), 2)))
-    assert not np.allclose(np.asarray(s2.info["first"][0].qpos[:, :2]), start)
+    assert np.asarray(s.info["layouts"]).tolist() == [1, 1]      # restarts replay layout 1
+    fresh = reset(jax.random.split(jax.random.PRNGKey(5), 2))
+    s2 = wrappers.refresh_resets(s, fresh)
+    new_start = np.asarray(fresh.data.qpos[:, :2])
+    assert not np.allclose(new_start, start)
+    # the episode under way keeps its layout; the next restart plays the new one, once counted
+    for i in range(6):
+        s2 = step(s2, stay)
+        assert np.asarray(s2.info["layouts"]).tolist() == ([1, 1] if i < 2 else [2, 2])
+        if i == 2:
+            np.testing.assert_allclose(np.asarray(s2.data.qpos[:, :2]), new_start, atol=1e-6)
 
 
 def test_eval_mode_counts_collisions(eval_env):

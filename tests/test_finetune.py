@@ -36,6 +36,7 @@ def test_ram_ppo_runs_freezes_and_resumes(exported, tmp_path):
     last = finetune.run(cfg)
     for k in ("ppo/loss", "ppo/approx_kl", "ppo/entropy", "reward/goal_coarse"):
         assert np.isfinite(last[k]), k
+    assert last["layouts_seen"] >= cfg.envs
     (run_a,) = (tmp_path / "a").iterdir()
     a = _final(cfg, run_a)
     # frozen: encoder, self-attention, the original cross-attention, heads -> bitwise equal
@@ -172,3 +173,29 @@ def test_bfloat16_compute_keeps_float32_params_and_heads(exported, tmp_path):
     np.testing.assert_allclose(np.asarray(g16.mean), np.asarray(g32.mean), atol=0.1)
     np.testing.assert_allclose(np.asarray(jax.nn.softmax(g16.logits)),
                                np.asarray(jax.nn.softmax(g32.logits)), atol=0.05)
+
+
+def test_worlds_see_new_layouts_deterministically(exported, tmp_path):
+    """The auto-reset cache is refreshed from (seed, iteration): new layouts at every
+    iteration, the same ones for the same seed, none on the off-iterations of refresh_every."""
+    cfg = _cfg(exported[0], tmp_path, 1)
+    s = finetune.Setup(cfg)
+    ts, env = finetune.init_state(cfg, s)
+    refresh = jax.jit(lambda c, t, e: finetune.refresh_layouts(c, s, t, e), static_argnums=0)
+
+    def cached_goals(c, it):
+        e = refresh(c, ts.replace(iteration=jp.asarray(it, jp.int32)), env)
+        return np.asarray(e.info["first"][2]["layout"].goal), np.asarray(e.info["cache_fresh"])
+
+    first = np.asarray(env.info["first"][2]["layout"].goal)
+    g0, fresh0 = cached_goals(cfg, 0)
+    g1, _ = cached_goals(cfg, 1)
+    assert fresh0.all() and not np.allclose(g0, first) and not np.allclose(g0, g1)
+    np.testing.assert_array_equal(cached_goals(cfg, 1)[0], g1)              # deterministic
+    other = dataclasses.replace(cfg, seed=cfg.seed + 1)
+    assert not np.allclose(cached_goals(other, 1)[0], g1)
+    every2 = dataclasses.replace(cfg, refresh_every=2)
+    g, fresh = cached_goals(every2, 1)
+    np.testing.assert_array_equal(g, first)
+    assert not fresh.any()
+    np.testing.assert_array_equal(cached_goals(every2, 2)[0], cached_goals(cfg, 2)[0])
