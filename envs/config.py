@@ -44,6 +44,10 @@ class SceneConfig:
     goal_distance: tuple[float, float] = (5.0, 30.0)
     crossing_prob: float = 0.25      # start and goal on opposite sides, via the crosswalk
     path_points: int = 32            # reference global path waypoints
+    # visual styles of the train split: "narrow" (grey / beige concrete, brick or stucco), or
+    # "wide" (any colours outside the held-out palettes, wider tiles, a light gain); the
+    # held-out split is the same either way
+    train_styles: Literal["narrow", "wide"] = "narrow"
 
 
 @dataclasses.dataclass(frozen=True)

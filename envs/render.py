@@ -189,7 +189,7 @@ def render(layout: Layout, ped_pos: jax.Array, cam_pos: jax.Array, cam_mat: jax.
     albedo = pick(g_col, f_col, b_col, r_col, p_col)
     normal = pick(up, f_nrm, b_nrm, r_nrm, p_nrm)
     shade = 0.45 + 0.55 * jp.clip((normal * _SUN).sum(-1), 0.0, 1.0)
-    col = albedo * shade[:, None]
+    col = albedo * (shade * pal.light)[:, None]
     sky = jp.array([0.55, 0.70, 0.92]) * (0.8 + 0.2 * jp.clip(d[:, 2:3] * 3, 0, 1))
     hit = t < _FAR * 0.5
     haze = jp.clip(t / 80.0, 0.0, 0.6)[:, None]

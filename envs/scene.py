@@ -41,6 +41,7 @@ class Palette:
     facade: jax.Array        # [2, 3] per side
     window: jax.Array        # [3]
     tile: jax.Array          # [] tile size [m]
+    light: jax.Array         # [] gain on the sun-lit shading (1: the standard light)
 
 
 @struct.dataclass
@@ -83,10 +84,48 @@ class Layout:
     task: jax.Array           # [] int32 index into TASKS (empty, obstacle, pedestrian, both)
 
 
-def _palette(key: jax.Array, split: str) -> Palette:
+# The held-out palettes: centre colours per surface and the half width of the uniform noise
+# drawn around them (`_palette`, split "heldout"). Wide train styles keep out of these boxes.
+HELDOUT_COLOURS = {
+    "sidewalk": ((0.62, 0.34, 0.30), (0.42, 0.42, 0.46), 0.04),
+    "facade": ((0.35, 0.45, 0.62), (0.55, 0.62, 0.48), 0.05),
+    "road": ((0.18, 0.19, 0.24), 0.03),
+    "grass": ((0.50, 0.55, 0.26), 0.05),
+}
+STYLE_MARGIN = 0.09    # wide train colours stay this far (L-inf) from every held-out centre
+
+
+def push_out(c: jax.Array, centre, radius: float) -> jax.Array:
+    """Move colours ``c [..., 3]`` that lie within L-inf ``radius`` of ``centre [3]`` radially
+    onto that box's surface; others stay."""
+    d = c - jp.asarray(centre)
+    m = jp.abs(d).max(-1, keepdims=True)
+    inside = m < radius
+    at_centre = m < 1e-6                                  # the centre itself: push along +1
+    d, m = jp.where(at_centre, jp.ones_like(d), d), jp.where(at_centre, 1.0, m)
+    return jp.where(inside, jp.asarray(centre) + d * (radius / m), c)
+
+
+def _outside_heldout(c: jax.Array, surface: str) -> jax.Array:
+    for centre in HELDOUT_COLOURS[surface][:-1]:
+        c = push_out(c, centre, STYLE_MARGIN)
+    return c
+
+
+def _palette(key: jax.Array, split: str, styles: str = "narrow") -> Palette:
     ks = jax.random.split(key, 8)
     u = lambda k, lo, hi, shape=(): jax.random.uniform(k, shape, minval=lo, maxval=hi)
-    if split == "train":
+    light = jp.ones(())
+    if split == "train" and styles == "wide":
+        # any paving, facade, asphalt and vegetation colour outside the held-out boxes, wider
+        # tile sizes (held-out 0.3-0.6 m stays out) and a light gain
+        side = _outside_heldout(u(ks[0], 0.15, 0.90, (3,)), "sidewalk")
+        facade = _outside_heldout(u(ks[1], 0.10, 0.90, (2, 3)), "facade")
+        road = _outside_heldout(u(ks[2], 0.08, 0.42) + u(ks[3], -0.05, 0.05, (3,)), "road")
+        grass = _outside_heldout(u(ks[4], 0.10, 0.70, (3,)), "grass")
+        tile = u(ks[5], 0.6, 1.6)
+        light = u(ks[6], 0.7, 1.3)
+    elif split == "train":
         # grey / beige concrete, dark asphalt, brick or stucco facades
         side = jp.array([0.66, 0.65, 0.62]) + u(ks[0], -0.06, 0.06, (3,))
         facade = jp.array([[0.62, 0.36, 0.28], [0.80, 0.75, 0.62]])[
@@ -96,17 +135,19 @@ def _palette(key: jax.Array, split: str) -> Palette:
         tile = u(ks[5], 0.6, 1.2)
     else:
         # held-out styles: red / dark pavers, bluish asphalt, painted facades, dry grass
-        side = jp.array([[0.62, 0.34, 0.30], [0.42, 0.42, 0.46]])[
-            jax.random.randint(ks[0], (), 0, 2)] + u(ks[1], -0.04, 0.04, (3,))
-        facade = jp.array([[0.35, 0.45, 0.62], [0.55, 0.62, 0.48]])[
-            jax.random.randint(ks[2], (2,), 0, 2)] + u(ks[3], -0.05, 0.05, (2, 3))
-        road = jp.array([0.18, 0.19, 0.24]) + u(ks[4], -0.03, 0.03)
-        grass = jp.array([0.50, 0.55, 0.26]) + u(ks[5], -0.05, 0.05, (3,))
+        h = HELDOUT_COLOURS
+        side = jp.array(h["sidewalk"][:2])[jax.random.randint(ks[0], (), 0, 2)] + u(
+            ks[1], -h["sidewalk"][2], h["sidewalk"][2], (3,))
+        facade = jp.array(h["facade"][:2])[jax.random.randint(ks[2], (2,), 0, 2)] + u(
+            ks[3], -h["facade"][2], h["facade"][2], (2, 3))
+        road = jp.array(h["road"][0]) + u(ks[4], -h["road"][1], h["road"][1])
+        grass = jp.array(h["grass"][0]) + u(ks[5], -h["grass"][1], h["grass"][1], (3,))
         tile = u(ks[6], 0.3, 0.6)
     return Palette(
         road=road, sidewalk=side, sidewalk_alt=side * 0.85, kerb=jp.array([0.80, 0.80, 0.78]),
         grass=grass, soil=jp.array([0.36, 0.25, 0.16]), marking=jp.array([0.93, 0.93, 0.90]),
-        facade=jp.clip(facade, 0, 1), window=jp.array([0.20, 0.27, 0.35]), tile=tile)
+        facade=jp.clip(facade, 0, 1), window=jp.array([0.20, 0.27, 0.35]), tile=tile,
+        light=light)
 
 
 def _sides(key: jax.Array, split: str):
@@ -245,8 +286,9 @@ def sample_layout(key: jax.Array, cfg: SceneConfig, task: str | jax.Array, split
     base = dict(road_half=road_half, walk_lo=walk_lo, walk_hi=walk_hi, facade_y=facade_y,
                 facade_h=facade_h, pit_x=pit_x, pit_on=pit_on, cross_x=cross_x,
                 cross_half=cross_half, half_length=half_length,
-                palette=_palette(palette_key, split), start=start, start_yaw=start_yaw, goal=goal,
-                goal_yaw=goal_yaw, path=path, path_len=path_len, task=task.astype(jp.int32))
+                palette=_palette(palette_key, split, cfg.train_styles), start=start,
+                start_yaw=start_yaw, goal=goal, goal_yaw=goal_yaw, path=path, path_len=path_len,
+                task=task.astype(jp.int32))
     partial = Layout(**base, **_empty_slots(cfg))
     obstacles = _obstacles(next(k), partial, cfg, split, has_obstacles)
     peds = _pedestrians(next(k), partial, cfg, split, has_pedestrians)

@@ -126,6 +126,20 @@ def test_suite_is_held_out_never_training(suite_layouts):
     train = jax.device_get(jax.vmap(lambda k: scene._palette(k, "train").sidewalk)(
         jax.random.split(jax.random.PRNGKey(0), 256)))
     assert in_train_box(train).all()
+    # 1b. wide train styles (scene.train_styles=wide) keep STYLE_MARGIN (L-inf) from every
+    #     held-out centre; the suite's colours lie within their noise (< margin) of one
+    wide = jax.device_get(jax.vmap(lambda k: scene._palette(k, "train", "wide"))(
+        jax.random.split(jax.random.PRNGKey(1), 1024)))
+    for surface, colours in (("sidewalk", wide.sidewalk), ("facade", wide.facade),
+                             ("grass", wide.grass), ("road", wide.road)):
+        centres = np.array(scene.HELDOUT_COLOURS[surface][:-1])
+        gap = np.abs(colours[..., None, :] - centres).max(-1).min(-1)
+        assert gap.min() >= scene.STYLE_MARGIN - 1e-5, surface
+    suite_gap = np.abs(lay.palette.sidewalk[:, None] - np.array(
+        scene.HELDOUT_COLOURS["sidewalk"][:2])).max(-1).min(-1)
+    assert suite_gap.max() <= scene.HELDOUT_COLOURS["sidewalk"][2] + 1e-5
+    assert wide.sidewalk.std(0).min() > 3 * train.std(0).max()          # a wider spread
+    assert (wide.tile >= 0.6).all() and 0.7 <= wide.light.min() <= wide.light.max() <= 1.3
     # 2. the suite's keys come from a root no training path uses
     keys = {tuple(k) for k in np.asarray(eps["scene_key"])} | {
         tuple(k) for k in np.asarray(eps["route_key"])}
@@ -284,3 +298,13 @@ def test_feature_cache_gives_the_stateless_policy_episodes(exported):
                     for c in (True, False))
         np.testing.assert_allclose(t_c["xy"], t_f["xy"], atol=1e-4)
         assert np.abs(t_c["xy"][-1] - t_c["xy"][0]).max() > 1e-2      # the robots moved
+
+
+def test_push_out_hand_case():
+    from envs import scene
+
+    c = jp.array([[0.50, 0.50, 0.50], [0.45, 0.50, 0.50], [0.80, 0.50, 0.50]])
+    out = np.asarray(scene.push_out(c, (0.45, 0.50, 0.50), 0.1))
+    np.testing.assert_allclose(out[0], [0.55, 0.50, 0.50], atol=1e-6)   # radially, onto the box
+    np.testing.assert_allclose(out[1], [0.55, 0.60, 0.60], atol=1e-6)   # the centre: along +1
+    np.testing.assert_allclose(out[2], [0.80, 0.50, 0.50])             # outside: unchanged

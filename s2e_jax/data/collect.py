@@ -13,7 +13,7 @@ from typing import Literal
 
 import numpy as np
 
-from envs.config import CameraConfig, EnvConfig
+from envs.config import CameraConfig, EnvConfig, SceneConfig
 
 
 @dataclasses.dataclass(frozen=True)
@@ -30,6 +30,8 @@ class CollectConfig:
     dataset: str = ""                # the dataset label in the records; "": sim_<robot>
     spacing: float = 0.25            # metric waypoint spacing (m); the expert drives <= 1.4 m/s
     split: Literal["train", "heldout"] = "train"
+    # visual styles of the train split (envs.config.SceneConfig.train_styles)
+    styles: Literal["narrow", "wide"] = "narrow"
     camera: CameraConfig = CameraConfig(height=64, width=64)
     frames_per_shard: int = 4096
     # drive with an exported policy instead of the expert (S2E-SFT: rollouts of the pretrained
@@ -57,7 +59,8 @@ def trajectories(cfg: CollectConfig, progress=None):
     for task_id, task in enumerate(cfg.tasks):
         if driver is None:
             env_cfg, controller = (EnvConfig(robot=cfg.robot, task=task, split=cfg.split,
-                                             mode="train", camera=cfg.camera),
+                                             mode="train", camera=cfg.camera,
+                                             scene=SceneConfig(train_styles=cfg.styles)),
                                    expert.CONTROLLERS["expert"])
         else:
             env_cfg, controller = driver(task)
@@ -98,8 +101,9 @@ def _policy_driver(cfg: CollectConfig):
     params, anchors, model, header = load_any(cfg.policy)
 
     def driver(task):
-        env_cfg = dataclasses.replace(closed_loop.env_for(model, task, cfg.split),
-                                      robot=cfg.robot, mode="train")
+        env_cfg = closed_loop.env_for(model, task, cfg.split)
+        scene = dataclasses.replace(env_cfg.scene, train_styles=cfg.styles)
+        env_cfg = dataclasses.replace(env_cfg, robot=cfg.robot, mode="train", scene=scene)
         return env_cfg, closed_loop.controller(header["kind"], params, anchors, model, env_cfg,
                                                header["spacing"])
 
@@ -113,7 +117,8 @@ def run(cfg: CollectConfig) -> dict:
     manifest = shards.convert(trajectories(cfg, progress), cfg.out, max_reject_fraction=1.0,
                               overwrite=cfg.overwrite, frames_per_shard=cfg.frames_per_shard,
                               extra={"source": "s2e collect", "tasks": list(cfg.tasks),
-                                     "driver": cfg.policy or "expert", "robot": cfg.robot})
+                                     "driver": cfg.policy or "expert", "robot": cfg.robot,
+                                     "styles": cfg.styles})
     print(f"collected {manifest['num_trajectories']} trajectories, {manifest['num_frames']} "
           f"frames ({manifest['num_rejected']} episodes dropped) -> {cfg.out}")
     return manifest
