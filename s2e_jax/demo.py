@@ -29,6 +29,9 @@ _DEMO_MODEL = dataclasses.replace(named("tiny"), image_size=32, cnn_widths=(16, 
                                   context=4, horizon=10, num_anchors=8)
 
 
+SMALL_RL = 50     # fewer RAM-PPO iterations than this: the table says RL cannot show yet
+
+
 @dataclasses.dataclass(frozen=True)
 class DemoConfig:
     name: str = "demo"
@@ -190,4 +193,10 @@ def results_table(results: dict, cfg: DemoConfig, offline: dict) -> str:
             f"{offline.get('eval/min_ade_m', float('nan')):.3f} m, mAP "
             f"{offline.get('eval/map', float('nan')):.3f}); full = bc + "
             f"{cfg.finetune.iterations} RAM-PPO iterations.")
+    if 0 < cfg.finetune.iterations < SMALL_RL:
+        head += (f" At this size ({cfg.finetune.iterations} iterations of "
+                 f"{cfg.finetune.envs} worlds x {cfg.finetune.ppo.horizon} steps) RL cannot "
+                 f"move the success rate measurably: the zero-gated RAM starts as the BC "
+                 f"policy, so a bc / full gap here is episode noise. The RL gain is measured at "
+                 f"GPU size (`s2e demo --preset gpu`, RESULTS.md).")
     return evaluate.markdown(results, head)

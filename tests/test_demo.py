@@ -25,3 +25,18 @@ def test_demo_tiny_end_to_end(tmp_path):
     assert (run_dir / "rollout_empty_bc.mp4").stat().st_size > 0
     assert (run_dir / "sr.png").stat().st_size > 1000
     assert (run_dir / "topdown_empty_expert.png").stat().st_size > 1000
+
+
+def test_results_table_says_when_rl_is_too_small_to_show():
+    import dataclasses
+
+    from s2e_jax import demo
+
+    base = demo.presets()["default"]
+    results = {"bc": {"wheeled": {}}}
+    say = "RL cannot move the success rate measurably"
+    assert say in demo.results_table(results, base, {})
+    for iters in (0, demo.SMALL_RL):
+        cfg = dataclasses.replace(base, finetune=dataclasses.replace(base.finetune,
+                                                                     iterations=iters))
+        assert say not in demo.results_table(results, cfg, {})
