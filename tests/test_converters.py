@@ -459,3 +459,88 @@ def test_resample_epoch_timestamps_keep_last_frame():
     t = synthetic(9, "epoch")
     t = dataclasses.replace(t, timestamps=1.7e9 + np.arange(9) / 4.0)   # 2.0 s at 4 Hz
     assert len(resample(t)) == frames_at_5hz(9) == 11
+
+
+# ------------------------------------------------- nothing lost on failure (issue 21)
+
+
+def _files(d):
+    return {p.name: p.read_bytes() for p in sorted(d.iterdir())}
+
+
+def _bad(name):
+    t = synthetic(5, name)
+    return dataclasses.replace(t, timestamps=t.timestamps[::-1].copy())   # time runs back
+
+
+def test_failed_conversion_into_an_unfinished_folder_keeps_its_frames(shard_dir, tmp_path):
+    """The defect: converting into a folder without MANIFEST.json deleted its frames before
+    anything was validated, also when the conversion then failed."""
+    (shard_dir / "MANIFEST.json").unlink()
+    before = _files(shard_dir)
+    with pytest.raises(ConversionError, match="no trajectory found.*left as it was"):
+        convert([], shard_dir)
+    assert _files(shard_dir) == before
+    with pytest.raises(ConversionError, match="no valid trajectory.*reasons in"):
+        convert([_bad("b0"), ("b1", "unreadable")], shard_dir)
+    after = _files(shard_dir)
+    assert {k: v for k, v in after.items() if k != "rejects.jsonl"} == {
+        k: v for k, v in before.items() if k != "rejects.jsonl"}
+    assert len(read_rejects(shard_dir)) == 2
+    assert not shards.staging_dir(shard_dir).exists()
+
+
+def test_failed_overwrite_keeps_a_complete_folder_readable(shard_dir):
+    before = _files(shard_dir)
+    with pytest.raises(ConversionError, match=r"reasons in .*shards\.rejects\.jsonl"):
+        convert([_bad("b0"), synthetic(5, "ok")], shard_dir, overwrite=True,
+                max_reject_fraction=0.2)
+    assert _files(shard_dir) == before                 # its rejects.jsonl too (checksummed)
+    assert ShardReader(shard_dir).num_trajectories == 2
+    rejects = (shard_dir.parent / "shards.rejects.jsonl").read_text().splitlines()
+    assert [json.loads(r)["trajectory"] for r in rejects] == ["b0"]
+
+
+def test_interrupted_conversion_leaves_the_old_folder_and_no_staging(shard_dir):
+    before = _files(shard_dir)
+
+    def source():
+        yield synthetic(5, "new")
+        raise KeyboardInterrupt
+
+    with pytest.raises(KeyboardInterrupt):
+        convert(source(), shard_dir, overwrite=True)
+    assert _files(shard_dir) == before
+    assert not shards.staging_dir(shard_dir).exists()
+    # a stale staging folder (a SIGKILLed conversion) is cleaned by the next writer
+    shards.staging_dir(shard_dir).mkdir()
+    (shards.staging_dir(shard_dir) / "frames-00000.array_record").write_bytes(b"junk")
+    convert([synthetic(7, "t2")], shard_dir, overwrite=True)
+    assert ShardReader(shard_dir).num_trajectories == 1
+    assert not shards.staging_dir(shard_dir).exists()
+
+
+def test_empty_source_leaves_no_output_folder(tmp_path):
+    with pytest.raises(ConversionError, match="no trajectory found"):
+        convert([], tmp_path / "new")
+    assert sorted(p.name for p in tmp_path.iterdir()) == []
+
+
+def test_utm_scale_positions_keep_their_waypoints(tmp_path):
+    """Positions are stored in float64: at UTM-like coordinates (x + 5e5, y + 4e6 m) float32
+    moved the converted waypoints by up to 0.87 spacing units."""
+    from s2e_jax.data.anchors import normalised_waypoints
+
+    rng = np.random.default_rng(0)
+    n = 30
+    pos = np.cumsum(rng.uniform(0.1, 0.3, (n, 2)), 0)
+    yaw = np.arctan2(*np.gradient(pos, axis=0).T[::-1])
+    make = lambda p: Trajectory(positions=p, yaw=yaw, timestamps=np.arange(n) * 0.2,
+                                frames=np.stack([solid(RED)] * n), dataset="recon",
+                                spacing=0.25, name="t")
+    convert([make(pos)], tmp_path / "local")
+    convert([make(pos + [5e5, 4e6])], tmp_path / "utm")
+    idx = [ShardReader(tmp_path / d).index for d in ("local", "utm")]
+    assert idx[1]["positions"].dtype == np.float64
+    a, b = (normalised_waypoints(i, 10) for i in idx)
+    np.testing.assert_allclose(b, a, atol=1e-6)

@@ -19,6 +19,7 @@ import hashlib
 import json
 import os
 import pathlib
+import shutil
 import threading
 from collections.abc import Iterable
 
@@ -67,12 +68,24 @@ def decode_jpeg(data: bytes) -> np.ndarray | None:
 RAW_MAX_PIXELS = 96 * 96      # "auto": raw records up to this size, JPEG above
 
 
-class ShardWriter:
-    """Append trajectories; ``close()`` writes the index and the manifest (last, atomically).
+SHARD_FILES = ("MANIFEST.json", "index.npz", "rejects.jsonl")   # besides frames-*.array_record
 
-    Refuses a folder that already holds a manifest unless ``overwrite``: nothing written
-    before is lost by accident. ``encoding``: ``jpeg``, ``raw`` or ``auto`` (raw for frames
-    up to 96x96, where JPEG decoding would dominate the loader, JPEG above).
+
+def staging_dir(dst: pathlib.Path) -> pathlib.Path:
+    """Where a conversion into ``dst`` writes before it is complete: a hidden sibling."""
+    return dst.parent / f".{dst.name}.partial"
+
+
+class ShardWriter:
+    """Append trajectories; ``close()`` writes the index and the manifest, then moves the
+    complete folder into place.
+
+    Everything is written to :func:`staging_dir` first; ``dst`` is not touched until
+    ``close()`` has a valid, complete set of files, so a failed or killed conversion leaves
+    what ``dst`` held before as it was (``abort()`` removes the staging folder; a later
+    writer removes a stale one). Refuses a folder that already holds a manifest unless
+    ``overwrite``. ``encoding``: ``jpeg``, ``raw`` or ``auto`` (raw for frames up to 96x96,
+    where JPEG decoding would dominate the loader, JPEG above).
     """
 
     def __init__(self, dst: str | os.PathLike, *, frames_per_shard: int = 4096,
@@ -87,10 +100,11 @@ class ShardWriter:
         if (self.dst / "MANIFEST.json").exists() and not overwrite:
             raise ShardError(f"{self.dst} already holds shards (MANIFEST.json); "
                              "pass overwrite to replace them")
-        self.dst.mkdir(parents=True, exist_ok=True)
-        for old in self.dst.glob("frames-*.array_record"):
-            old.unlink()
-        (self.dst / "MANIFEST.json").unlink(missing_ok=True)
+        if self.dst.exists() and not self.dst.is_dir():
+            raise ShardError(f"{self.dst} exists and is not a folder")
+        self.stage = staging_dir(self.dst)
+        shutil.rmtree(self.stage, ignore_errors=True)     # left by a killed conversion
+        self.stage.mkdir(parents=True)
         self.frames_per_shard = frames_per_shard
         self.quality = jpeg_quality
         self._writer = None
@@ -110,7 +124,7 @@ class ShardWriter:
         self._shard += 1
         name = f"frames-{self._shard:05d}.array_record"
         self._files.append(name)
-        self._writer = self._arm.ArrayRecordWriter(str(self.dst / name), "group_size:1")
+        self._writer = self._arm.ArrayRecordWriter(str(self.stage / name), "group_size:1")
         self._in_shard = 0
 
     def reject(self, name: str, reason: str) -> None:
@@ -136,7 +150,7 @@ class ShardWriter:
                                else encode_jpeg(frame, self.quality))
             self._in_shard += 1
         self._offsets.append(self._offsets[-1] + len(t))
-        self._pos.append(t.positions.astype(np.float32))
+        self._pos.append(t.positions.astype(np.float64))   # UTM-size coordinates need it
         self._yaw.append(t.yaw.astype(np.float32))
         self._ts.append(t.timestamps.astype(np.float64))
         self._ds.append(self._datasets.setdefault(t.dataset, len(self._datasets)))
@@ -152,13 +166,17 @@ class ShardWriter:
     def rejected(self) -> int:
         return len(self._rejects)
 
-    def close(self, extra: dict | None = None) -> pathlib.Path:
+    def _close_writer(self):
         if self._writer is not None:
             self._writer.close()
             self._writer = None
+
+    def close(self, extra: dict | None = None) -> pathlib.Path:
+        """Write index, rejects and manifest, then move the folder into ``dst``."""
+        self._close_writer()
         if self.accepted == 0:
             raise ConversionError(f"{self.dst}: no valid trajectory to write "
-                                  f"({self.rejected} rejected; see rejects.jsonl)")
+                                  f"({self.rejected} rejected)")
         cat = lambda xs: np.concatenate(xs) if xs else np.zeros(0)
         names = sorted(self._datasets, key=self._datasets.get)
         index = dict(offsets=np.asarray(self._offsets, np.int64), positions=cat(self._pos),
@@ -167,11 +185,9 @@ class ShardWriter:
                      traj_spacing=np.asarray(self._spacing, np.float32),
                      traj_names=np.asarray(self._names), dataset_names=np.asarray(names),
                      shard_sizes=np.asarray(self._shard_sizes(), np.int64))
-        with open(self.dst / "index.npz", "wb") as f:
+        with open(self.stage / "index.npz", "wb") as f:
             np.savez(f, **index)
-        with open(self.dst / "rejects.jsonl", "w") as f:
-            for r in self._rejects:
-                f.write(json.dumps(r) + "\n")
+        self.write_rejects(self.stage / "rejects.jsonl")
         files = self._files + ["index.npz", "rejects.jsonl"]
         manifest = {
             "format": FORMAT, "version": VERSION, "rate_hz": RATE_HZ,
@@ -179,14 +195,52 @@ class ShardWriter:
             "image_size": list(self._image_size), "num_trajectories": self.accepted,
             "num_frames": int(self._offsets[-1]), "num_rejected": self.rejected,
             "datasets": {n: int(np.sum(np.asarray(self._ds) == i)) for i, n in enumerate(names)},
-            "files": {n: {"sha256": sha256(self.dst / n), "bytes": (self.dst / n).stat().st_size}
-                      for n in files},
+            "files": {n: {"sha256": sha256(self.stage / n),
+                          "bytes": (self.stage / n).stat().st_size} for n in files},
             **(extra or {}),
         }
-        tmp = self.dst / "MANIFEST.json.tmp"
-        tmp.write_text(json.dumps(manifest, indent=2) + "\n")
-        tmp.replace(self.dst / "MANIFEST.json")
+        (self.stage / "MANIFEST.json").write_text(json.dumps(manifest, indent=2) + "\n")
+        self._commit(files)
         return self.dst
+
+    def _commit(self, files: list[str]) -> None:
+        """Replace ``dst``'s shard files by the staged ones, the old manifest removed first
+        and the new one moved last: at no point does ``dst`` read as a complete folder of
+        mixed files."""
+        self.dst.mkdir(parents=True, exist_ok=True)
+        (self.dst / "MANIFEST.json").unlink(missing_ok=True)
+        for old in list(self.dst.glob("frames-*.array_record")) + [
+                self.dst / n for n in SHARD_FILES[1:]]:
+            old.unlink(missing_ok=True)
+        for name in files:
+            os.replace(self.stage / name, self.dst / name)
+        os.replace(self.stage / "MANIFEST.json", self.dst / "MANIFEST.json")
+        shutil.rmtree(self.stage, ignore_errors=True)
+
+    def discard(self) -> None:
+        """Drop the staged files (``dst`` untouched)."""
+        self._close_writer()
+        shutil.rmtree(self.stage, ignore_errors=True)
+
+    def write_rejects(self, path: pathlib.Path) -> None:
+        with open(path, "w") as f:
+            for r in self._rejects:
+                f.write(json.dumps(r) + "\n")
+
+    def abort(self) -> pathlib.Path | None:
+        """Drop the staged files; keep the reasons of the rejects (if any) where they can be
+        read without touching ``dst``'s shards: ``dst/rejects.jsonl`` when ``dst`` holds no
+        shard folder, else ``<dst>.rejects.jsonl`` beside it. Returns that path."""
+        self.discard()
+        if not self._rejects:
+            return None
+        if (self.dst / "MANIFEST.json").exists():
+            path = self.dst.parent / f"{self.dst.name}.rejects.jsonl"
+        else:
+            self.dst.mkdir(parents=True, exist_ok=True)
+            path = self.dst / "rejects.jsonl"
+        self.write_rejects(path)
+        return path
 
     def _shard_sizes(self) -> list[int]:
         total = self._offsets[-1]
@@ -206,24 +260,26 @@ def convert(trajectories: Iterable[Trajectory | tuple[str, str]], dst: str | os.
     ``max_reject_fraction``; rejects.jsonl lists the reasons either way."""
     w = ShardWriter(dst, frames_per_shard=frames_per_shard, overwrite=overwrite,
                     encoding=encoding)
-    it = trajectories if progress is None else progress(trajectories)
-    for t in it:
-        if isinstance(t, tuple):
-            w.reject(*t)
-        else:
-            reason = validate(t)
-            w.add(resample(t) if reason is None else t)
-    total = w.accepted + w.rejected
-    if total and w.rejected / total > max_reject_fraction:
-        if w._writer is not None:
-            w._writer.close()
-        with open(w.dst / "rejects.jsonl", "w") as f:
-            for r in w._rejects:
-                f.write(json.dumps(r) + "\n")
-        raise ConversionError(
-            f"{w.rejected} of {total} trajectories rejected (> {max_reject_fraction:.0%}); "
-            f"reasons in {w.dst / 'rejects.jsonl'}")
-    w.close(extra)
+    try:
+        it = trajectories if progress is None else progress(trajectories)
+        for t in it:
+            if isinstance(t, tuple):
+                w.reject(*t)
+            else:
+                reason = validate(t)
+                w.add(resample(t) if reason is None else t)
+        total = w.accepted + w.rejected
+        if total == 0:
+            raise ConversionError(f"no trajectory found in the source; {w.dst} left as it was")
+        if w.accepted == 0 or w.rejected / total > max_reject_fraction:
+            share = ("no valid trajectory" if w.accepted == 0
+                     else f"more than {max_reject_fraction:.0%} rejected")
+            raise ConversionError(f"{w.rejected} of {total} trajectories rejected ({share}); "
+                                  f"reasons in {w.abort()}; {w.dst} left as it was")
+        w.close(extra)
+    except BaseException:
+        w.discard()
+        raise
     return json.loads((w.dst / "MANIFEST.json").read_text())
 
 
