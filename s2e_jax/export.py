@@ -53,7 +53,8 @@ def restore_run(run: str | pathlib.Path, step: int | None = None) -> tuple[dict,
 
         pcfg = config_lib.from_dict(pretrain.PretrainConfig, raw)
         anchors = pretrain.load_anchors(pcfg)
-        target = jax.eval_shape(lambda: pretrain.init_state(pcfg, anchors))
+        # shapes only: a pretrained encoder's weights come from the checkpoint, not the file
+        target = jax.eval_shape(lambda: pretrain.init_state(pcfg, anchors, encoder=None))
         with Checkpointer(ckpt_dir, async_save=False) as ck:
             restored = ck.restore(target, step)
         params, model = restored.state.params, pcfg.model

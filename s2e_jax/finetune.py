@@ -95,11 +95,14 @@ class Setup:
     def __init__(self, cfg: FinetuneConfig):
         from envs import wrappers
         from envs.sidewalk import SidewalkEnv
+        from s2e_jax.models.policy import pretrained_encoder, with_encoder
         from s2e_jax.models.rl import RLPolicy, from_pretrained, trainable_mask
 
+        encoder = None
         if cfg.scratch:
             self.model_cfg, anchors, pre = cfg.model, default_anchors(
                 cfg.model.num_anchors, cfg.model.horizon), None
+            encoder = pretrained_encoder(cfg.model)   # checked before anything compiles
         else:
             if not cfg.policy:
                 raise ConfigError("policy: give an exported policy (s2e export RUN), or "
@@ -134,12 +137,13 @@ class Setup:
                for k, s in self.env.env.observation_shapes().items() if k != "depth"}
         params = jax.jit(self.rl.init)(jax.random.PRNGKey(cfg.seed), obs, jp.array([3]),
                                        self.anchors)["params"]
-        self.params = params if pre is None else from_pretrained(params, pre)
+        self.params = with_encoder(params, encoder) if pre is None else from_pretrained(params,
+                                                                                          pre)
         if cfg.init_log_std:     # the std head's bias: log sigma of the exploration at init
             head = dict(self.params["std_head"])
             head["bias"] = jp.full_like(head["bias"], cfg.init_log_std)
             self.params = dict(self.params, std_head=head)
-        self.mask = trainable_mask(self.params, self.mode)
+        self.mask = trainable_mask(self.params, self.mode, m)
         self.goal_mode = {"image": 1, "point": 2, "both": 3}[cfg.goal]
 
 

@@ -27,7 +27,13 @@ from s2e_jax import augment, losses
 from s2e_jax.config import ConfigError
 from s2e_jax.data.loader import LoaderConfig
 from s2e_jax.models.config import ModelConfig, named
-from s2e_jax.models.policy import S2EPolicy, sample_goal_mode
+from s2e_jax.models.policy import (
+    S2EPolicy,
+    frozen_mask,
+    pretrained_encoder,
+    sample_goal_mode,
+    with_encoder,
+)
 
 
 @dataclasses.dataclass(frozen=True)
@@ -107,8 +113,13 @@ def schedule(cfg: PretrainConfig) -> optax.Schedule:
 
 
 def optimizer(cfg: PretrainConfig) -> optax.GradientTransformation:
-    return optax.chain(optax.clip_by_global_norm(cfg.grad_clip),
-                       optax.adamw(schedule(cfg), weight_decay=cfg.weight_decay))
+    """Clip, AdamW; a frozen pretrained encoder's leaves (:func:`frozen_mask`) get a zero
+    update (weight decay included)."""
+    opt = [optax.clip_by_global_norm(cfg.grad_clip),
+           optax.adamw(schedule(cfg), weight_decay=cfg.weight_decay)]
+    if cfg.model.encoder == "efficientnet_lite0":
+        opt.append(optax.masked(optax.set_to_zero(), lambda p: frozen_mask(p, cfg.model)))
+    return optax.chain(*opt)
 
 
 def dummy_obs(m: ModelConfig, batch: int = 1) -> dict:
@@ -117,11 +128,19 @@ def dummy_obs(m: ModelConfig, batch: int = 1) -> dict:
                 goal_point=jp.zeros((batch, 2)), goal_image=jp.zeros((batch, s, s, 3), jp.uint8))
 
 
-def init_state(cfg: PretrainConfig, anchors: jax.Array) -> TrainState:
+def init_state(cfg: PretrainConfig, anchors: jax.Array, encoder: dict | str | None = "load"
+               ) -> TrainState:
+    """Fresh parameters. A pretrained visual encoder (``model.encoder=efficientnet_lite0``)
+    takes the parameters ``encoder``: by default read from ``model.encoder_weights`` (and
+    checked) before anything compiles; None keeps the random init (the parameters come from
+    an ``init`` policy)."""
+    if isinstance(encoder, str):
+        encoder = pretrained_encoder(cfg.model)
     model = S2EPolicy(cfg.model)
     k_init, k_run = jax.random.split(jax.random.PRNGKey(cfg.seed))
     init = jax.jit(model.init)
     params = init(k_init, dummy_obs(cfg.model), anchors, jp.array([3]))["params"]
+    params = with_encoder(params, encoder)
     return TrainState(step=jp.zeros((), jp.int32), params=params,
                       opt_state=optimizer(cfg).init(params), rng=k_run)
 
@@ -354,6 +373,9 @@ def run(cfg: PretrainConfig) -> dict[str, float]:
     if cfg.init:
         cfg = _with_init_model(cfg)
     check(cfg.model)
+    # a pretrained encoder's weights, read and checked before anything compiles (an init
+    # policy brings its own; a resumed checkpoint replaces them)
+    encoder = None if cfg.init else pretrained_encoder(cfg.model)
     if not 0.0 <= cfg.color_jitter <= 1.0:
         raise ConfigError(f"color_jitter={cfg.color_jitter} must lie in [0, 1]")
     if cfg.distributed:
@@ -375,7 +397,7 @@ def run(cfg: PretrainConfig) -> dict[str, float]:
             run_.checkpoint_dir, max_to_keep=cfg.keep,
             keep_every=cfg.keep_every or None) as ckpt, StopSignal(cfg.max_minutes) as stop:
         batch_sh, repl = shardings(data_mesh())
-        state = init_state(cfg, anchors)
+        state = init_state(cfg, anchors, encoder)
         if cfg.init:
             from s2e_jax.checkpoint import load_policy
 

@@ -8,6 +8,12 @@ head predicts the mode scores, the Gaussian mixture over the normalised trajecto
 (per mode and waypoint: mu_x, mu_y, log sigma_x, log sigma_y, rho) and a positive velocity
 scale per mode; the metric trajectory is ``shape * scale * spacing``.
 
+The visual encoder (``visual_encoder``: frames -> feature maps) is a CNN or ViT trained with
+the policy, or EfficientNet-Lite0 with ImageNet weights (``cfg.encoder="efficientnet_lite0"``):
+:func:`pretrained_encoder` reads its parameters from ``cfg.encoder_weights``, and unless
+``cfg.encoder_trainable`` it is frozen (a ``stop_gradient`` on its output, and
+:func:`frozen_mask` keeps it out of the optimizer); its BatchNorm statistics never train.
+
 Every cross-attention is a :class:`CrossAttention` named ``cross_attn``; with
 ``cfg.ram`` the decoder adds the residual attention module beside it (``ram``), so pretrained
 parameters load unchanged and only the new branch is new.
@@ -65,6 +71,66 @@ class ViTEncoder(nn.Module):
         for i in range(c.vit_layers):
             tokens = EncoderLayer(c, name=f"block{i}")(tokens, mask)
         return nn.LayerNorm(name="norm")(tokens).reshape(n, h, w, d)
+
+
+def visual_encoder(cfg: ModelConfig) -> nn.Module:
+    """The module ``cfg.encoder`` names: ``[N, H, W, 3] uint8`` -> ``[N, h, w, C]``."""
+    if cfg.encoder == "cnn":
+        return CNNEncoder(cfg)
+    if cfg.encoder == "vit":
+        return ViTEncoder(cfg)
+    from s2e_jax.models.efficientnet import EfficientNetLite0
+
+    return EfficientNetLite0(cfg.effnet_features, _dtype(cfg), frozen=not cfg.encoder_trainable)
+
+
+def pretrained_encoder(cfg: ModelConfig) -> dict | None:
+    """The visual encoder's parameters read from ``cfg.encoder_weights`` (None for an encoder
+    trained from scratch). Raises :class:`~s2e_jax.config.ConfigError` without a weights file,
+    or when it lacks a tensor or holds one of another shape (naming the key and both shapes);
+    nothing is compiled."""
+    if cfg.encoder != "efficientnet_lite0":
+        return None
+    from s2e_jax.config import ConfigError
+    from s2e_jax.models.config import _packaged_hint
+    from s2e_jax.models.efficientnet import load_params
+
+    if not cfg.encoder_weights:
+        raise ConfigError("model.encoder=efficientnet_lite0 needs model.encoder_weights=PATH"
+                          + _packaged_hint())
+    try:
+        return load_params(cfg.encoder_weights, cfg.effnet_features)
+    except ConfigError as e:
+        raise ConfigError(f"model.encoder_weights: {e}") from None
+
+
+def with_encoder(params: dict, encoder: dict | None) -> dict:
+    """``params`` (of :class:`S2EPolicy`, or any tree holding one under ``base``) with the
+    visual encoder's parameters replaced by ``encoder`` (unchanged for None)."""
+    if encoder is None:
+        return params
+    if "visual_encoder" not in params:
+        return dict(params, base=with_encoder(params["base"], encoder))
+    old = jax.tree.structure(params["visual_encoder"])
+    if jax.tree.structure(encoder) != old:
+        raise ValueError("the pretrained encoder's parameter tree differs from the model's")
+    return dict(params, visual_encoder=jax.tree.map(jp.asarray, encoder))
+
+
+def frozen_mask(params, cfg: ModelConfig):
+    """Which leaves of ``params`` never train (True): the whole pretrained visual encoder
+    unless ``cfg.encoder_trainable``, else its BatchNorm statistics. None when nothing is
+    frozen (the CNN and ViT encoders)."""
+    if cfg.encoder != "efficientnet_lite0":
+        return None
+
+    def label(path, _):
+        keys = [getattr(p, "key", str(p)) for p in path]
+        if "visual_encoder" not in keys:
+            return False
+        return not cfg.encoder_trainable or keys[-1] in ("mean", "var")
+
+    return jax.tree_util.tree_map_with_path(label, params)
 
 
 def grid_pool(fmap: jax.Array, grid: int) -> jax.Array:
@@ -183,7 +249,7 @@ class S2EPolicy(nn.Module):
 
     def setup(self):
         c = self.cfg
-        self.visual_encoder = CNNEncoder(c) if c.encoder == "cnn" else ViTEncoder(c)
+        self.visual_encoder = visual_encoder(c)
         self.frame_proj = nn.Dense(c.d_model, name="frame_proj")
         self.patch_proj = nn.Dense(c.d_model, name="patch_proj")
         self.goal_img_proj = nn.Dense(c.d_model, name="goal_img_proj")

@@ -20,7 +20,7 @@ from flax import linen as nn
 
 from s2e_jax import distributions as dist
 from s2e_jax.models.config import ModelConfig
-from s2e_jax.models.policy import MLP, S2EPolicy
+from s2e_jax.models.policy import MLP, S2EPolicy, frozen_mask
 
 
 class RLPolicy(nn.Module):
@@ -79,9 +79,11 @@ def from_pretrained(rl_params: dict, pretrained: dict) -> dict:
     return dict(rl_params, base=base)
 
 
-def trainable_mask(params: dict, mode: str) -> dict:
+def trainable_mask(params: dict, mode: str, cfg: ModelConfig | None = None) -> dict:
     """Which leaves train: ``ram`` (RAM branches + std head + critic), ``decft`` (decoder
-    layers, heads, std head, critic) or ``full`` (everything)."""
+    layers, heads, std head, critic) or ``full`` (everything); with the model config ``cfg``
+    never the leaves a pretrained encoder keeps frozen (:func:`~s2e_jax.models.policy.
+    frozen_mask`)."""
     if mode not in ("ram", "decft", "full"):
         raise ValueError(f"unknown finetune mode {mode!r} (ram, decft, full)")
 
@@ -93,4 +95,8 @@ def trainable_mask(params: dict, mode: str) -> dict:
             return "ram" in keys
         return any(k.startswith(("decoder", "head", "anchor_mlp")) for k in keys)
 
-    return jax.tree_util.tree_map_with_path(label, params)
+    mask = jax.tree_util.tree_map_with_path(label, params)
+    frozen = None if cfg is None else frozen_mask(params, cfg)
+    if frozen is None:
+        return mask
+    return jax.tree.map(lambda t, f: t and not f, mask, frozen)
