@@ -21,7 +21,7 @@ from s2e_jax.config import ConfigError
 from s2e_jax.models import efficientnet as E
 from s2e_jax.models import torch_legacy as T
 from s2e_jax.models.config import check, named
-from s2e_jax.models.policy import S2EPolicy, frozen_mask
+from s2e_jax.models.policy import S2EPolicy, frozen_mask, pretrained_encoder, with_encoder
 
 
 @pytest.fixture(scope="module")
@@ -325,6 +325,14 @@ def test_finetune_mask_keeps_the_encoder_frozen(weights):
     # the default (no config, or a CNN) is unchanged
     assert jax.tree.leaves(trainable_mask(params, "full")) == [True] * len(flat)
     assert frozen_mask(params, named("tiny")) is None
+    # finetune scratch=true: the file's weights go under base/visual_encoder
+    enc = pretrained_encoder(m)
+    placed = with_encoder(params, enc)["base"]["visual_encoder"]
+    assert placed["_conv_stem"]["kernel"] is not params["base"]["visual_encoder"][
+        "_conv_stem"]["kernel"]
+    np.testing.assert_array_equal(np.asarray(placed["_blocks_2"]["_bn1"]["var"]),
+                                  np.asarray(enc["_blocks_2"]["_bn1"]["var"]))
+    assert with_encoder(params, None) is params
 
 
 def test_pretrain_run_resume_export_keep_the_weights(weights, state_dict, tmp_path):
