@@ -10,6 +10,7 @@ from __future__ import annotations
 
 import atexit
 import dataclasses
+import hashlib
 import json
 import os
 import pathlib
@@ -23,7 +24,9 @@ import jax
 import numpy as np
 import orbax.checkpoint as ocp
 
-POLICY_FORMAT, POLICY_VERSION, POLICY_FILENAME = "s2e-policy", 1, "policy.msgpack"
+POLICY_FORMAT, POLICY_VERSION, POLICY_FILENAME = "s2e-policy", 2, "policy.msgpack"
+# version 1: params inline, no checksum (still read); version 2: params as one msgpack payload
+# with the sha256 of the payload and the model config in the header, checked on load
 _TMP_GLOB = "*.orbax-checkpoint-tmp*"
 
 
@@ -330,6 +333,10 @@ def _policy_path(path) -> pathlib.Path:
     return path / POLICY_FILENAME if path.is_dir() else path
 
 
+def _policy_digest(payload: bytes, config_text: str) -> str:
+    return hashlib.sha256(payload + config_text.encode()).hexdigest()
+
+
 def export_policy(path, params, model_config: dict) -> pathlib.Path:
     """Write ``params`` + ``model_config`` atomically to one msgpack file; return its path.
 
@@ -338,12 +345,15 @@ def export_policy(path, params, model_config: dict) -> pathlib.Path:
     path = _policy_path(path)
     path.parent.mkdir(parents=True, exist_ok=True)
     state = jax.tree.map(np.asarray, jax.device_get(flax.serialization.to_state_dict(params)))
+    payload = flax.serialization.msgpack_serialize(state)
+    config_text = json.dumps(model_config)
     blob = flax.serialization.msgpack_serialize(
         {
             "format": POLICY_FORMAT,
             "version": POLICY_VERSION,
-            "model_config": json.dumps(model_config),
-            "params": state,
+            "model_config": config_text,
+            "sha256": _policy_digest(payload, config_text),
+            "payload": payload,
         }
     )
     tmp = path.with_name(f".{path.name}.tmp-{os.getpid()}")
@@ -373,14 +383,24 @@ def load_policy(path, target=None) -> tuple[Any, dict]:
         raise CheckpointError(f"policy file {path} is not valid msgpack: {e}") from e
     if not isinstance(blob, dict) or blob.get("format") != POLICY_FORMAT:
         raise CheckpointError(f"{path} is not an {POLICY_FORMAT!r} file")
-    if blob.get("version") != POLICY_VERSION:
+    if blob.get("version") not in (1, POLICY_VERSION):
         raise CheckpointError(
             f"{path} has policy format version {blob.get('version')!r}; "
-            f"this code reads version {POLICY_VERSION}"
+            f"this code reads versions 1 and {POLICY_VERSION}"
         )
     try:
-        model_config, params = json.loads(blob["model_config"]), blob["params"]
-    except (KeyError, TypeError, ValueError) as e:
+        if blob["version"] == 1:
+            model_config, params = json.loads(blob["model_config"]), blob["params"]
+        else:
+            payload, config_text = blob["payload"], blob["model_config"]
+            if _policy_digest(payload, config_text) != blob["sha256"]:
+                raise CheckpointError(f"policy file {path} is corrupt: the sha256 of its "
+                                      f"payload differs from its header (re-export it)")
+            model_config = json.loads(config_text)
+            params = flax.serialization.msgpack_restore(payload)
+    except CheckpointError:
+        raise
+    except Exception as e:  # noqa: BLE001 - msgpack and json raise many types
         raise CheckpointError(f"{path} is malformed: {e!r}") from e
     if target is None:
         return params, model_config

@@ -264,6 +264,35 @@ def test_export_and_load_policy(tmp_path):
         load_policy(tmp_path / "missing.msgpack")
 
 
+def test_policy_checksum_refuses_a_flipped_bit(tmp_path):
+    """A flipped bit in a parameter's bytes loaded without error before (one value became
+    2e35); the header's sha256 of the payload now refuses it, naming the file."""
+    import flax.serialization as fs
+
+    params = {"w": np.full((64,), 0.5, np.float32)}
+    path = export_policy(tmp_path / "p.msgpack", params, {"m": 1})
+    raw = bytearray(path.read_bytes())
+    at = raw.find(np.float32(0.5).tobytes() * 4) + 2       # inside the parameter's bytes
+    raw[at] ^= 0x40
+    flipped = tmp_path / "flipped.msgpack"
+    flipped.write_bytes(bytes(raw))
+    with pytest.raises(CheckpointError, match="flipped.msgpack is corrupt: the sha256"):
+        load_policy(flipped)
+    # a flip in the header's model config is caught too
+    raw = bytearray(path.read_bytes())
+    raw[raw.find(b'{"m": 1}') + 6] = ord("2")
+    flipped.write_bytes(bytes(raw))
+    with pytest.raises(CheckpointError, match="corrupt"):
+        load_policy(flipped)
+    # version-1 files (no checksum) still load
+    v1 = tmp_path / "v1.msgpack"
+    v1.write_bytes(fs.msgpack_serialize({"format": "s2e-policy", "version": 1,
+                                         "model_config": '{"m": 1}', "params": params}))
+    loaded, cfg = load_policy(v1)
+    assert cfg == {"m": 1}
+    np.testing.assert_array_equal(loaded["w"], params["w"])
+
+
 def test_restore_without_checkpoint(tmp_path):
     with Checkpointer(tmp_path / "empty") as ck:
         assert ck.latest_step() is None and ck.all_steps() == []
