@@ -403,6 +403,7 @@ def run(cfg: FinetuneConfig) -> dict[str, float]:
             r = ckpt.restore({"train": ts, "env": env_state})
             ts, env_state = r.state["train"], r.state["env"]
             print(f"resumed {run_.dir} at iteration {r.step}")
+        run_.confirm()
         it_fn = synced(jit_iteration(cfg, s, ts, env_state), "finetune/iteration")
         start = int(ts.iteration)
         for _ in progress(range(start, cfg.iterations), total=cfg.iterations, initial=start,

@@ -411,6 +411,7 @@ def run(cfg: PretrainConfig) -> dict[str, float]:
             if restored.data_state:
                 loader.set_state(own_loader_state(restored.data_state, restored.step))
             print(f"resumed {run_.dir} at step {restored.step}")
+        run_.confirm()
         table = eval_table = None
         if cfg.data.frames == "index":      # every frame on the device once, gathered per batch
             _check_table_fits(loader)

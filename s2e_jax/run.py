@@ -183,11 +183,39 @@ def agreed(text: str) -> str:
     return gathered(text)[0]
 
 
+class RunInUseError(RuntimeError):
+    """Another process holds the run folder (its ``.lock``)."""
+
+
+def _lock(directory: pathlib.Path):
+    """An exclusive, non-blocking lock on ``directory/.lock`` held by the returned file
+    (released when it is closed or the process dies)."""
+    import fcntl
+
+    f = open(directory / ".lock", "a+")  # noqa: SIM115 - held for the run's lifetime
+    try:
+        fcntl.flock(f.fileno(), fcntl.LOCK_EX | fcntl.LOCK_NB)
+    except OSError:
+        f.seek(0)
+        holder = f.read().strip() or "another process"
+        f.close()
+        raise RunInUseError(f"run folder {directory} is in use by {holder}; wait for it to "
+                            f"finish, or resume into a copy") from None
+    f.truncate(0)
+    f.write(f"pid {os.getpid()}\n")
+    f.flush()
+    return f
+
+
 class Run:
     """One run folder. ``log(step, metrics)`` writes TensorBoard scalars and a JSONL line.
 
     In a ``jax.distributed`` run every process gets process 0's folder (the checkpoints go
-    there jointly) and only process 0 writes config.json, metrics.jsonl and TensorBoard."""
+    there jointly) and only process 0 writes config.json, metrics.jsonl and TensorBoard.
+
+    A resumed run (``directory`` holding a config.json) keeps its config.json until the job
+    calls :meth:`confirm` (after its checkpoint accepted the new config): a refused resume
+    leaves the run as it was."""
 
     def __init__(self, root: str | os.PathLike, name: str, cfg: Any, *,
                  directory: str | os.PathLike | None = None, tensorboard: bool = True):
@@ -201,14 +229,25 @@ class Run:
         self.dir.mkdir(parents=True, exist_ok=True)
         self.cfg = cfg
         self._jsonl = self._tb = None
+        self._unconfirmed = (self.dir / "config.json").exists()
+        self._lock = None
         if not self.primary:
             return
-        config_lib.save_json(cfg, self.dir / "config.json")
+        self._lock = _lock(self.dir)      # two processes writing one run: the second is refused
+        if not self._unconfirmed:
+            config_lib.save_json(cfg, self.dir / "config.json")
         self._jsonl = open(self.dir / "metrics.jsonl", "a", buffering=1)  # noqa: SIM115
         if tensorboard:
             from tensorboardX import SummaryWriter
 
             self._tb = SummaryWriter(logdir=str(self.dir / "tb"), flush_secs=10)
+
+    def confirm(self) -> None:
+        """Write this run's config.json over a resumed run's (call once the checkpoint has
+        been restored into the new config's shapes)."""
+        if self.primary and self._unconfirmed:
+            config_lib.save_json(self.cfg, self.dir / "config.json")
+        self._unconfirmed = False
 
     @property
     def checkpoint_dir(self) -> pathlib.Path:
@@ -241,6 +280,9 @@ class Run:
             self._tb = None
         if self._jsonl is not None and not self._jsonl.closed:
             self._jsonl.close()
+        if self._lock is not None:
+            self._lock.close()
+            self._lock = None
 
     def __enter__(self) -> Run:
         return self

@@ -1,9 +1,11 @@
 """Tests for s2e_jax.run: run folders, metrics.jsonl, TensorBoard events, progress bars."""
 
+import dataclasses
 import datetime
 import io
 import json
 import math
+import os
 import struct
 import types
 
@@ -205,3 +207,26 @@ def test_stop_signal_records_the_first_signal_and_restores_handlers():
         # after the first signal the previous handlers are back (a second one acts as usual)
         assert signal.getsignal(signal.SIGINT) == before[1]
     assert (signal.getsignal(signal.SIGTERM), signal.getsignal(signal.SIGINT)) == before
+
+
+def test_a_second_writer_of_a_run_folder_is_refused(tmp_path):
+    from s2e_jax.run import RunInUseError
+
+    d = tmp_path / "run"
+    with Run(None, "x", CFG, directory=d, tensorboard=False):
+        with pytest.raises(RunInUseError, match=f"{d} is in use by pid {os.getpid()}"):
+            Run(None, "x", CFG, directory=d, tensorboard=False)
+    with Run(None, "x", CFG, directory=d, tensorboard=False) as run:   # free again
+        run.log(1, {"x": 1.0})
+
+
+def test_a_resumed_run_keeps_its_config_until_confirmed(tmp_path):
+    d = tmp_path / "run"
+    with Run(None, "x", CFG, directory=d, tensorboard=False):
+        pass
+    saved = (d / "config.json").read_text()
+    changed = dataclasses.replace(CFG, horizon=CFG.horizon + 1)
+    with Run(None, "x", changed, directory=d, tensorboard=False) as run:
+        assert (d / "config.json").read_text() == saved      # e.g. the checkpoint refuses
+        run.confirm()
+        assert json.loads((d / "config.json").read_text())["horizon"] == CFG.horizon + 1
