@@ -6,7 +6,10 @@ Every subcommand is config driven::
 
 ``--config`` restarts from a run's resolved ``config.json`` alone; overrides apply on top and
 are checked (unknown key or wrong type: an error naming the key) before anything is compiled.
-The logic lives in the modules named below; this file only wires them.
+``resume=RUN`` without ``--preset`` / ``--config`` starts from ``RUN/config.json``.
+Errors are one line, ``s2e <command>: error: ...``, exit code 2 for bad input (1 for an
+internal error); ``S2E_DEBUG=1`` shows the traceback. The logic lives in the modules named
+below; this file only wires them.
 """
 
 from __future__ import annotations
@@ -14,6 +17,8 @@ from __future__ import annotations
 import argparse
 import dataclasses
 import importlib
+import os
+import pathlib
 import sys
 from collections.abc import Callable, Sequence
 from typing import Any
@@ -109,6 +114,11 @@ def resolve_config(cmd: Command, preset: str | None, config_path: str | None,
     """The config a command runs with: preset or JSON file, then overrides."""
     overrides = split_positional(cmd, overrides)
     presets = _load(cmd.presets)()
+    resume = [o.split("=", 1)[1] for o in overrides if o.startswith("resume=")]
+    if config_path is None and preset is None and resume and resume[-1]:
+        config_path = str(pathlib.Path(resume[-1]) / "config.json")
+        if not pathlib.Path(config_path).is_file():
+            raise config_lib.ConfigError(f"resume: {config_path} not found (not a run folder)")
     if config_path is not None:
         cls = type(next(iter(presets.values())))
         cfg = config_lib.load_json(cls, config_path)
@@ -171,8 +181,29 @@ def main(argv: Sequence[str] | None = None) -> int:
     if args.show_config:
         print(config_lib.to_json(cfg))
         return 0
-    _load(cmd.run)(cfg)
+    try:
+        _load(cmd.run)(cfg)
+    except KeyboardInterrupt:
+        print(f"s2e {cmd.name}: interrupted", file=sys.stderr)
+        return 130
+    except Exception as e:  # noqa: BLE001 - one line per error; S2E_DEBUG=1 shows the traceback
+        if os.environ.get("S2E_DEBUG", "") not in ("", "0"):
+            raise
+        user = is_user_error(e)
+        print(f"s2e {cmd.name}: error: {e}" + ("" if user else
+              f" ({type(e).__name__}: an internal error; S2E_DEBUG=1 shows the traceback)"),
+              file=sys.stderr)
+        return 2 if user else 1
     return 0
+
+
+def is_user_error(e: BaseException) -> bool:
+    """Bad input (a file, a key, a value) rather than a defect: the project's own error types,
+    ValueError (ConfigError, ShardError, RobotModelError are ones), missing / unreadable files,
+    and a non-finite loss (its message names the last checkpoint)."""
+    if isinstance(e, ValueError | OSError | FloatingPointError):
+        return True
+    return any(c.__module__.split(".")[0] in ("s2e_jax", "envs") for c in type(e).__mro__)
 
 
 if __name__ == "__main__":

@@ -271,6 +271,21 @@ def policy_entries(specs: tuple[str, ...]) -> list[tuple[str, str]]:
     return out
 
 
+def check_policy(path: str) -> None:
+    """Refuse an unreadable policy before any run folder exists: an exported file is read
+    (header, checksum), a run folder must have a finalised checkpoint with its config."""
+    from s2e_jax.checkpoint import CheckpointError, load_policy, read_config
+
+    p = pathlib.Path(path)
+    if p.is_dir() and (p / "checkpoints").is_dir():
+        read_config(p / "checkpoints")
+    elif p.is_file() or (p / "policy.msgpack").is_file():
+        load_policy(p)
+    else:
+        raise CheckpointError(f"policy {path}: neither an exported policy file nor a run folder "
+                              f"with checkpoints/")
+
+
 def load_driver(path: str, robot: str, goal: str, spacing: float,
                 sample: bool = False, split: str = "heldout") -> tuple[Driver, dict]:
     """``(driver, header)`` of a BC or RL policy, with an env matching its camera and horizon."""
@@ -388,6 +403,8 @@ def run(cfg: EvalConfig) -> dict:
 
     check(cfg)
     entries = policy_entries(cfg.policy)
+    for _, path in entries:
+        check_policy(path)
     episodes = suite(cfg.bench, cfg.tasks)
     n = len(episodes["scene"])
     results: dict[str, dict[str, dict[str, dict]]] = {}

@@ -534,6 +534,42 @@ def test_fake_show_config_and_restart(fake_cli, capsys, tmp_path):
     assert str(missing) in capsys.readouterr().err
 
 
+def test_errors_after_parsing_are_one_line_exit_2(fake_cli, capsys, monkeypatch):
+    """Bad input found by the job (a ShardError, a missing file) prints one line
+    ``s2e <cmd>: error: ...`` and exits 2; an internal error exits 1 and says how to see its
+    traceback; ``S2E_DEBUG=1`` re-raises."""
+    from s2e_jax.data.shards import ShardError
+
+    mod = sys.modules[FAKE_MODULE]
+    for exc, code in ((ShardError("/data/x/index.npz: corrupt"), 2),
+                      (FileNotFoundError("no such file: /p.msgpack"), 2),
+                      (RuntimeError("a defect"), 1)):
+        def boom(cfg, exc=exc):
+            raise exc
+
+        monkeypatch.setattr(mod, "run", boom)
+        assert cli.main(["fake"]) == code
+        err = capsys.readouterr().err
+        assert err.startswith(f"s2e fake: error: {exc}") and err.count("\n") == 1
+        assert "Traceback" not in err
+        assert ("S2E_DEBUG=1" in err) == (code == 1)
+    monkeypatch.setenv("S2E_DEBUG", "1")
+    with pytest.raises(RuntimeError, match="a defect"):
+        cli.main(["fake"])
+
+
+def test_resume_alone_starts_from_the_runs_config(fake_cli, tmp_path):
+    cmds, _ = fake_cli
+    run = tmp_path / "run"
+    C.save_json(EnvConfig(task="empty", horizon=7), run / "config.json")
+    # EnvConfig has no resume key: the override itself is then refused, after the config
+    # was taken from the run (the real commands have one, tests/test_pretrain.py)
+    with pytest.raises(C.ConfigError, match="resume"):
+        cli.resolve_config(cmds[0], None, None, [f"resume={run}"])
+    with pytest.raises(C.ConfigError, match="resume: .*nowhere/config.json not found"):
+        cli.resolve_config(cmds[0], None, None, [f"resume={tmp_path / 'nowhere'}"])
+
+
 # --------------------------------------------------------------------------- CLI: real commands
 def _load_presets(cmd):
     module, fn = cmd.presets.split(":")

@@ -1,6 +1,7 @@
 """NavBench-MJX: metric definitions on hand-made trajectories, the pinned held-out suite,
 its separation from training, and ``s2e eval`` end to end at a tiny size."""
 
+import dataclasses
 import json
 import math
 
@@ -211,6 +212,13 @@ def test_config_errors_name_the_key(tmp_path):
         evaluate.policy_entries((f"a={f}", f"a={f}"))
     assert evaluate.policy_entries((f"bc={f}", str(f))) == [("bc", str(f)),
                                                            (tmp_path.name, str(f))]
+    # an unreadable policy is refused before the run folder exists
+    from s2e_jax.checkpoint import CheckpointError
+
+    out = tmp_path / "runs"
+    with pytest.raises(CheckpointError, match="p.msgpack"):
+        evaluate.run(dataclasses.replace(cfg, policy=(str(f),), out_dir=str(out)))
+    assert not out.exists()
 
 
 def test_eval_end_to_end_with_an_exported_policy(tmp_path):

@@ -3,12 +3,13 @@
 from __future__ import annotations
 
 import dataclasses
+import json
 
 import jax
 import numpy as np
 import pytest
 
-from s2e_jax import pretrain
+from s2e_jax import cli, pretrain
 from s2e_jax.config import ConfigError
 from s2e_jax.data import bench as data_bench
 from s2e_jax.data.loader import LoaderConfig
@@ -41,6 +42,14 @@ def test_resume_is_exact_and_export_round_trips(shards_dir, tmp_path):
     pretrain.run(cfg_b)
     (run_b,) = (tmp_path / "b").iterdir()
     pretrain.run(dataclasses.replace(cfg_b, steps=6, resume=str(run_b)))
+    # `s2e pretrain resume=RUN` alone takes the run's config; a resume the checkpoint
+    # refuses (another model shape) exits 2 with one line and leaves config.json as it was
+    saved = (run_b / "config.json").read_text()
+    d = cfg.model.d_model
+    assert cli.main(["pretrain", f"resume={run_b}", f"model.d_model={2 * d}"]) == 2
+    assert (run_b / "config.json").read_text() == saved
+    assert cli.main(["pretrain", f"resume={run_b}", "steps=6"]) == 0     # nothing left to do
+    assert json.loads((run_b / "config.json").read_text())["model"]["d_model"] == d
     out_a = export_run(ExportConfig(run=str(run_a), out=str(tmp_path / "a.msgpack")))
     out_b = export_run(ExportConfig(run=str(run_b), out=str(tmp_path / "b.msgpack")))
     pa, anchors_a, mcfg = load_exported(out_a)
