@@ -12,7 +12,6 @@ from __future__ import annotations
 
 import dataclasses
 import json
-import math
 import pathlib
 import time
 from typing import Any
@@ -51,6 +50,9 @@ class PretrainConfig:
     warmup: int = 500
     weight_decay: float = 0.05
     grad_clip: float = 1.0
+    # a step whose gradients are not finite is skipped (params and optimizer state kept) and
+    # counted (train/skipped_steps); this many in a row stop the run (FloatingPointError)
+    max_bad_steps: int = 10
     # photometric augmentation strength in [0, 1] (s2e_jax/augment.py): one random colour
     # transform per sample on its frames and goal image; 0: off (the rng stream is unchanged)
     color_jitter: float = 0.0
@@ -114,12 +116,13 @@ def schedule(cfg: PretrainConfig) -> optax.Schedule:
 
 def optimizer(cfg: PretrainConfig) -> optax.GradientTransformation:
     """Clip, AdamW; a frozen pretrained encoder's leaves (:func:`frozen_mask`) get a zero
-    update (weight decay included)."""
+    update (weight decay included); all of it skipped on non-finite gradients
+    (``optax.apply_if_finite``: zero update, inner state kept, counted)."""
     opt = [optax.clip_by_global_norm(cfg.grad_clip),
            optax.adamw(schedule(cfg), weight_decay=cfg.weight_decay)]
     if cfg.model.encoder == "efficientnet_lite0":
         opt.append(optax.masked(optax.set_to_zero(), lambda p: frozen_mask(p, cfg.model)))
-    return optax.chain(*opt)
+    return optax.apply_if_finite(optax.chain(*opt), max_consecutive_errors=cfg.max_bad_steps)
 
 
 def dummy_obs(m: ModelConfig, batch: int = 1) -> dict:
@@ -162,6 +165,8 @@ def train_step(cfg: PretrainConfig, state: TrainState, batch: dict, anchors: jax
     updates, opt_state = optimizer(cfg).update(grads, state.opt_state, state.params)
     params = optax.apply_updates(state.params, updates)
     metrics["train/grad_norm"] = optax.tree_utils.tree_norm(grads)
+    metrics["train/skipped_steps"] = opt_state.total_notfinite
+    metrics["train/bad_in_a_row"] = opt_state.notfinite_count
     return TrainState(step=state.step + 1, params=params, opt_state=opt_state, rng=rng), metrics
 
 
@@ -441,10 +446,11 @@ def run(cfg: PretrainConfig) -> dict[str, float]:
                                             / max(now - t_log, 1e-9))
                 t_log, last_logged = now, step
                 last = run_.log(step, metrics)
-                if not math.isfinite(last["loss/total"]):
+                if last["train/bad_in_a_row"] >= cfg.max_bad_steps:
                     raise FloatingPointError(
-                        f"non-finite loss at step {step}; last checkpoint: step "
-                        f"{ckpt.latest_step()} in {run_.checkpoint_dir}")
+                        f"{int(last['train/bad_in_a_row'])} steps in a row with non-finite "
+                        f"gradients at step {step} (max_bad_steps={cfg.max_bad_steps}); last "
+                        f"checkpoint: step {ckpt.latest_step()} in {run_.checkpoint_dir}")
             if step % cfg.eval_every == 0 or final:
                 last.update(run_.log(step, evaluate(cfg, state.params, eval_loader, anchors,
                                                     eval_fn, cfg.eval_batches, batch_sh,

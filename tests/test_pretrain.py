@@ -75,6 +75,16 @@ def test_loss_decreases_on_a_fixed_batch(shards_dir):
         state, m = step(state, batch, anchors)
         first = float(m["loss/total"]) if first is None else first
     assert float(m["loss/total"]) < first - 1.0
+    # a batch with a NaN target: the step is skipped (params and optimizer kept) and counted
+    bad = dict(batch, waypoints=batch["waypoints"].at[0, 0, 0].set(np.nan))
+    after, m = step(state, bad, anchors)
+    assert int(m["train/skipped_steps"]) == 1 and int(m["train/bad_in_a_row"]) == 1
+    for x, y in zip(jax.tree.leaves((state.params, state.opt_state.inner_state)),
+                    jax.tree.leaves((after.params, after.opt_state.inner_state)), strict=True):
+        np.testing.assert_array_equal(np.asarray(x), np.asarray(y))
+    after, m = step(after, batch, anchors)                       # training goes on
+    assert int(m["train/skipped_steps"]) == 1 and int(m["train/bad_in_a_row"]) == 0
+    assert np.isfinite(float(m["loss/total"]))
 
 
 def test_bad_config_rejected_before_compile(shards_dir, tmp_path):
