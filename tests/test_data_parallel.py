@@ -136,7 +136,11 @@ for p0, a, b in leaves:
         moved += 1
         assert d1 @ d4 / (np.linalg.norm(d1) * np.linalg.norm(d4)) > 0.98
 assert moved > 10, moved
-np.testing.assert_allclose(np.asarray(e1.obs["frames"]), np.asarray(e4.obs["frames"]))
+# worlds that restarted play a layout reset inside the iteration (the layout refresh), whose
+# first frame the sharded program renders with other float rounding: a colour may land one
+# step away; all but a few pixels are identical
+f1, f4 = (np.asarray(e.obs["frames"], np.int16) for e in (e1, e4))
+assert np.abs(f1 - f4).max() <= 1 and (f1 != f4).mean() < 1e-3, (f1 != f4).mean()
 print("OK", float(m1["ppo/loss"]), float(m4["ppo/loss"]))
 """
 
