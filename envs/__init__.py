@@ -29,7 +29,7 @@ def names() -> list[str]:
 
 def config_for(name: str, **overrides: Any) -> EnvConfig:
     """The resolved EnvConfig of a registered env plus keyword overrides (nested as dicts)."""
-    from s2e_jax import config as config_lib
+    import typed_config as config_lib
 
     if name not in _REGISTRY:
         raise ValueError(f"unknown env {name!r} (known: {', '.join(names())})")
