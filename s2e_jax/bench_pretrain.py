@@ -46,7 +46,7 @@ def measure(model_name: str, per_device: int, dtype: str, steps: int, peak: floa
             devices: int = 1) -> dict:
     """One row: the jitted AGDM step on ``per_device`` x ``devices`` samples (batch sharded
     over the first ``devices`` devices, state replicated)."""
-    from s2e_jax import pretrain
+    from s2e_jax import parallel, pretrain
     from s2e_jax.models.config import named
 
     batch = per_device * devices
@@ -60,7 +60,7 @@ def measure(model_name: str, per_device: int, dtype: str, steps: int, peak: floa
              waypoints=jp.asarray(np.cumsum(rng.normal(1, 0.3, (batch, t, 2)), 1), jp.float32),
              velocity_scale=jp.asarray(rng.uniform(0.5, 1.5, batch), jp.float32))
     anchors = jp.asarray(rng.normal(size=(model.num_anchors, 2)) * 3, jp.float32)
-    batch_sh, repl = pretrain.shardings(pretrain.data_mesh(devices))
+    batch_sh, repl = parallel.shardings(parallel.data_mesh(devices))
     b = jax.device_put(b, batch_sh)
     state, anchors = jax.device_put((pretrain.init_state(cfg, anchors), anchors), repl)
     fn = jax.jit(lambda st, bb, a: pretrain.train_step(cfg, st, bb, a), donate_argnums=0)

@@ -146,7 +146,7 @@ class Setup:
 def place(cfg: FinetuneConfig, ts: ppo.TrainState, env_state, devices: int = 0):
     """Shard the worlds over every device (or the first ``devices``; mesh axis ``data``),
     replicate the train state."""
-    from s2e_jax.pretrain import data_mesh, shardings
+    from s2e_jax.parallel import data_mesh, shardings
 
     mesh = data_mesh(devices)
     if cfg.envs % mesh.size:
@@ -376,11 +376,12 @@ def jit_iteration(cfg: FinetuneConfig, s: Setup, ts: ppo.TrainState, env_state):
 def run(cfg: FinetuneConfig) -> dict[str, float]:
     from s2e_jax.checkpoint import Checkpointer
     from s2e_jax.config import to_dict
-    from s2e_jax.run import Run, StopSignal, agreed, progress, synced
+    from s2e_jax.parallel import agreed, synced
+    from s2e_jax.run import Run, StopSignal, progress
 
     t0 = time.monotonic()            # wall_s / max_minutes: the whole run, setup included
     if cfg.distributed:
-        from s2e_jax.pretrain import initialize_distributed
+        from s2e_jax.parallel import initialize_distributed
 
         initialize_distributed(cfg.coordinator, cfg.num_processes, cfg.process_id)
     # several processes: each builds the same full setup on its own first device, then

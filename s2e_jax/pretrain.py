@@ -28,6 +28,7 @@ from s2e_jax.config import ConfigError
 from s2e_jax.data.loader import LoaderConfig
 from s2e_jax.models.config import ModelConfig, named
 from s2e_jax.models.policy import S2EPolicy, sample_goal_mode
+from s2e_jax.parallel import data_mesh, device_batch, initialize_distributed, shardings
 
 
 @dataclasses.dataclass(frozen=True)
@@ -156,34 +157,10 @@ def eval_step(cfg: PretrainConfig, params, batch: dict, anchors: jax.Array):
     return traj, probs, loss
 
 
-_KEYS = ("frames", "goal_point", "goal_image", "waypoints", "velocity_scale")
-
-
-def initialize_distributed(coordinator: str = "", num_processes: int = 0,
-                           process_id: int = -1) -> None:
-    """``jax.distributed.initialize`` once per process (CPU processes talk through gloo
-    collectives); a later call, e.g. the next run of ``s2e sweep anchors``, is a no-op."""
-    if _distributed_initialized():
-        return
-    if jax.config.jax_platforms in ("cpu",) or (jax.config.jax_platforms or "").startswith(
-            "cpu"):
-        jax.config.update("jax_cpu_collectives_implementation", "gloo")
-    jax.distributed.initialize(coordinator or None, num_processes or None,
-                               process_id if process_id >= 0 else None)
-
-
-def _distributed_initialized() -> bool:
-    check = getattr(jax.distributed, "is_initialized", None)
-    if check is not None:
-        return bool(check())
-    from jax._src import distributed  # older jax: no public check
-    return distributed.global_state.client is not None
-
-
 def loader_states(loader) -> dict:
     """The loader state a checkpoint keeps: this process's, or with several processes every
     process's (each reads its own share of the stream; process 0 writes the JSON)."""
-    from s2e_jax.run import gathered
+    from s2e_jax.parallel import gathered
 
     states = gathered(json.dumps(loader.get_state()))
     return json.loads(states[0]) if len(states) == 1 else {
@@ -201,39 +178,6 @@ def own_loader_state(state: dict, step: int) -> dict:
     return states[jax.process_index()]
 
 
-def data_mesh(devices: int = 0) -> jax.sharding.Mesh:
-    """A 1-D mesh with the axis ``data`` over every device (all hosts), or over the first
-    ``devices`` of them (the benchmarks' scaling rows)."""
-    return jax.sharding.Mesh(np.asarray(jax.devices()[:devices or None]), ("data",))
-
-
-def shardings(mesh: jax.sharding.Mesh):
-    """(batch sharding: split along ``data``; replicated sharding for parameters)."""
-    from jax.sharding import NamedSharding, PartitionSpec
-
-    return NamedSharding(mesh, PartitionSpec("data")), NamedSharding(mesh, PartitionSpec())
-
-
-def device_batch(batch: dict, sharding=None, table: jax.Array | None = None) -> dict:
-    """This process's numpy batch -> global arrays (split along the mesh's data axis).
-
-    A batch of frame indices (loader ``frames="index"``) gathers its frames and goal images
-    from ``table`` (the loader's frame table, on the device).
-    """
-    keys = _KEYS if "frames" in batch else ("frame_index", "goal_index") + tuple(
-        k for k in _KEYS if k not in ("frames", "goal_image"))
-    if sharding is None:
-        out = {k: jp.asarray(batch[k]) for k in keys}
-    else:
-        out = {k: jax.make_array_from_process_local_data(sharding, batch[k]) for k in keys}
-    if "frame_index" in out:
-        if table is None:
-            raise ValueError("a batch of frame indices needs the frame table")
-        out["frames"] = _gather(table, out.pop("frame_index"))
-        out["goal_image"] = _gather(table, out.pop("goal_index"))
-    return out
-
-
 def _check_table_fits(loader) -> None:
     """data.frames=index keeps every frame on each device: refuse when that cannot fit."""
     h, w = loader.image_size
@@ -243,11 +187,6 @@ def _check_table_fits(loader) -> None:
         raise ConfigError(f"data.frames=index: the frame table needs {need / 2**30:.1f} GiB "
                           f"per device, more than half of its {limit / 2**30:.1f} GiB; use "
                           f"data.frames=decode")
-
-
-@jax.jit
-def _gather(table: jax.Array, index: jax.Array) -> jax.Array:
-    return jp.take(table, index, axis=0)
 
 
 def load_anchors(cfg: PretrainConfig) -> np.ndarray:
@@ -266,7 +205,7 @@ def load_anchors(cfg: PretrainConfig) -> np.ndarray:
         anchors_lib.run(anchors_lib.AnchorConfig(sources=cfg.data.sources, num_anchors=m,
                                                  horizon=cfg.model.horizon, out=str(path)))
     if jax.process_count() > 1:   # a barrier without collectives: K-means may take minutes
-        from s2e_jax.run import sync
+        from s2e_jax.parallel import sync
 
         sync(f"anchors {path}")
     try:
@@ -311,7 +250,7 @@ def _all_rows(x: np.ndarray) -> np.ndarray:
         return x
     from jax.experimental import multihost_utils
 
-    from s2e_jax.run import sync
+    from s2e_jax.parallel import sync
 
     sync("all_rows")
     return np.asarray(multihost_utils.process_allgather(x, tiled=True))
@@ -348,7 +287,8 @@ def run(cfg: PretrainConfig) -> dict[str, float]:
     from s2e_jax.config import to_dict
     from s2e_jax.data.loader import make_loader
     from s2e_jax.models.config import check
-    from s2e_jax.run import Run, StopSignal, agreed, progress, synced
+    from s2e_jax.parallel import agreed, synced
+    from s2e_jax.run import Run, StopSignal, progress
 
     t0 = time.monotonic()            # wall_s / max_minutes: the whole run, setup included
     if cfg.init:

@@ -7,7 +7,6 @@
 from __future__ import annotations
 
 import datetime as _dt
-import itertools
 import json
 import math
 import os
@@ -18,6 +17,7 @@ from typing import Any
 import numpy as np
 
 from s2e_jax import config as config_lib
+from s2e_jax.parallel import _processes, gathered
 
 
 def quiet() -> bool:
@@ -99,14 +99,6 @@ def _scalar(v: Any) -> float | None:
     return float(a.reshape(()))
 
 
-def _processes() -> tuple[int, int]:
-    """(index, count) of this process in a ``jax.distributed`` run; (0, 1) without jax."""
-    import sys
-
-    jax = sys.modules.get("jax")
-    return (jax.process_index(), jax.process_count()) if jax is not None else (0, 1)
-
-
 def _new_directory(root: str | os.PathLike, name: str) -> pathlib.Path:
     stamp = _dt.datetime.now().strftime("%Y%m%d-%H%M%S")
     directory = pathlib.Path(root) / f"{name}-{stamp}"
@@ -115,72 +107,6 @@ def _new_directory(root: str | os.PathLike, name: str) -> pathlib.Path:
         directory = pathlib.Path(root) / f"{name}-{stamp}-{n}"
         n += 1
     return directory
-
-
-# Collectives between processes open their communicators lazily, at the first program
-# that needs them, and gloo (JAX's CPU collectives) waits only 30 s there for the other
-# processes (a fixed timeout in XLA). Processes that compile or build an env at different
-# speeds (a loaded host, a cold compile cache) drift further apart than that. So every
-# program with collectives first meets the other processes at a coordination-service
-# barrier, whose timeout is ours.
-_BARRIERS = itertools.count()
-SYNC_TIMEOUT_S = 3600.0
-
-
-def sync(name: str, timeout_s: float = SYNC_TIMEOUT_S) -> None:
-    """Wait until every process of a ``jax.distributed`` run gets here (no-op in one
-    process). Every process must call ``sync`` the same number of times, in the same order."""
-    if _processes()[1] == 1:
-        return
-    from jax._src import distributed  # the client's barrier has no public wrapper
-
-    distributed.global_state.client.wait_at_barrier(
-        f"s2e:{next(_BARRIERS)}:{name}", int(timeout_s * 1000))
-
-
-def synced(jitted, name: str):
-    """``jitted`` (a ``jax.jit`` function) in one process. With several: a function that,
-    for each new input signature, compiles ahead of time (``lower(...).compile()``), waits
-    at ``sync(name)`` and only then runs, so that no process enters the program's
-    collectives long after the others."""
-    if _processes()[1] == 1:
-        return jitted
-    import jax
-
-    compiled: dict = {}
-
-    def call(*args):
-        leaves, treedef = jax.tree.flatten(args)
-        key = (treedef, tuple((getattr(x, "shape", None), str(getattr(x, "dtype", type(x))),
-                               getattr(x, "sharding", None)) for x in leaves))
-        if key not in compiled:
-            compiled[key] = jitted.lower(*args).compile()
-            sync(name)
-        return compiled[key](*args)
-
-    return call
-
-
-def gathered(text: str) -> list[str]:
-    """Every process's ``text``, in process order (``[text]`` in a one-process run)."""
-    if _processes()[1] == 1:
-        return [text]
-    from jax.experimental import multihost_utils
-
-    sync("gathered")
-
-    b = np.frombuffer(text.encode(), np.uint8)
-    n = int(np.max(multihost_utils.process_allgather(np.asarray([len(b)], np.int64))))
-    raw = np.zeros(n + 1, np.uint8)
-    raw[:len(b)] = b
-    rows = np.asarray(multihost_utils.process_allgather(raw)).reshape(-1, n + 1)
-    return [bytes(r[r != 0]).decode() for r in rows]
-
-
-def agreed(text: str) -> str:
-    """Process 0's ``text`` on every process of a ``jax.distributed`` run (a stop reason:
-    all processes must leave a training loop at the same step); ``text`` otherwise."""
-    return gathered(text)[0]
 
 
 class Run:

@@ -29,11 +29,11 @@ def presets() -> dict[str, SweepConfig]:
 
 
 def run(cfg: SweepConfig) -> list[dict]:
-    from s2e_jax import pretrain
+    from s2e_jax import parallel, pretrain
     from s2e_jax.run import Run
 
     if cfg.base.distributed:   # before the sweep's folder is agreed on (needs the processes)
-        pretrain.initialize_distributed(cfg.base.coordinator, cfg.base.num_processes,
+        parallel.initialize_distributed(cfg.base.coordinator, cfg.base.num_processes,
                                         cfg.base.process_id)
     rows = []
     with Run(cfg.out_dir, cfg.name, cfg) as run_:

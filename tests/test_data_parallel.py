@@ -12,7 +12,7 @@ ROOT = pathlib.Path(__file__).resolve().parents[1]
 # a tiny model, a fixed random batch (the same in every process), its state and jitted step
 SETUP = r"""
 import dataclasses, sys, jax, jax.numpy as jp, numpy as np
-from s2e_jax import pretrain
+from s2e_jax import parallel, pretrain
 cfg = pretrain.presets()["tiny"]
 m = cfg.model
 rng = np.random.default_rng(0)
@@ -31,10 +31,10 @@ step = jax.jit(lambda s, b, a: pretrain.train_step(cfg, s, b, a))
 SCRIPT = r"""
 assert jax.device_count() == 4, jax.devices()
 one = jax.devices()[0]
-s1, m1 = step(jax.device_put(state, one), jax.device_put(pretrain.device_batch(batch), one),
+s1, m1 = step(jax.device_put(state, one), jax.device_put(parallel.device_batch(batch), one),
               jax.device_put(anchors, one))
-batch_sh, repl = pretrain.shardings(pretrain.data_mesh())
-db = pretrain.device_batch(batch, batch_sh)
+batch_sh, repl = parallel.shardings(parallel.data_mesh())
+db = parallel.device_batch(batch, batch_sh)
 assert len(db["frames"].sharding.device_set) == 4
 s4, m4 = step(jax.device_put(state, repl), db, jax.device_put(anchors, repl))
 np.testing.assert_allclose(float(m1["loss/total"]), float(m4["loss/total"]), rtol=1e-5)
@@ -56,24 +56,24 @@ def test_four_devices_match_one():
 # before any computation: join the two-process group
 JOIN = r"""
 import sys
-from s2e_jax import pretrain
+from s2e_jax import parallel
 pid = int(sys.argv[1])
-pretrain.initialize_distributed(sys.argv[2], 2, pid)
-pretrain.initialize_distributed(sys.argv[2], 2, pid)   # again, as the next sweep run: no-op
+parallel.initialize_distributed(sys.argv[2], 2, pid)
+parallel.initialize_distributed(sys.argv[2], 2, pid)   # again, as the next sweep run: no-op
 """
 
 WORKER = r"""
 assert jax.process_count() == 2 and jax.device_count() == 4 and jax.local_device_count() == 2
 # reference: the whole batch on one local device of this process
 one = jax.local_devices()[0]
-s1, m1 = step(jax.device_put(state, one), jax.device_put(pretrain.device_batch(batch), one),
+s1, m1 = step(jax.device_put(state, one), jax.device_put(parallel.device_batch(batch), one),
               jax.device_put(anchors, one))
 # data parallel over both processes: each feeds its half of the batch
-batch_sh, repl = pretrain.shardings(pretrain.data_mesh())
+batch_sh, repl = parallel.shardings(parallel.data_mesh())
 local = {k: v[pid * B // 2:(pid + 1) * B // 2] for k, v in batch.items()}
-db = pretrain.device_batch(local, batch_sh)
+db = parallel.device_batch(local, batch_sh)
 assert db["frames"].shape[0] == B and len(db["frames"].sharding.device_set) == 4
-from s2e_jax.run import synced   # compiled, then a barrier: gloo gives a new communicator 30 s
+from s2e_jax.parallel import synced   # compiled, then a barrier: gloo gives a new communicator 30 s
 s2, m2 = synced(step, "dp step")(jax.device_put(state, repl), db, jax.device_put(anchors, repl))
 loss2 = float(np.asarray(m2["loss/total"].addressable_data(0)))
 np.testing.assert_allclose(float(m1["loss/total"]), loss2, rtol=1e-5)

@@ -168,18 +168,18 @@ def test_benchmarks_scale_over_devices(tmp_path):
 DRIFT_RUN = r"""
 import sys, time, jax, numpy as np
 from jax.sharding import Mesh, NamedSharding, PartitionSpec as P
-from s2e_jax import run
-from s2e_jax.pretrain import initialize_distributed
+from s2e_jax import parallel
+from s2e_jax.parallel import initialize_distributed
 pid, coordinator, delay = int(sys.argv[1]), sys.argv[2], float(sys.argv[3])
 initialize_distributed(coordinator, 2, pid)
 mesh = Mesh(np.array(jax.devices()), ("data",))
 x = jax.make_array_from_callback((4,), NamedSharding(mesh, P("data")),
                                  lambda i: np.arange(1.0, 5.0)[i])
 time.sleep(delay * pid)
-names = run.gathered(f"p{pid}")              # one device per process: a first communicator
+names = parallel.gathered(f"p{pid}")              # one device per process: a first communicator
 time.sleep(delay * pid)
-total = run.synced(jax.jit(lambda a: a.sum(), out_shardings=NamedSharding(mesh, P())),
-                   "sum")(x)                 # all four devices: a second one
+total = parallel.synced(jax.jit(lambda a: a.sum(), out_shardings=NamedSharding(mesh, P())),
+                        "sum")(x)                 # all four devices: a second one
 print("OUT", names, float(total))
 """
 

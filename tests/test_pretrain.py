@@ -8,7 +8,7 @@ import jax
 import numpy as np
 import pytest
 
-from s2e_jax import pretrain
+from s2e_jax import parallel, pretrain
 from s2e_jax.config import ConfigError
 from s2e_jax.data import bench as data_bench
 from s2e_jax.data.loader import LoaderConfig
@@ -57,7 +57,7 @@ def test_loss_decreases_on_a_fixed_batch(shards_dir):
     loader = make_loader(dataclasses.replace(cfg.data, sources=(shards_dir,),
                                              context=cfg.model.context,
                                              horizon=cfg.model.horizon))
-    batch = pretrain.device_batch(next(loader))
+    batch = parallel.device_batch(next(loader))
     anchors = jax.numpy.asarray(np.array([[4.0, 0.0], [3.0, 1.0], [3.0, -1.0], [1.0, 0.0]]))
     state = pretrain.init_state(cfg, anchors)
     step = jax.jit(lambda s, b, a: pretrain.train_step(cfg, s, b, a))
@@ -128,15 +128,15 @@ def test_index_mode_step_matches_decoded_frames(shards_dir):
     cfg = pretrain.presets()["tiny"]
     lc = dataclasses.replace(cfg.data, sources=(shards_dir,), context=cfg.model.context,
                              horizon=cfg.model.horizon)
-    dec = pretrain.device_batch(next(make_loader(lc)))
+    dec = parallel.device_batch(next(make_loader(lc)))
     loader = make_loader(dataclasses.replace(lc, frames="index"))
     table = jax.numpy.asarray(loader.frame_table())
-    idx = pretrain.device_batch(next(loader), table=table)
+    idx = parallel.device_batch(next(loader), table=table)
     assert dec.keys() == idx.keys()
     for k in dec:
         np.testing.assert_array_equal(np.asarray(dec[k]), np.asarray(idx[k]), err_msg=k)
     with pytest.raises(ValueError, match="frame table"):
-        pretrain.device_batch(next(loader))
+        parallel.device_batch(next(loader))
 
 
 def test_schedule_by_hand():
