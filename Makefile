@@ -23,7 +23,7 @@ test: $(STAMP)
 	JAX_PLATFORMS=cpu $(BIN)/python -m pytest -q -n 2 --dist loadfile
 
 lint: $(STAMP)
-	$(BIN)/ruff check typed_config s2e_jax envs experiments tests
+	$(BIN)/ruff check s2e_jax envs experiments tests
 
 clean:
 	rm -rf $(VENV) runs

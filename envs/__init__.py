@@ -13,7 +13,17 @@ import dataclasses
 from typing import Any
 
 from envs.config import TASKS, EnvConfig
-from envs.robots.base import RobotModelError, assets_dir
+
+
+def __getattr__(name: str):
+    # lazy: envs.robots imports jax and mujoco, and `envs.typed_config` (the config library
+    # that s2e_jax.config re-exports) must import without them (CLI start-up)
+    if name in ("RobotModelError", "assets_dir"):
+        from envs.robots import base
+
+        return getattr(base, name)
+    raise AttributeError(f"module 'envs' has no attribute {name!r}")
+
 
 _REGISTRY: dict[str, dict[str, Any]] = {
     "sidewalk-wheeled": {"robot": "wheeled"},
@@ -29,7 +39,7 @@ def names() -> list[str]:
 
 def config_for(name: str, **overrides: Any) -> EnvConfig:
     """The resolved EnvConfig of a registered env plus keyword overrides (nested as dicts)."""
-    import typed_config as config_lib
+    from envs import typed_config as config_lib
 
     if name not in _REGISTRY:
         raise ValueError(f"unknown env {name!r} (known: {', '.join(names())})")

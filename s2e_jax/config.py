@@ -1,9 +1,10 @@
 """Typed run configs (frozen dataclasses, dotted overrides, strict JSON round trips): the
-leaf package ``typed_config``, which the envs use too, under the name the jobs import."""
+library lives in the leaf layer (``envs/typed_config.py``, which the envs use too); this is
+the name the jobs import."""
 
 from __future__ import annotations
 
-from typed_config import (
+from envs.typed_config import (
     ConfigError,
     apply_overrides,
     describe,

@@ -1,7 +1,8 @@
-"""The packages' layers, read from the source (pure AST, nothing imported): ``typed_config``
-imports no project module, ``envs`` no ``s2e_jax`` or ``experiments``, ``s2e_jax`` no
-``experiments``, and the project's modules import each other without cycles. Every import
-counts, module-level or inside a function, ``import x`` or ``from x import y``."""
+"""The packages' layers, read from the source (pure AST, nothing imported): the config
+library ``envs.typed_config`` imports no project module, ``envs`` no ``s2e_jax`` or
+``experiments``, ``s2e_jax`` no ``experiments``, and the project's modules import each other
+without cycles. Every import counts, module-level or inside a function, ``import x`` or
+``from x import y``."""
 
 from __future__ import annotations
 
@@ -9,7 +10,7 @@ import ast
 import pathlib
 
 ROOT = pathlib.Path(__file__).resolve().parents[1]
-PACKAGES = ("typed_config", "envs", "s2e_jax", "experiments")
+PACKAGES = ("envs", "s2e_jax", "experiments")
 
 # Cycles left on purpose: each a sorted tuple of its modules, with the reason. A new cycle
 # (or a known one that grows) fails the test.
@@ -117,7 +118,7 @@ def _upward(g: dict[str, set[str]], lower: str, *upper: str) -> list[str]:
 
 
 def test_typed_config_is_a_leaf():
-    assert _upward(graph(), "typed_config", "envs", "s2e_jax", "experiments") == []
+    assert _upward(graph(), "envs.typed_config", "envs", "s2e_jax", "experiments") == []
 
 
 def test_envs_is_a_leaf():

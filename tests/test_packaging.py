@@ -12,7 +12,7 @@ def test_every_package_is_installed():
     cfg = tomllib.loads((ROOT / "pyproject.toml").read_text())["tool"]["setuptools"]
     listed = set(cfg["packages"])
     found = {str(p.parent.relative_to(ROOT)).replace("/", ".")
-             for top in ("typed_config", "s2e_jax", "envs", "experiments")
+             for top in ("s2e_jax", "envs", "experiments")
              for p in (ROOT / top).rglob("__init__.py")}
     assert found <= listed, f"missing from pyproject packages: {sorted(found - listed)}"
     assert cfg["package-dir"]["envs.assets"] == "assets"
