@@ -132,6 +132,7 @@ def test_inspect_counts(tmp_path, capsys):
     assert "2 trajectories" in capsys.readouterr().out
 
 
+@pytest.mark.slow
 def test_collect_tiny(tmp_path):
     cfg = dataclasses.replace(collect.presets()["tiny"], out=str(tmp_path / "sim"))
     manifest = collect.run(cfg)
@@ -151,6 +152,7 @@ def test_collect_tiny(tmp_path):
     assert meta["source"] == "s2e collect" and meta["robot"] == "wheeled"
 
 
+@pytest.mark.slow
 def test_collect_with_the_quadruped(tmp_path):
     """robot=quadruped: the expert drives the quadruped; records name it; its camera sits
     lower than the wheeled robot's, so the first frames differ."""

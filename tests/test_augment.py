@@ -94,6 +94,7 @@ def test_pretrain_refuses_a_strength_outside_the_unit_interval(tmp_path):
     assert not list(tmp_path.iterdir())
 
 
+@pytest.mark.slow
 def test_the_train_step_sees_the_augmented_batch():
     """color_jitter > 0: the step's loss is the plain step's loss on the batch transformed
     with the key the step draws after the goal mask's; color_jitter = 0 leaves it alone."""

@@ -12,6 +12,8 @@ import pytest
 from experiments import bc_vs_full
 from s2e_jax import evaluate, finetune
 
+pytestmark = pytest.mark.slow   # job-level: `make test-fast` skips this file
+
 
 def test_full_from_a_bc_export_trains_evaluates_and_summarises(exported, tmp_path):
     policy, _ = exported

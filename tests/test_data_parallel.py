@@ -7,7 +7,10 @@ import pathlib
 import subprocess
 import sys
 
+import pytest
+
 ROOT = pathlib.Path(__file__).resolve().parents[1]
+pytestmark = pytest.mark.slow   # job-level: `make test-fast` skips this file
 
 # a tiny model, a fixed random batch (the same in every process), its state and jitted step
 SETUP = r"""

@@ -5,7 +5,11 @@ from __future__ import annotations
 import dataclasses
 import json
 
+import pytest
+
 from s2e_jax import demo
+
+pytestmark = pytest.mark.slow   # job-level: `make test-fast` skips this file
 
 
 def test_demo_tiny_end_to_end(tmp_path):

@@ -281,6 +281,7 @@ def test_config_checks(weights, tmp_path):
         pretrain.init_state(dataclasses.replace(cfg, model=_model("")), ANCHORS)
 
 
+@pytest.mark.slow
 @pytest.mark.parametrize("trainable", [False, True])
 def test_pretrain_step_keeps_the_frozen_encoder(weights, state_dict, trainable):
     m = _model(weights, encoder_trainable=trainable)
@@ -310,6 +311,7 @@ def test_pretrain_step_keeps_the_frozen_encoder(weights, state_dict, trainable):
     assert changed["['visual_encoder']['_conv_stem']['kernel']"] == trainable
 
 
+@pytest.mark.slow
 def test_finetune_mask_keeps_the_encoder_frozen(weights):
     from s2e_jax.models.rl import RLPolicy, trainable_mask
 
@@ -335,6 +337,7 @@ def test_finetune_mask_keeps_the_encoder_frozen(weights):
     assert with_encoder(params, None) is params
 
 
+@pytest.mark.slow
 def test_pretrain_run_resume_export_keep_the_weights(weights, state_dict, tmp_path):
     """The whole command: init from the file, 2 steps, checkpoint, resume to 3, export: the
     exported encoder is the file's, bitwise."""

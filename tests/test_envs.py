@@ -97,6 +97,7 @@ def layouts():
     return sample
 
 
+@pytest.mark.slow
 def test_layouts_differ_and_repeat(layouts):
     a, b = layouts("both", "train"), layouts("both", "train")
     for x, y in zip(jax.tree.leaves(a), jax.tree.leaves(b), strict=True):
@@ -120,6 +121,7 @@ def test_layouts_valid(layouts):
     assert np.asarray(lay.box_on).sum() + np.asarray(lay.round_on).sum() > 64 * 3
 
 
+@pytest.mark.slow
 def test_tasks_control_slots(layouts):
     empty, ped = layouts("empty", "train"), layouts("pedestrian", "train")
     assert not np.asarray(empty.box_on).any() and not np.asarray(empty.ped_on).any()
@@ -128,6 +130,7 @@ def test_tasks_control_slots(layouts):
     assert speed.min() >= 0.8 - 1e-6 and speed.max() <= 1.6 + 1e-6
 
 
+@pytest.mark.slow
 def test_heldout_differs(layouts):
     tr, ho = layouts("both", "train"), layouts("both", "heldout")
     red = lambda lay: np.asarray(lay.palette.sidewalk[:, 0] - lay.palette.sidewalk[:, 2])
@@ -228,6 +231,7 @@ def eval_env():
     return SidewalkEnv(cfg)
 
 
+@pytest.mark.slow
 def test_expert_succeeds_on_empty(eval_env):
     keys = jax.random.split(jax.random.PRNGKey(11), 10)
     fn = jax.jit(lambda k: rollout.episodes(eval_env, expert.CONTROLLERS["expert"], k, 130,
@@ -239,6 +243,7 @@ def test_expert_succeeds_on_empty(eval_env):
     assert (rc[np.asarray(metrics["success"]) > 0] > 0.8).all()
 
 
+@pytest.mark.slow
 def test_wrappers_truncate_and_autoreset(eval_env):
     env = wrappers.wrap_for_training(eval_env, episode_steps=3)
     reset, step = jax.jit(env.reset), jax.jit(env.step)
@@ -266,6 +271,7 @@ def test_wrappers_truncate_and_autoreset(eval_env):
             np.testing.assert_allclose(np.asarray(s2.data.qpos[:, :2]), new_start, atol=1e-6)
 
 
+@pytest.mark.slow
 def test_eval_mode_counts_collisions(eval_env):
     s = jax.jit(eval_env.reset)(jax.random.PRNGKey(2))
     lay = s.info["layout"]
@@ -280,6 +286,7 @@ def test_eval_mode_counts_collisions(eval_env):
     assert int(s.info["collisions"]) == 1      # one continuous contact counts once
 
 
+@pytest.mark.slow
 def test_mixed_task_draws_all_four():
     """task=mixed: each reset draws one task; over many keys all four appear, each with its
     obstacle / pedestrian slots, and a key always gives the same task."""

@@ -14,6 +14,8 @@ from s2e_jax.checkpoint import Checkpointer
 from s2e_jax.config import ConfigError
 from s2e_jax.models.config import named
 
+pytestmark = pytest.mark.slow   # job-level: `make test-fast` skips this file
+
 MODEL = dataclasses.replace(named("tiny"), num_anchors=4)   # conftest's `exported` model
 
 

@@ -4,8 +4,11 @@ one tiny run end to end."""
 from __future__ import annotations
 
 import numpy as np
+import pytest
 
 from experiments import jitter_coverage as jc
+
+pytestmark = pytest.mark.slow   # job-level: `make test-fast` skips this file
 
 
 def test_descriptor_is_the_grid_mean_colour():

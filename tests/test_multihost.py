@@ -9,7 +9,10 @@ import pathlib
 import subprocess
 import sys
 
+import pytest
+
 ROOT = pathlib.Path(__file__).resolve().parents[1]
+pytestmark = pytest.mark.slow   # job-level: `make test-fast` skips this file
 
 
 def _coordinator() -> str:

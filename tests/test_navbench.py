@@ -161,6 +161,7 @@ def test_suite_is_held_out_never_training(suite_layouts):
         finetune.Setup(bad)
 
 
+@pytest.mark.slow
 def test_train_style_diagnostic_keeps_the_seeds_and_says_so(tmp_path):
     """``bench.split=train``: the suite's episode keys with the train styles (a diagnostic of
     in-distribution success), labelled as not the benchmark in every output."""
@@ -183,6 +184,7 @@ def test_train_style_diagnostic_keeps_the_seeds_and_says_so(tmp_path):
     assert {json.loads(x)["suite"] for x in (run / "episodes.jsonl").open()} == {label}
 
 
+@pytest.mark.slow
 def test_reset_to_builds_the_suite_episode():
     env = SidewalkEnv(evaluate.bench_env(image_size=16, history=2))
     eps = evaluate.suite(evaluate.NavBenchConfig(scenes=1, routes=1))
@@ -221,6 +223,7 @@ def test_config_errors_name_the_key(tmp_path):
     assert not out.exists()
 
 
+@pytest.mark.slow
 def test_eval_end_to_end_with_an_exported_policy(tmp_path):
     from s2e_jax.checkpoint import export_policy
     from s2e_jax.config import to_dict
@@ -259,6 +262,7 @@ def test_eval_end_to_end_with_an_exported_policy(tmp_path):
     assert results["bc"]["wheeled"]["both"]["route_completion"]["mean"] == pytest.approx(sr)
 
 
+@pytest.mark.slow
 def test_sampled_actions_are_reproducible_draws(exported):
     """``sample=True``: the episodes differ from the most-likely ones, and the same episode
     rng gives the same draws (a rerun of the suite repeats them exactly); both ways run one
@@ -277,6 +281,7 @@ def test_sampled_actions_are_reproducible_draws(exported):
     assert fn._cache_size() == 1
 
 
+@pytest.mark.slow
 def test_feature_cache_gives_the_stateless_policy_episodes(exported):
     """The eval controllers carry the past frames' features (one CNN image per step): the
     suite's trajectories equal those of the policy that re-encodes all k + 2 images, for a

@@ -11,6 +11,8 @@ import pytest
 
 from s2e_jax import finetune
 
+pytestmark = pytest.mark.slow   # job-level: `make test-fast` skips this file
+
 
 def _cfg(policy, out, iterations):
     base = finetune.presets()["tiny"]

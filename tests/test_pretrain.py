@@ -16,6 +16,8 @@ from s2e_jax.data.loader import LoaderConfig
 from s2e_jax.export import ExportConfig, load_exported
 from s2e_jax.export import run as export_run
 
+pytestmark = pytest.mark.slow   # job-level: `make test-fast` skips this file
+
 
 @pytest.fixture(scope="session")
 def shards_dir(tmp_path_factory):

@@ -16,6 +16,8 @@ from envs.robots import ROBOTS, make_robot
 from envs.sidewalk import SidewalkEnv, pd_control
 from tests.test_envs import TINY_SCENE
 
+pytestmark = pytest.mark.slow   # job-level: `make test-fast` skips this file
+
 ROBOT_NAMES = ("quadruped", "humanoid")
 CAMERA_HEIGHT = {"quadruped": 0.35, "humanoid": 1.22}      # m, from the MJCFs
 
