@@ -64,8 +64,10 @@ COMMANDS: tuple[Command, ...] = (
             "s2e_jax.sweep:presets", "s2e_jax.sweep:run"),
     Command("eval", "NavBench-MJX: policies (--policy FILE|RUN) and references, SR/RC/CT/SPL",
             "s2e_jax.evaluate:presets", "s2e_jax.evaluate:run"),
-    Command("export", "single-file policy (flax msgpack + JSON config) from a run (RUN)",
+    Command("export", "policy from a run (RUN): msgpack (default), stablehlo or onnx (format=)",
             "s2e_jax.export:presets", "s2e_jax.export:run", ("run",)),
+    Command("check-export", "replay an artefact's parity check (ARTEFACT): errors, latency, hashes",
+            "s2e_jax.artifact:check_presets", "s2e_jax.artifact:check_run", ("artefact",)),
     Command("anchors", "K-means anchors over shards, with the anchor plot",
             "s2e_jax.data.anchors:presets", "s2e_jax.data.anchors:run"),
     Command("data inspect", "trajectories, frames, hours, per-dataset stats, rejects (SRC)",
@@ -189,6 +191,9 @@ def main(argv: Sequence[str] | None = None) -> int:
     except Exception as e:  # noqa: BLE001 - one line per error; S2E_DEBUG=1 shows the traceback
         if os.environ.get("S2E_DEBUG", "") not in ("", "0"):
             raise
+        if isinstance(getattr(e, "exit_code", None), int):   # a reported failure
+            print(f"s2e {cmd.name}: {e}", file=sys.stderr)
+            return e.exit_code
         user = is_user_error(e)
         print(f"s2e {cmd.name}: error: {e}" + ("" if user else
               f" ({type(e).__name__}: an internal error; S2E_DEBUG=1 shows the traceback)"),

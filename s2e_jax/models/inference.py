@@ -187,3 +187,47 @@ def make_rl_policy(cfg: ModelConfig, rl_params, anchors: jax.Array, *, spacing: 
         return gmm_action(*mixture(obs), rng, sample)[0] * spacing
 
     return policy
+
+
+EXPORT_INPUTS = ("frames", "goal_point", "goal_image", "goal_mode")
+EXPORT_OUTPUTS = ("waypoints", "mode_weights", "velocity_scale")
+
+
+def make_export_fn(cfg: ModelConfig, params, anchors, *, kind: str = "bc",
+                   spacing: float = 0.25) -> Callable:
+    """The exported program (``s2e export format=stablehlo|onnx``), a pure function of arrays:
+    ``(frames [B, k+1, H, W, 3] uint8, goal_point [B, 2] metres, goal_image [B, H, W, 3]
+    uint8, goal_mode [B] int32) -> (waypoints [B, M, T, 2] metres, mode_weights [B, M],
+    velocity_scale [B, M])``: every mode's trajectory (shape x its velocity scale x spacing),
+    the mixture weights (softmax of the last decoder layer's logits) and the per-mode
+    normalised velocity scale. The deterministic action of ``make_policy`` /
+    ``make_rl_policy`` is ``waypoints[b, argmax(mode_weights[b])]``. ``params`` may hold
+    float16 leaves (an fp16 export): they are cast to float32 inside the program."""
+    from s2e_jax.models.rl import RLPolicy
+
+    anchors = jp.asarray(anchors, jp.float32)
+
+    def up(x):
+        return x.astype(jp.float32) if x.dtype == jp.float16 else x
+
+    @jax.jit
+    def apply(p, frames, goal_point, goal_image, goal_mode):
+        p = jax.tree.map(up, p)               # staged: an fp16 export keeps fp16 constants
+        obs = model_obs(dict(frames=frames, goal_image=goal_image,
+                             goal_point=goal_point.astype(jp.float32)), spacing)
+        mode = goal_mode.astype(jp.int32)
+        if kind == "rl":
+            gmm, scale, _ = RLPolicy(cfg).apply({"params": p}, obs, mode, anchors)
+            traj = gmm.mean * scale[..., None, None]
+            probs = jax.nn.softmax(gmm.logits, -1)
+        else:
+            out = S2EPolicy(cfg).apply({"params": p}, obs, anchors, mode)
+            traj, probs = losses.predicted_trajectories(out, anchors, cfg.variant)
+            scale = out["scale"][-1]
+        return (traj * spacing).astype(jp.float32), probs.astype(jp.float32), \
+            scale.astype(jp.float32)
+
+    def fn(frames, goal_point, goal_image, goal_mode):
+        return apply(params, frames, goal_point, goal_image, goal_mode)
+
+    return fn

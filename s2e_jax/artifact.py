@@ -1,0 +1,373 @@
+"""Deployable artefacts: ``s2e export RUN format=stablehlo|onnx`` and ``s2e check-export``.
+
+The artefact is the program of ``models.inference.make_export_fn`` with the weights inside:
+
+==================  ======  ======================  ==========================================
+name                dtype   shape                   meaning
+==================  ======  ======================  ==========================================
+in  frames          uint8   [B, k+1, H, W, 3]       RGB history, oldest first, last = now, 5 Hz
+in  goal_point      f32     [B, 2]                  goal in the robot frame, metres (x fwd)
+in  goal_image      uint8   [B, H, W, 3]            RGB image taken at the goal
+in  goal_mode       int32   [B]                     0 none, 1 image, 2 point, 3 both
+out waypoints       f32     [B, M, T, 2]            every mode's trajectory, metres, robot frame
+out mode_weights    f32     [B, M]                  mixture weights (sum to 1)
+out velocity_scale  f32     [B, M]                  per-mode velocity scale (normalised units)
+==================  ======  ======================  ==========================================
+
+The batch dimension ``B`` is symbolic in both formats (any batch size runs). ``precision=fp16``
+stores the weights in float16 (cast to float32 inside the program); inputs and outputs are
+float32 / uint8 / int32 as above either way.
+
+At export the artefact is run on random inputs (and the recorded ones of ``inputs=FILE.npz``,
+keys ``frames, goal_point, goal_image[, goal_mode]``) against the flax policy in float32; an
+element off by more than ``atol + rtol * |reference|`` (fp32: 2e-3 / 2e-4, fp16: 1e-2 / 1e-2)
+fails the export and removes the artefact. Beside the artefact ``ARTEFACT.json`` holds the io
+table, precision, parity errors, model config and the sha256 of the source policy and of the
+artefact; ``ARTEFACT.inputs.npz`` holds the traced inputs and the reference outputs.
+``s2e check-export ARTEFACT`` replays that check from those two files.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import datetime
+import hashlib
+import json
+import logging
+import pathlib
+import time
+
+import numpy as np
+
+from s2e_jax import deploy
+
+TOLERANCES = {"fp32": (2e-3, 2e-4), "fp16": (1e-2, 1e-2)}        # (rtol, atol)
+META_FORMAT, META_VERSION = "s2e-artefact", 1
+SETS = ("random", "recorded")
+
+
+class ExportError(ValueError):
+    """An export that fails its parity check or cannot be built."""
+
+
+def sha256_file(path) -> str:
+    h = hashlib.sha256()
+    with open(path, "rb") as f:
+        for chunk in iter(lambda: f.read(1 << 20), b""):
+            h.update(chunk)
+    return h.hexdigest()
+
+
+def io_table(model: dict, anchors: int) -> dict:
+    """Names, dtypes, shapes (``B`` symbolic) and meaning of the artefact's inputs / outputs."""
+    k1, s, t = model["context"] + 1, model["image_size"], model["horizon"]
+    row = lambda n, d, sh, doc: dict(name=n, dtype=d, shape=sh, doc=doc)
+    return dict(
+        inputs=[row("frames", "uint8", ["B", k1, s, s, 3],
+                    "RGB frame history NHWC, oldest first, last = now, 0.2 s apart"),
+                row("goal_point", "float32", ["B", 2], "goal in the robot frame, metres"),
+                row("goal_image", "uint8", ["B", s, s, 3], "RGB image taken at the goal"),
+                row("goal_mode", "int32", ["B"], "0 none, 1 image, 2 point, 3 both")],
+        outputs=[row("waypoints", "float32", ["B", anchors, t, 2],
+                     "every mode's trajectory, metres, robot frame (x forward, y left)"),
+                 row("mode_weights", "float32", ["B", anchors], "mixture weights"),
+                 row("velocity_scale", "float32", ["B", anchors],
+                     "per-mode velocity scale (normalised by the waypoint spacing)")])
+
+
+def random_inputs(model: dict, n: int = 4, seed: int = 0) -> dict:
+    rng = np.random.default_rng(seed)
+    k1, s = model["context"] + 1, model["image_size"]
+    return dict(frames=rng.integers(0, 256, (n, k1, s, s, 3), dtype=np.uint8),
+                goal_point=(rng.normal(size=(n, 2)) * 3.0).astype(np.float32),
+                goal_image=rng.integers(0, 256, (n, s, s, 3), dtype=np.uint8),
+                goal_mode=(np.arange(n) % 4).astype(np.int32))
+
+
+def recorded_inputs(path: str) -> dict:
+    with np.load(path) as z:
+        d = {k: z[k] for k in z.files}
+    missing = {"frames", "goal_point", "goal_image"} - d.keys()
+    if missing:
+        raise ExportError(f"inputs {path}: missing {sorted(missing)}")
+    n = d["frames"].shape[0]
+    return dict(frames=d["frames"].astype(np.uint8),
+                goal_point=d["goal_point"].astype(np.float32),
+                goal_image=d["goal_image"].astype(np.uint8),
+                goal_mode=d.get("goal_mode", np.full((n,), 3)).astype(np.int32))
+
+
+def parity(out: dict, ref: dict, rtol: float, atol: float) -> dict:
+    """Per output: ``max_abs``, ``max_rel`` (error / max(|ref|, atol)) and ``pass``
+    (every element within ``atol + rtol * |ref|``)."""
+    res = {}
+    for name in deploy.OUTPUTS:
+        a, r = np.asarray(out[name], np.float64), np.asarray(ref[name], np.float64)
+        if a.shape != r.shape:
+            res[name] = dict(max_abs=float("inf"), max_rel=float("inf"), ok=False,
+                             error=f"shape {list(a.shape)} != reference {list(r.shape)}")
+            continue
+        err = np.abs(a - r)
+        ok = bool(np.all(err <= atol + rtol * np.abs(r)))      # False on NaN too
+        res[name] = dict(max_abs=float(err.max(initial=0.0)),
+                         max_rel=float((err / np.maximum(np.abs(r), atol)).max(initial=0.0)),
+                         ok=ok)
+    return res
+
+
+def _source(run: str, step: int | None):
+    """``(params, anchors, ModelConfig, header, source info)`` of a policy file or run."""
+    from s2e_jax.export import load_any, restore_run
+    from s2e_jax.models.config import ModelConfig
+
+    p = pathlib.Path(run)
+    policy_file = p / "policy.msgpack" if p.is_dir() and not (p / "checkpoints").is_dir() else p
+    if policy_file.is_file():
+        params, anchors, model, header = load_any(policy_file)
+        src = dict(path=str(policy_file), sha256=sha256_file(policy_file),
+                   what="sha256 of the exported policy file")
+    else:
+        import flax.serialization
+
+        from s2e_jax import config as config_lib
+
+        tree, header = restore_run(run, step)
+        params, anchors = tree["params"], tree["anchors"]
+        model = config_lib.from_dict(ModelConfig, header["model"])
+        header = {"kind": "bc", **header}
+        blob = flax.serialization.msgpack_serialize(
+            {"params": flax.serialization.to_state_dict(params), "anchors": anchors})
+        src = dict(path=str(run), step=header.get("step"),
+                   sha256=hashlib.sha256(blob).hexdigest(),
+                   what="sha256 of the msgpack of the checkpoint's params and anchors")
+    return params, anchors, model, header, src
+
+
+def _fp16(params):
+    import jax
+
+    def cast(x):
+        x = np.asarray(x)
+        return x.astype(np.float16) if x.dtype in (np.float32, np.float64) else x
+
+    return jax.tree.map(cast, params)
+
+
+def _specs(model: dict, batch):
+    import jax
+    import jax.numpy as jp
+
+    k1, s = model["context"] + 1, model["image_size"]
+    return [jax.ShapeDtypeStruct((batch, k1, s, s, 3), jp.uint8),
+            jax.ShapeDtypeStruct((batch, 2), jp.float32),
+            jax.ShapeDtypeStruct((batch, s, s, 3), jp.uint8),
+            jax.ShapeDtypeStruct((batch,), jp.int32)]
+
+
+def build_stablehlo(fn, model: dict, platforms: tuple[str, ...]) -> bytes:
+    import jax
+
+    (b,) = jax.export.symbolic_shape("B")
+    exp = jax.export.export(jax.jit(fn), platforms=tuple(platforms))(*_specs(model, b))
+    return bytes(exp.serialize())
+
+
+def build_onnx(fn, model: dict) -> bytes:
+    try:
+        from jax2onnx import to_onnx
+    except ImportError as e:
+        raise ExportError(f"format=onnx needs jax2onnx and onnxruntime "
+                          f"(pip install jax2onnx onnxruntime): {e}") from e
+    logging.getLogger("onnx_ir").setLevel(logging.ERROR)     # one warning per constant
+    m = to_onnx(fn, inputs=_specs(model, "B"), input_names=list(deploy.INPUTS),
+                output_names=list(deploy.OUTPUTS), model_name="s2e_policy")
+    return m.SerializeToString()
+
+
+def export_artefact(cfg) -> pathlib.Path:
+    """``s2e export RUN format=stablehlo|onnx``: build, check parity, write artefact + json +
+    npz (all or nothing). ``cfg``: an ``export.ExportConfig``."""
+    import jax
+
+    from s2e_jax import config as config_lib
+    from s2e_jax.models.inference import make_export_fn
+
+    if cfg.precision not in TOLERANCES:
+        raise config_lib.ConfigError(f"precision must be fp32 or fp16, got {cfg.precision!r}")
+    params, anchors, model_cfg, header, src = _source(cfg.run, cfg.step)
+    model = config_lib.to_dict(model_cfg)
+    kind, spacing = header.get("kind", "bc"), float(header["spacing"])
+    if cfg.out:
+        out = pathlib.Path(cfg.out)
+    else:
+        base = pathlib.Path(cfg.run)
+        base = base.parent if base.is_file() else base
+        out = base / f"policy{'-fp16' if cfg.precision == 'fp16' else ''}.{cfg.format}"
+    weights = _fp16(params) if cfg.precision == "fp16" else params
+    fn = make_export_fn(model_cfg, weights, anchors, kind=kind, spacing=spacing)
+    t0 = time.perf_counter()
+    if cfg.format == "stablehlo":
+        blob = build_stablehlo(fn, model, cfg.platforms)
+    else:
+        blob = build_onnx(fn, model)
+    build_s = time.perf_counter() - t0
+
+    sets = {"random": random_inputs(model, seed=cfg.seed)}
+    if cfg.inputs:
+        sets["recorded"] = recorded_inputs(cfg.inputs)
+    ref_fn = jax.jit(make_export_fn(model_cfg, params, anchors, kind=kind, spacing=spacing))
+    runner = deploy.StableHLORunner(blob) if cfg.format == "stablehlo" else \
+        deploy.OnnxRunner(blob)
+    rtol, atol = TOLERANCES[cfg.precision]
+    results, npz = {}, {}
+    for name, x in sets.items():
+        ref = dict(zip(deploy.OUTPUTS, map(np.asarray, ref_fn(*(x[k] for k in deploy.INPUTS))),
+                       strict=True))
+        got = runner(*(x[k] for k in deploy.INPUTS))
+        results[name] = parity(got, ref, rtol, atol)
+        npz.update({f"{name}.input.{k}": v for k, v in x.items()})
+        npz.update({f"{name}.reference.{k}": v for k, v in ref.items()})
+    failed = [f"{s}/{o} (max abs {r['max_abs']:.3g}, max rel {r['max_rel']:.3g})"
+              for s, rs in results.items() for o, r in rs.items() if not r["ok"]]
+    if failed:
+        raise ExportError(f"export {cfg.format} {cfg.precision}: parity check failed for "
+                          f"{', '.join(failed)} (rtol {rtol}, atol {atol}); nothing written")
+
+    out.parent.mkdir(parents=True, exist_ok=True)
+    meta_file, npz_file = deploy.metadata_path(out), deploy.inputs_path(out)
+    tmp = [p.with_name(f".{p.name}.tmp") for p in (out, meta_file, npz_file)]
+    try:
+        tmp[0].write_bytes(blob)
+        with open(tmp[2], "wb") as f:
+            np.savez(f, **npz)
+        meta = dict(
+            format=META_FORMAT, version=META_VERSION, artefact_format=cfg.format,
+            artefact=out.name, artefact_sha256=hashlib.sha256(blob).hexdigest(),
+            inputs_file=npz_file.name, inputs_sha256=sha256_file(tmp[2]),
+            precision=cfg.precision, batch="symbolic (B: any size)",
+            platforms=list(cfg.platforms) if cfg.format == "stablehlo" else ["onnxruntime"],
+            **io_table(model, int(np.asarray(anchors).shape[0])),
+            tolerance=dict(rtol=rtol, atol=atol, rule="|artefact - ref| <= atol + rtol*|ref|"),
+            parity=results, passed=True, model=model, kind=kind, spacing=spacing,
+            step=header.get("step"), source=src, build_s=round(build_s, 2),
+            created=datetime.datetime.now(datetime.UTC).isoformat(timespec="seconds"),
+            versions=_versions(cfg.format))
+        tmp[1].write_text(json.dumps(meta, indent=1))
+        for t, p in zip(tmp, (out, meta_file, npz_file), strict=True):
+            t.replace(p)
+    finally:
+        for t in tmp:
+            t.unlink(missing_ok=True)
+    worst = {o: max(results[s][o]["max_abs"] for s in results) for o in deploy.OUTPUTS}
+    print(f"exported {kind} policy ({cfg.format}, {cfg.precision}) -> {out}; parity PASS, "
+          "max abs " + ", ".join(f"{o} {v:.2e}" for o, v in worst.items()))
+    return out
+
+
+def _versions(fmt: str) -> dict:
+    import importlib.metadata as md
+
+    names = ["jax", "jaxlib", "flax"] + (["jax2onnx", "onnx", "onnxruntime"]
+                                         if fmt == "onnx" else [])
+    out = {}
+    for n in names:
+        try:
+            out[n] = md.version(n)
+        except md.PackageNotFoundError:
+            pass
+    return out
+
+
+# ----------------------------------------------------------------------------- check-export
+@dataclasses.dataclass(frozen=True)
+class CheckExportConfig:
+    artefact: str = ""            # a .stablehlo / .onnx file written by `s2e export`
+    repeats: int = 50             # latency: timed batch-1 calls after 3 warm-up calls
+
+
+def check_presets() -> dict[str, CheckExportConfig]:
+    return {"default": CheckExportConfig()}
+
+
+def check_export(path, repeats: int = 50) -> dict:
+    """Replay an artefact's parity check from its ``.json`` and ``.inputs.npz``: per output
+    max abs / rel error and PASS / FAIL, median batch-1 latency, and whether the hashes of the
+    artefact, the inputs file and (when it is still there) the source policy match."""
+    path = pathlib.Path(path)
+    report = dict(artefact=str(path), passed=False, errors=[])
+    meta_file, npz_file = deploy.metadata_path(path), deploy.inputs_path(path)
+    for p in (path, meta_file, npz_file):
+        if not p.is_file():
+            report["errors"].append(f"{p} is missing")
+    if report["errors"]:
+        return report
+    meta = json.loads(meta_file.read_text())
+    hashes = dict(artefact=sha256_file(path) == meta["artefact_sha256"],
+                  inputs=sha256_file(npz_file) == meta["inputs_sha256"])
+    src = pathlib.Path(meta["source"]["path"])
+    if src.is_file():
+        hashes["source"] = sha256_file(src) == meta["source"]["sha256"]
+    report["hashes"] = hashes
+    report["errors"] += [f"sha256 of the {k} differs from the metadata"
+                         for k, ok in hashes.items() if not ok]
+    rtol, atol = meta["tolerance"]["rtol"], meta["tolerance"]["atol"]
+    try:
+        runner = (deploy.StableHLORunner if meta["artefact_format"] == "stablehlo"
+                  else deploy.OnnxRunner)(path.read_bytes())
+    except Exception as e:  # noqa: BLE001 - a corrupt artefact raises anything
+        report["errors"].append(f"the artefact does not load: {type(e).__name__}: {e}"[:300])
+        return report
+    with np.load(npz_file) as z:
+        data = {k: z[k] for k in z.files}
+    report["parity"] = {}
+    for s in SETS:
+        if f"{s}.input.frames" not in data:
+            continue
+        x = [data[f"{s}.input.{k}"] for k in deploy.INPUTS]
+        ref = {k: data[f"{s}.reference.{k}"] for k in deploy.OUTPUTS}
+        try:
+            report["parity"][s] = parity(runner(*x), ref, rtol, atol)
+        except Exception as e:  # noqa: BLE001
+            report["errors"].append(f"the artefact fails on the {s} inputs: {e}"[:300])
+    x1 = [data[f"random.input.{k}"][:1] for k in deploy.INPUTS]
+    for _ in range(3):
+        runner(*x1)
+    times = []
+    for _ in range(max(repeats, 1)):
+        t = time.perf_counter()
+        runner(*x1)
+        times.append(time.perf_counter() - t)
+    report["latency_ms_p50"] = float(np.median(times) * 1e3)
+    ok = all(r["ok"] for rs in report["parity"].values() for r in rs.values())
+    report["passed"] = bool(ok and report["parity"] and not report["errors"])
+    return report
+
+
+def check_run(cfg: CheckExportConfig) -> dict:
+    """``s2e check-export ARTEFACT``: prints the report; exit 1 (an error) on any FAIL."""
+    from s2e_jax import config as config_lib
+
+    if not cfg.artefact:
+        raise config_lib.ConfigError("check-export needs ARTEFACT (a .stablehlo or .onnx file)")
+    r = check_export(cfg.artefact, cfg.repeats)
+    for s, rs in r.get("parity", {}).items():
+        for o, v in rs.items():
+            print(f"{s:8s} {o:15s} max abs {v['max_abs']:.3e}  max rel {v['max_rel']:.3e}  "
+                  f"{'PASS' if v['ok'] else 'FAIL'}")
+    if "latency_ms_p50" in r:
+        print(f"latency (batch 1, median of {cfg.repeats}): {r['latency_ms_p50']:.2f} ms")
+    if "hashes" in r:
+        print("hashes: " + ", ".join(f"{k} {'match' if v else 'DIFFER'}"
+                                     for k, v in r["hashes"].items()))
+    for e in r["errors"]:
+        print(f"error: {e}")
+    print("PASS" if r["passed"] else "FAIL")
+    if not r["passed"]:
+        raise CheckFailed(f"{cfg.artefact}: FAIL")
+    return r
+
+
+class CheckFailed(RuntimeError):
+    """check-export found a failure (the CLI exits 1)."""
+
+    exit_code = 1
