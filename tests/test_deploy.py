@@ -1,0 +1,267 @@
+"""Deployable exports (s2e export format=stablehlo|onnx, s2e check-export) and s2e_jax.deploy."""
+
+import json
+import os
+import pathlib
+import shutil
+import subprocess
+import sys
+import textwrap
+
+import numpy as np
+import pytest
+
+from s2e_jax import artifact, deploy
+from s2e_jax.cli import main
+from s2e_jax.export import ExportConfig
+from s2e_jax.export import run as export_run
+
+FORMATS = [("stablehlo", "fp32"), ("stablehlo", "fp16"), ("onnx", "fp32")]
+
+
+def _have_onnx() -> bool:
+    try:
+        import jax2onnx  # noqa: F401
+        import onnxruntime  # noqa: F401
+    except ImportError:
+        return False
+    return True
+
+
+def _params(fmt):
+    marks = [] if fmt != "onnx" or _have_onnx() else [
+        pytest.mark.skip(reason="jax2onnx / onnxruntime not installed")]
+    return marks
+
+
+@pytest.fixture(scope="module")
+def artefacts(exported, tmp_path_factory):
+    """``{(format, precision): path}`` exported from the conftest policy (each built once)."""
+    root = tmp_path_factory.mktemp("artefacts")
+    src = root / "policy.msgpack"
+    shutil.copy(exported[0], src)
+    built = {}
+
+    def get(fmt, precision):
+        if (fmt, precision) not in built:
+            built[fmt, precision] = export_run(ExportConfig(run=str(src), format=fmt,
+                                                            precision=precision))
+        return built[fmt, precision]
+
+    return get
+
+
+@pytest.mark.parametrize("fmt,precision",
+                         [pytest.param(f, p, marks=_params(f)) for f, p in FORMATS])
+def test_export_passes_parity_and_writes_metadata_and_inputs(artefacts, fmt, precision):
+    path = artefacts(fmt, precision)
+    assert path.suffix == f".{fmt}" and path.is_file()
+    meta = json.loads(deploy.metadata_path(path).read_text())
+    assert meta["passed"] and meta["precision"] == precision
+    assert meta["artefact_sha256"] == artifact.sha256_file(path)
+    assert meta["source"]["sha256"] == artifact.sha256_file(meta["source"]["path"])
+    assert [r["name"] for r in meta["inputs"]] == list(deploy.INPUTS)
+    assert [r["name"] for r in meta["outputs"]] == list(deploy.OUTPUTS)
+    assert meta["outputs"][0]["shape"] == ["B", 4, 4, 2]            # tiny: 4 anchors, T = 4
+    assert meta["model"]["context"] == 2
+    rtol, atol = artifact.TOLERANCES[precision]
+    assert meta["tolerance"]["rtol"] == rtol and meta["tolerance"]["atol"] == atol
+    for out in deploy.OUTPUTS:
+        r = meta["parity"]["random"][out]
+        assert r["ok"] and r["max_abs"] <= atol + rtol * 10
+    with np.load(deploy.inputs_path(path)) as z:
+        assert z["random.input.frames"].dtype == np.uint8
+        assert z["random.input.frames"].shape == (4, 3, 16, 16, 3)
+        assert z["random.reference.waypoints"].shape == (4, 4, 4, 2)
+    # the program runs at another batch size than the traced one (symbolic B)
+    policy = deploy.Policy.load(path)
+    wp = policy.act(np.zeros((16, 16, 3), np.uint8), [2.0, 0.5])
+    assert wp.shape == (4, 2) and wp.dtype == np.float32
+
+
+def test_artefact_acts_like_the_flax_policy(exported, artefacts):
+    """Policy.load of the msgpack and of the StableHLO export pick the action make_policy
+    picks (most likely mode x scale x spacing)."""
+    import jax
+    import jax.numpy as jp
+
+    from s2e_jax.export import load_any
+    from s2e_jax.models import inference
+
+    params, anchors, model, header = load_any(exported[0])
+    pol = inference.make_policy(model, params, anchors, spacing=header["spacing"], goal="both")
+    rng = np.random.default_rng(1)
+    frame = rng.integers(0, 256, (16, 16, 3), dtype=np.uint8)
+    goal_img = rng.integers(0, 256, (16, 16, 3), dtype=np.uint8)
+    gp = np.array([3.0, -1.0], np.float32)
+    obs = dict(frames=jp.asarray(np.repeat(frame[None, None], 3, 1)),
+               goal_point=jp.asarray(gp[None]), goal_image=jp.asarray(goal_img[None]))
+    ref = np.asarray(pol(obs, jax.random.PRNGKey(0)))[0]
+    for path in (exported[0], artefacts("stablehlo", "fp32")):
+        got = deploy.Policy.load(path).act(frame, gp, goal_img)
+        np.testing.assert_allclose(got, ref, rtol=2e-3, atol=2e-4)
+
+
+def test_check_export_passes_then_fails_on_a_corrupt_artefact_or_reference(artefacts, tmp_path,
+                                                                           capsys):
+    path = tmp_path / "p.stablehlo"
+    src = artefacts("stablehlo", "fp32")
+    for a, b in ((src, path), (deploy.metadata_path(src), deploy.metadata_path(path)),
+                 (deploy.inputs_path(src), deploy.inputs_path(path))):
+        shutil.copy(a, b)
+    assert main(["check-export", str(path), "repeats=3"]) == 0
+    out = capsys.readouterr().out
+    assert "PASS" in out and "FAIL" not in out and "artefact match" in out and "latency" in out
+
+    # tamper the stored reference: parity fails and the inputs' hash differs
+    with np.load(deploy.inputs_path(path)) as z:
+        data = {k: z[k] for k in z.files}
+    data["random.reference.waypoints"] = data["random.reference.waypoints"] + 0.1
+    np.savez(deploy.inputs_path(path), **data)
+    assert main(["check-export", str(path), "repeats=1"]) == 1
+    out = capsys.readouterr().out
+    assert "waypoints" in out and "FAIL" in out and "inputs DIFFER" in out
+    shutil.copy(deploy.inputs_path(src), deploy.inputs_path(path))
+    assert main(["check-export", str(path), "repeats=1"]) == 0
+    capsys.readouterr()
+
+    # corrupt the artefact: its hash differs (and it no longer loads)
+    blob = bytearray(path.read_bytes())
+    blob[len(blob) // 2: len(blob) // 2 + 64] = bytes(64)
+    path.write_bytes(bytes(blob))
+    assert main(["check-export", str(path), "repeats=1"]) == 1
+    out = capsys.readouterr().out
+    assert "artefact DIFFER" in out and out.strip().endswith("FAIL")
+
+
+@pytest.mark.skipif(not _have_onnx(), reason="jax2onnx / onnxruntime not installed")
+def test_check_export_onnx_fails_on_a_corrupt_artefact(artefacts, tmp_path, capsys):
+    src = artefacts("onnx", "fp32")
+    path = tmp_path / "p.onnx"
+    for a, b in ((src, path), (deploy.metadata_path(src), deploy.metadata_path(path)),
+                 (deploy.inputs_path(src), deploy.inputs_path(path))):
+        shutil.copy(a, b)
+    assert main(["check-export", str(path), "repeats=2"]) == 0
+    path.write_bytes(path.read_bytes()[:-1000])
+    assert main(["check-export", str(path), "repeats=1"]) == 1
+    assert capsys.readouterr().out.strip().endswith("FAIL")
+
+
+def test_failed_parity_leaves_no_artefact(exported, tmp_path, monkeypatch):
+    monkeypatch.setitem(artifact.TOLERANCES, "fp32", (0.0, -1.0))   # nothing can pass
+    out = tmp_path / "x.stablehlo"
+    with pytest.raises(artifact.ExportError, match="parity check failed"):
+        export_run(ExportConfig(run=exported[0], out=str(out), format="stablehlo"))
+    assert list(tmp_path.iterdir()) == []
+
+
+def test_export_rejects_bad_format_and_fp16_msgpack(exported):
+    from s2e_jax.config import ConfigError
+
+    with pytest.raises(ConfigError, match="format"):
+        export_run(ExportConfig(run=exported[0], format="tflite"))
+    with pytest.raises(ConfigError, match="fp16"):
+        export_run(ExportConfig(run=exported[0], precision="fp16"))
+
+
+def test_deploy_loop_runs_without_mujoco(artefacts, exported):
+    """A robot-side loop (load, act on camera frames, controller) in a fresh process imports
+    neither mujoco nor envs; the StableHLO path not even flax."""
+    code = textwrap.dedent("""
+        import sys
+        import numpy as np
+        from s2e_jax.deploy import Policy, controller
+        p = Policy.load(sys.argv[1])
+        for i in range(4):
+            wp = p.act(np.full((16, 16, 3), 10 * i, np.uint8), [3.0, 0.5])
+            v, w = controller(wp, "wheeled")
+            assert wp.shape == (4, 2) and np.isfinite([v, w]).all()
+        bad = [m for m in ("mujoco", "envs", "brax") if m in sys.modules]
+        assert not bad, bad
+        if sys.argv[1].endswith(".stablehlo"):
+            assert "flax" not in sys.modules
+        print("ok")
+    """)
+    env = dict(os.environ, JAX_PLATFORMS="cpu")
+    for path in (artefacts("stablehlo", "fp32"), exported[0]):
+        r = subprocess.run([sys.executable, "-c", code, str(path)], capture_output=True,
+                           text=True, env=env, timeout=300)
+        assert r.returncode == 0 and r.stdout.strip() == "ok", r.stderr[-2000:]
+
+
+class _Recorder:
+    """A runner that records the frames it is given and returns a fixed 2-mode answer."""
+
+    def __init__(self):
+        self.calls = []
+
+    def __call__(self, frames, goal_point, goal_image, goal_mode):
+        self.calls.append((frames.copy(), goal_point.copy(), goal_mode.copy()))
+        wp = np.stack([np.zeros((4, 2)), np.ones((4, 2))])[None].astype(np.float32)
+        return dict(waypoints=wp, mode_weights=np.array([[0.3, 0.7]], np.float32),
+                    velocity_scale=np.ones((1, 2), np.float32))
+
+
+def test_history_repeats_the_first_frame_then_drops_the_oldest():
+    rec = _Recorder()
+    k = 2
+    p = deploy.Policy(rec, dict(model=dict(context=k, image_size=4, horizon=4), spacing=0.25))
+    frame = lambda i: np.full((4, 4, 3), i, np.uint8)
+    wp = p.act(frame(1), [1.0, 0.0])
+    np.testing.assert_array_equal(wp, np.ones((4, 2)))            # the most likely mode
+    first = rec.calls[0][0][0]
+    assert first.shape == (k + 1, 4, 4, 3) and (first == 1).all()  # the frame, k+1 times
+    for i in range(2, k + 3):                                       # k+1 more calls
+        p.act(frame(i), [1.0, 0.0])
+    ids = lambda c: [int(f[0, 0, 0]) for f in c[0][0]]
+    assert ids(rec.calls[1]) == [1, 1, 2]
+    assert ids(rec.calls[2]) == [1, 2, 3]                           # oldest first, now last
+    assert ids(rec.calls[-1]) == [k + 0, k + 1, k + 2]              # frame 1 is gone
+    p.reset()
+    p.act(frame(9), None, np.zeros((4, 4, 3), np.uint8))
+    assert ids(rec.calls[-1]) == [9, 9, 9]
+    assert [int(c[2][0]) for c in rec.calls] == [2] * (k + 2) + [1]  # point only, image only
+    with pytest.raises(ValueError, match="uint8"):
+        p.act(np.zeros((5, 4, 3), np.uint8), [1.0, 0.0])
+
+
+@pytest.mark.parametrize("robot", ["wheeled", "quadruped", "humanoid"])
+def test_controller_matches_the_env(robot):
+    import jax.numpy as jp
+
+    from envs.config import EnvConfig
+    from envs.robots import ROBOTS
+    from envs.sidewalk import pd_control
+
+    cls = ROBOTS[robot]
+    assert deploy.ROBOT_LIMITS[robot] == (cls.v_max, cls.w_max)
+    cfg = EnvConfig()
+    assert (deploy.PD_INDEX, deploy.CONTROL_DT) == (cfg.pd_index, cfg.control_dt)
+    cases = [[0.1, 0.0], [0.2, 0.0], [0.2, 0.05], [0.15, -0.1], [0.3, 0.3], [2.0, 0.0],
+             [0.5, -1.0], [0.0, 0.0], [-0.3, 0.2], [-0.3, -0.2], [0.02, 0.0], [0.04, -0.3],
+             [0.3, 1e-6], [float("nan"), 0.1]]
+    for xy in cases:
+        wp = np.zeros((10, 2), np.float32)
+        wp[:, :] = np.linspace(0.2, 1.0, 10)[:, None] * 3.0           # other waypoints differ
+        wp[cfg.pd_index] = xy
+        v, w = deploy.controller(wp, robot)
+        ev, ew = pd_control(jp.nan_to_num(jp.asarray(wp)), cfg.pd_index, cfg.control_dt,
+                            cls.v_max, cls.w_max)
+        np.testing.assert_allclose([v, w], [float(ev), float(ew)], rtol=1e-5, atol=1e-6,
+                                   err_msg=f"{robot} {xy}")
+
+
+def test_controller_hand_values():
+    t = 0.4                                                          # waypoint 1: 2 x 0.2 s
+    assert deploy.controller([[0.1, 0], [0.2, 0]]) == pytest.approx((0.2 / t, 0.0))
+    v, w = deploy.controller([[0, 0], [0.2, 0.2]], v_max=9, w_max=9)  # quarter circle, r=0.2
+    assert v == pytest.approx(0.2 * np.pi / 2 / t, rel=1e-5) and w == pytest.approx(np.pi / 2 / t)
+    assert deploy.controller([[0, 0], [0.2, 0.2]])[1] == 1.5          # clipped to w_max
+    assert deploy.controller([[0, 0], [5.0, 0]]) == (1.5, 0.0)       # clipped to v_max
+    assert deploy.controller([[0, 0], [5.0, 0]], "humanoid") == (1.0, 0.0)
+    assert deploy.controller([[0, 0], [-1.0, 0.5]]) == (0.0, 1.5)    # behind, left: turn
+    assert deploy.controller([[0, 0], [-1.0, -0.5]]) == (0.0, -1.5)
+    assert deploy.controller([[0, 0], [0.0, 0.0]]) == (0.0, 0.0)
+    with pytest.raises(ValueError, match="unknown robot"):
+        deploy.controller([[0, 0], [1, 0]], "tank")
+    assert pathlib.Path(deploy.__file__).read_text().count("import mujoco") == 0
