@@ -1,0 +1,115 @@
+"""CPU latency of one decision (``Policy.act`` + ``controller``, batch 1) per export format.
+
+    JAX_PLATFORMS=cpu python -m experiments.deploy_latency [--models tiny small] [--calls 200]
+        [--formats msgpack stablehlo onnx] [--out experiments/results/deploy-latency.md]
+
+Per model (random weights; ``tiny`` with 4 anchors as in the tests, ``small`` as named) the
+policy is written as ``policy.msgpack`` and exported with ``s2e export`` to each format and
+precision (each export runs its parity check); then each artefact is loaded with
+``s2e_jax.deploy.Policy.load`` and timed over ``--calls`` decisions (a new random frame
+each, after 10 warm-up calls): p50 / p99 wall time of ``act`` + ``controller``.
+``msgpack`` is the flax policy jitted in this process (what ``Policy.load`` does with it).
+"""
+
+from __future__ import annotations
+
+import argparse
+import dataclasses
+import datetime
+import os
+import pathlib
+import platform
+import tempfile
+import time
+
+import numpy as np
+
+
+def make_policy_file(name: str, path: pathlib.Path) -> None:
+    import jax
+    import jax.numpy as jp
+
+    from s2e_jax.checkpoint import export_policy
+    from s2e_jax.config import to_dict
+    from s2e_jax.models.config import named
+    from s2e_jax.models.policy import S2EPolicy
+
+    model = named(name)
+    if name == "tiny":
+        model = dataclasses.replace(model, num_anchors=4)
+    s, k = model.image_size, model.context
+    obs = dict(frames=jp.zeros((1, k + 1, s, s, 3), jp.uint8), goal_point=jp.zeros((1, 2)),
+               goal_image=jp.zeros((1, s, s, 3), jp.uint8))
+    rng = np.random.default_rng(0)
+    anchors = (rng.normal(size=(model.num_anchors, 2)) + [3.0, 0.0]).astype(np.float32)
+    params = S2EPolicy(model).init(jax.random.PRNGKey(0), obs, anchors, jp.array([3]))["params"]
+    export_policy(path, {"params": jax.device_get(params), "anchors": anchors},
+                  {"model": to_dict(model), "step": 0})
+
+
+def time_policy(path, calls: int) -> tuple[float, float]:
+    from s2e_jax.deploy import Policy, controller
+
+    pol = Policy.load(path)
+    s = pol.image_size
+    rng = np.random.default_rng(1)
+    frames = rng.integers(0, 256, (16, s, s, 3), dtype=np.uint8)
+    goal = rng.integers(0, 256, (s, s, 3), dtype=np.uint8)
+    for i in range(10):
+        controller(pol.act(frames[i % 16], [3.0, 0.5], goal))
+    times = []
+    for i in range(calls):
+        t = time.perf_counter()
+        controller(pol.act(frames[i % 16], [3.0, 0.5], goal))
+        times.append(time.perf_counter() - t)
+    ms = np.asarray(times) * 1e3
+    return float(np.percentile(ms, 50)), float(np.percentile(ms, 99))
+
+
+def main() -> None:
+    ap = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
+    ap.add_argument("--models", nargs="+", default=["tiny", "small"])
+    ap.add_argument("--formats", nargs="+", default=["msgpack", "stablehlo", "onnx"])
+    ap.add_argument("--calls", type=int, default=200)
+    ap.add_argument("--out", default="")
+    args = ap.parse_args()
+
+    from s2e_jax.export import ExportConfig
+    from s2e_jax.export import run as export_run
+
+    rows = []
+    with tempfile.TemporaryDirectory() as tmp:
+        for name in args.models:
+            src = pathlib.Path(tmp) / name / "policy.msgpack"
+            src.parent.mkdir()
+            make_policy_file(name, src)
+            runs = [("msgpack", "fp32", src)] if "msgpack" in args.formats else []
+            for fmt in ("stablehlo", "onnx"):
+                if fmt not in args.formats:
+                    continue
+                for prec in ("fp32", "fp16"):
+                    t = time.perf_counter()
+                    out = export_run(ExportConfig(run=str(src), format=fmt, precision=prec))
+                    print(f"  export {name} {fmt} {prec}: {time.perf_counter() - t:.1f} s")
+                    runs.append((fmt, prec, out))
+            for fmt, prec, path in runs:
+                p50, p99 = time_policy(path, args.calls)
+                size = path.stat().st_size / 1e6
+                rows.append((name, fmt, prec, size, p50, p99))
+                print(f"{name:6s} {fmt:10s} {prec}  {size:7.2f} MB  p50 {p50:7.2f} ms  "
+                      f"p99 {p99:7.2f} ms")
+    date = datetime.date.today().isoformat()
+    lines = [f"{os.cpu_count()}-core CPU ({platform.processor() or platform.machine()}), "
+             f"{date}, `python -m experiments.deploy_latency --calls {args.calls}`, "
+             "batch 1, one decision = `Policy.act` + `controller`", "",
+             "| model | format | precision | file MB | p50 ms | p99 ms |",
+             "|---|---|---|---:|---:|---:|"]
+    lines += [f"| {n} | {f} | {p} | {s:.2f} | {a:.2f} | {b:.2f} |" for n, f, p, s, a, b in rows]
+    text = "\n".join(lines)
+    print(text)
+    if args.out:
+        pathlib.Path(args.out).write_text(text + "\n")
+
+
+if __name__ == "__main__":
+    main()
