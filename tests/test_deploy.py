@@ -265,3 +265,28 @@ def test_controller_hand_values():
     with pytest.raises(ValueError, match="unknown robot"):
         deploy.controller([[0, 0], [1, 0]], "tank")
     assert pathlib.Path(deploy.__file__).read_text().count("import mujoco") == 0
+
+
+def test_export_fn_of_an_rl_policy_acts_like_make_rl_policy():
+    import dataclasses
+
+    import jax
+    import jax.numpy as jp
+
+    from s2e_jax.models import inference
+    from s2e_jax.models.config import named
+    from s2e_jax.models.rl import RLPolicy
+
+    model = dataclasses.replace(named("tiny"), num_anchors=4)
+    rng = np.random.default_rng(2)
+    obs = dict(frames=jp.asarray(rng.integers(0, 256, (2, 3, 16, 16, 3), dtype=np.uint8)),
+               goal_point=jp.asarray([[2.0, 1.0], [-1.0, 3.0]], jp.float32),
+               goal_image=jp.asarray(rng.integers(0, 256, (2, 16, 16, 3), dtype=np.uint8)))
+    anchors = np.array([[4.0, 0.0], [3.0, 2.0], [3.0, -2.0], [1.0, 0.0]], np.float32)
+    params = RLPolicy(model).init(jax.random.PRNGKey(0), obs, jp.array([3, 3]),
+                                  anchors)["params"]
+    ref = inference.make_rl_policy(model, params, anchors, goal="both")(obs, None)
+    wp, weights, _ = inference.make_export_fn(model, params, anchors, kind="rl")(
+        obs["frames"], obs["goal_point"], obs["goal_image"], jp.array([3, 3], jp.int32))
+    best = np.asarray(wp)[np.arange(2), np.argmax(np.asarray(weights), -1)]
+    np.testing.assert_allclose(best, np.asarray(ref), rtol=1e-5, atol=1e-6)
