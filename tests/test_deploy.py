@@ -290,3 +290,20 @@ def test_export_fn_of_an_rl_policy_acts_like_make_rl_policy():
         obs["frames"], obs["goal_point"], obs["goal_image"], jp.array([3, 3], jp.int32))
     best = np.asarray(wp)[np.arange(2), np.argmax(np.asarray(weights), -1)]
     np.testing.assert_allclose(best, np.asarray(ref), rtol=1e-5, atol=1e-6)
+
+
+def test_export_checks_recorded_inputs_too(exported, tmp_path, capsys):
+    rng = np.random.default_rng(5)
+    rec = tmp_path / "obs.npz"
+    frame = rng.integers(0, 256, (16, 16, 3), dtype=np.uint8)
+    np.savez(rec, frames=np.repeat(frame[None, None], 3, 1),          # an episode's first obs
+             goal_point=np.array([[4.0, -0.5]], np.float32),
+             goal_image=rng.integers(0, 256, (1, 16, 16, 3), dtype=np.uint8))
+    out = export_run(ExportConfig(run=exported[0], out=str(tmp_path / "p.stablehlo"),
+                                  format="stablehlo", inputs=str(rec)))
+    meta = json.loads(deploy.metadata_path(out).read_text())
+    assert set(meta["parity"]) == {"random", "recorded"}
+    with np.load(deploy.inputs_path(out)) as z:
+        assert z["recorded.input.goal_mode"].tolist() == [3]
+    assert main(["check-export", str(out), "repeats=1"]) == 0
+    assert "recorded" in capsys.readouterr().out
