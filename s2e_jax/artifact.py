@@ -264,6 +264,16 @@ def export_artefact(cfg) -> pathlib.Path:
     return out
 
 
+def export_run(cfg) -> pathlib.Path:
+    """``s2e export``: an ``ExportConfig`` of any format; msgpack goes to ``export.run``."""
+    from s2e_jax import export
+    from s2e_jax.config import ConfigError
+
+    if cfg.format not in ("msgpack", "stablehlo", "onnx"):
+        raise ConfigError(f"format must be msgpack, stablehlo or onnx, got {cfg.format!r}")
+    return export.run(cfg) if cfg.format == "msgpack" else export_artefact(cfg)
+
+
 def _versions(fmt: str) -> dict:
     import importlib.metadata as md
 

@@ -65,7 +65,7 @@ COMMANDS: tuple[Command, ...] = (
     Command("eval", "NavBench-MJX: policies (--policy FILE|RUN) and references, SR/RC/CT/SPL",
             "s2e_jax.evaluate:presets", "s2e_jax.evaluate:run"),
     Command("export", "policy from a run (RUN): msgpack (default), stablehlo or onnx (format=)",
-            "s2e_jax.export:presets", "s2e_jax.export:run", ("run",)),
+            "s2e_jax.export:presets", "s2e_jax.artifact:export_run", ("run",)),
     Command("check-export", "replay an artefact's parity check (ARTEFACT): errors, latency, hashes",
             "s2e_jax.artifact:check_presets", "s2e_jax.artifact:check_run", ("artefact",)),
     Command("anchors", "K-means anchors over shards, with the anchor plot",

@@ -82,9 +82,8 @@ def run(cfg: ExportConfig) -> pathlib.Path:
         raise config_lib.ConfigError(f"format must be msgpack, stablehlo or onnx, got "
                                      f"{cfg.format!r}")
     if cfg.format != "msgpack":
-        from s2e_jax.artifact import export_artefact
-
-        return export_artefact(cfg)
+        raise config_lib.ConfigError(f"format={cfg.format}: s2e_jax.artifact.export_run writes "
+                                     f"deployable programs (`s2e export` calls it)")
     if cfg.precision != "fp32":
         raise config_lib.ConfigError("precision=fp16 applies to format=stablehlo|onnx; the "
                                      "msgpack export keeps the trained float32 weights")

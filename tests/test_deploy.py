@@ -12,9 +12,9 @@ import numpy as np
 import pytest
 
 from s2e_jax import artifact, deploy
+from s2e_jax.artifact import export_run
 from s2e_jax.cli import main
 from s2e_jax.export import ExportConfig
-from s2e_jax.export import run as export_run
 
 FORMATS = [("stablehlo", "fp32"), ("stablehlo", "fp16"), ("onnx", "fp32")]
 
@@ -166,7 +166,8 @@ def test_export_rejects_bad_format_and_fp16_msgpack(exported):
 
 def test_deploy_loop_runs_without_mujoco(artefacts, exported):
     """A robot-side loop (load, act on camera frames, controller) in a fresh process imports
-    neither mujoco nor envs; the StableHLO path not even flax."""
+    neither mujoco nor the simulator (only the config leaf of ``envs``); the StableHLO path
+    not even flax."""
     code = textwrap.dedent("""
         import sys
         import numpy as np
@@ -176,7 +177,8 @@ def test_deploy_loop_runs_without_mujoco(artefacts, exported):
             wp = p.act(np.full((16, 16, 3), 10 * i, np.uint8), [3.0, 0.5])
             v, w = controller(wp, "wheeled")
             assert wp.shape == (4, 2) and np.isfinite([v, w]).all()
-        bad = [m for m in ("mujoco", "envs", "brax") if m in sys.modules]
+        sim = ("mujoco", "brax", "envs.sidewalk", "envs.robots", "envs.scene", "envs.render")
+        bad = [m for m in sim if m in sys.modules]
         assert not bad, bad
         if sys.argv[1].endswith(".stablehlo"):
             assert "flax" not in sys.modules
