@@ -544,3 +544,73 @@ def test_utm_scale_positions_keep_their_waypoints(tmp_path):
     assert idx[1]["positions"].dtype == np.float64
     a, b = (normalised_waypoints(i, 10) for i in idx)
     np.testing.assert_allclose(b, a, atol=1e-6)
+
+
+_FAULT_SCRIPT = r"""
+import resource, signal, sys, time
+import numpy as np
+from s2e_jax.data.record import Trajectory
+from s2e_jax.data.shards import convert
+
+dst, mode = sys.argv[1], sys.argv[2]
+
+def traj(i, n=40):
+    frames = np.random.default_rng(i).integers(0, 255, (n, 32, 32, 3), dtype=np.uint8)
+    return Trajectory(positions=np.stack([0.1 * np.arange(n), np.zeros(n)], -1),
+                      yaw=np.zeros(n), timestamps=np.arange(n) * 0.2, frames=frames,
+                      dataset="scand", spacing=0.38, name=f"t{i}")
+
+def slow():
+    for i in range(1000):
+        print("wrote", i, flush=True)
+        yield traj(i)
+        time.sleep(0.05)
+
+if mode == "full":       # a file-size limit stands in for a full disk
+    signal.signal(signal.SIGXFSZ, signal.SIG_IGN)
+    resource.setrlimit(resource.RLIMIT_FSIZE, (60_000, resource.RLIM_INFINITY))
+    try:
+        convert([traj(i) for i in range(1, 4)], dst, overwrite=True, encoding="raw")
+    except Exception as e:
+        print(type(e).__name__, e)
+else:
+    convert(slow(), dst, overwrite=True, frames_per_shard=8)
+"""
+
+
+def _fault(dst, mode, **kw):
+    import os
+    import pathlib
+    import subprocess
+    import sys
+
+    root = pathlib.Path(__file__).resolve().parents[1]
+    env = dict(os.environ, PYTHONPATH=str(root), JAX_PLATFORMS="cpu")
+    return subprocess.Popen([sys.executable, "-c", _FAULT_SCRIPT, str(dst), mode], env=env,
+                            stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True, **kw)
+
+
+def test_sigkill_during_conversion_leaves_the_old_folder_and_a_clean_rerun(shard_dir):
+    import signal
+
+    before = _files(shard_dir)
+    p = _fault(shard_dir, "kill")
+    for line in p.stdout:                       # staged frames exist: kill it mid-write
+        if line.startswith("wrote 5"):
+            break
+    assert any(shards.staging_dir(shard_dir).glob("frames-*"))
+    p.send_signal(signal.SIGKILL)
+    p.wait(timeout=60)
+    assert _files(shard_dir) == before and ShardReader(shard_dir).num_trajectories == 2
+    convert([synthetic(7, "again")], shard_dir, overwrite=True)     # the rerun starts clean
+    assert ShardReader(shard_dir).num_trajectories == 1
+    assert not shards.staging_dir(shard_dir).exists()
+
+
+def test_full_disk_during_a_shard_write_is_one_clear_error(shard_dir):
+    before = _files(shard_dir)
+    out, err = _fault(shard_dir, "full").communicate(timeout=120)
+    assert out.startswith("ShardError") and "write failed" in out and "disk full" in out, (
+        out, err[-2000:])
+    assert _files(shard_dir) == before and ShardReader(shard_dir).num_trajectories == 2
+    assert not shards.staging_dir(shard_dir).exists()

@@ -119,8 +119,7 @@ class ShardWriter:
         self._image_size: tuple[int, int] | None = None
 
     def _next_shard(self):
-        if self._writer is not None:
-            self._writer.close()
+        self._close_writer()
         self._shard += 1
         name = f"frames-{self._shard:05d}.array_record"
         self._files.append(name)
@@ -146,8 +145,13 @@ class ShardWriter:
         for frame in t.frames:
             if self._writer is None or self._in_shard >= self.frames_per_shard:
                 self._next_shard()
-            self._writer.write(np.ascontiguousarray(frame).tobytes() if self.encoding == "raw"
-                               else encode_jpeg(frame, self.quality))
+            record = (np.ascontiguousarray(frame).tobytes() if self.encoding == "raw"
+                      else encode_jpeg(frame, self.quality))
+            try:
+                self._writer.write(record)
+            except (RuntimeError, OSError) as e:    # array_record reports a full disk so
+                raise ShardError(f"{self.stage / self._files[-1]}: write failed ({e}); is the "
+                                 f"disk full? {self.dst} is left as it was") from None
             self._in_shard += 1
         self._offsets.append(self._offsets[-1] + len(t))
         self._pos.append(t.positions.astype(np.float64))   # UTM-size coordinates need it
@@ -168,8 +172,12 @@ class ShardWriter:
 
     def _close_writer(self):
         if self._writer is not None:
-            self._writer.close()
-            self._writer = None
+            writer, self._writer = self._writer, None
+            try:
+                writer.close()
+            except (RuntimeError, OSError) as e:     # the buffered chunk could not be written
+                raise ShardError(f"{self.stage / self._files[-1]}: write failed ({e}); is the "
+                                 f"disk full? {self.dst} is left as it was") from None
 
     def close(self, extra: dict | None = None) -> pathlib.Path:
         """Write index, rejects and manifest, then move the folder into ``dst``."""
@@ -218,8 +226,11 @@ class ShardWriter:
         shutil.rmtree(self.stage, ignore_errors=True)
 
     def discard(self) -> None:
-        """Drop the staged files (``dst`` untouched)."""
-        self._close_writer()
+        """Drop the staged files (``dst`` untouched), also after a failed write."""
+        try:
+            self._close_writer()
+        except ShardError:                  # closing a writer whose last write failed
+            pass
         shutil.rmtree(self.stage, ignore_errors=True)
 
     def write_rejects(self, path: pathlib.Path) -> None:
