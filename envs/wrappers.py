@@ -64,9 +64,12 @@ class AutoResetWrapper(Wrapper):
     each world has played (1 at reset, +1 at the first restart after a refresh);
     ``info["cache_fresh"] [B]`` says the cache holds a layout the world has not played yet.
     Before restarting, the finished episode's metrics are kept in ``info["final_metrics"]``.
+    A world whose physics state turns non-finite (NaN / Inf in qpos or qvel) restarts too,
+    as a truncation with zero reward, and is counted in ``info["nan_resets"] [B]``; the other
+    worlds are untouched.
     """
 
-    OWN = ("first", "final_metrics", "layouts", "cache_fresh")
+    OWN = ("first", "final_metrics", "layouts", "cache_fresh", "nan_resets")
 
     def reset(self, rng):
         s = self.env.reset(rng)
@@ -74,12 +77,25 @@ class AutoResetWrapper(Wrapper):
         b = s.done.shape
         return s.replace(info=dict(s.info, first=first, final_metrics=s.metrics,
                                    layouts=jp.ones(b, jp.int32),
-                                   cache_fresh=jp.zeros(b, bool)))
+                                   cache_fresh=jp.zeros(b, bool),
+                                   nan_resets=jp.zeros(b, jp.int32)))
 
     def step(self, state, action):
         first = state.info["first"]
         inner = state.replace(info={k: v for k, v in state.info.items() if k not in self.OWN})
         s = self.env.step(inner, action)
+        b = s.done.shape[0]
+        broken = ~(jp.isfinite(s.data.qpos.reshape(b, -1)).all(-1)
+                   & jp.isfinite(s.data.qvel.reshape(b, -1)).all(-1))
+        def clean(x):                    # a broken world's numbers: finite, its reward 0
+            cond = jp.reshape(broken, broken.shape + (1,) * (x.ndim - 1))
+            return jp.where(cond, jp.nan_to_num(x, nan=0.0, posinf=0.0, neginf=0.0), x)
+
+        s_info = dict(s.info)
+        if "truncation" in s_info:
+            s_info["truncation"] = jp.where(broken, 1.0, s_info["truncation"])
+        s = s.replace(done=jp.where(broken, 1.0, s.done), reward=jp.where(broken, 0.0, s.reward),
+                      metrics=jax.tree.map(clean, s.metrics), info=s_info)
         done = s.done > 0
 
         def pick(a, b):
@@ -93,7 +109,8 @@ class AutoResetWrapper(Wrapper):
         fresh = state.info["cache_fresh"]
         info.update(kept, first=first, final_metrics=s.metrics,
                     layouts=state.info["layouts"] + (done & fresh).astype(jp.int32),
-                    cache_fresh=fresh & ~done)
+                    cache_fresh=fresh & ~done,
+                    nan_resets=state.info["nan_resets"] + broken.astype(jp.int32))
         return s.replace(data=data, obs=obs, info=info)
 
 

@@ -363,6 +363,7 @@ def iteration(cfg: FinetuneConfig, s: Setup, ts: ppo.TrainState, env_state):
                                               / jp.maximum(n_task, 1.0))
     metrics["ppo/advantage_std"] = infos["ppo/advantage_std"]
     metrics["layouts_seen"] = env_state.info["layouts"].sum()   # distinct layouts played
+    metrics["nan_resets"] = env_state.info["nan_resets"].sum()    # worlds reset on NaN physics
     ts = ppo.TrainState(params=params, opt_state=opt_state, lr=lr, rng=key,
                         iteration=ts.iteration + 1)
     return ts, env_state, metrics

@@ -269,6 +269,18 @@ def test_wrappers_truncate_and_autoreset(eval_env):
         assert np.asarray(s2.info["layouts"]).tolist() == ([1, 1] if i < 2 else [2, 2])
         if i == 2:
             np.testing.assert_allclose(np.asarray(s2.data.qpos[:, :2]), new_start, atol=1e-6)
+    # NaN in one world's physics: it restarts from its cache (a truncation, reward 0) and is
+    # counted; the other world steps as if nothing happened
+    broken = s2.replace(data=s2.data.replace(qvel=s2.data.qvel.at[0, 0].set(jp.nan)))
+    ref, out = step(s2, stay), step(broken, stay)
+    assert np.asarray(out.info["nan_resets"]).tolist() == [1, 0]
+    assert float(out.done[0]) == 1.0 and float(out.info["truncation"][0]) == 1.0
+    assert float(out.reward[0]) == 0.0
+    np.testing.assert_allclose(np.asarray(out.data.qpos[0]),
+                               np.asarray(out.info["first"][0].qpos[0]))
+    np.testing.assert_array_equal(np.asarray(out.data.qpos[1]), np.asarray(ref.data.qpos[1]))
+    for leaf in jax.tree.leaves((out.data.qpos, out.data.qvel, out.reward, out.metrics)):
+        assert np.isfinite(np.asarray(leaf)).all()
 
 
 @pytest.mark.slow
