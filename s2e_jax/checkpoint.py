@@ -9,6 +9,7 @@ removed when a :class:`Checkpointer` opens the directory.
 from __future__ import annotations
 
 import atexit
+import contextlib
 import dataclasses
 import hashlib
 import json
@@ -218,7 +219,9 @@ class Checkpointer:
         }
         if data_state is not None:
             items["data_state"] = ocp.args.JsonSave(data_state)
-        if not self._mngr.save(int(step), args=ocp.args.Composite(**items)):
+        with self._save_errors():
+            saved = self._mngr.save(int(step), args=ocp.args.Composite(**items))
+        if not saved:
             raise CheckpointError(
                 f"step {step} was not saved in {self.directory} "
                 f"(latest step is {self.latest_step()}; steps must increase)"
@@ -289,18 +292,36 @@ class Checkpointer:
         """All kept steps, ascending."""
         return sorted(self._mngr.all_steps())
 
+    @contextlib.contextmanager
+    def _save_errors(self):
+        """A failed write (a full disk, a quota) as one CheckpointError naming the folder; the
+        unfinished step stays a temporary folder that the next Checkpointer removes."""
+        try:
+            yield
+        except CheckpointError:
+            raise
+        except Exception as e:  # noqa: BLE001 - orbax / tensorstore raise many types
+            first = str(e).splitlines()[0][:300] if str(e) else type(e).__name__
+            raise CheckpointError(f"saving a checkpoint in {self.directory} failed ({first}); "
+                                  f"is the disk full? The last finalised step restores on "
+                                  f"resume") from None
+
     def wait(self) -> None:
         """Block until pending async saves are finalised."""
         if not self._closed:
-            self._mngr.wait_until_finished()
+            with self._save_errors():
+                self._mngr.wait_until_finished()
 
     def close(self) -> None:
         """Wait for pending saves and close the manager (idempotent)."""
         if self._closed:
             return
         self._closed = True
-        self._finalizer()
-        _FINALIZERS.discard(self._finalizer)
+        try:
+            with self._save_errors():
+                self._finalizer()
+        finally:
+            _FINALIZERS.discard(self._finalizer)
 
     def __enter__(self) -> Checkpointer:
         return self

@@ -314,3 +314,45 @@ def test_zero_size_leaves_round_trip(tmp_path):
         r = ck.restore(jax.tree.map(lambda x: jax.ShapeDtypeStruct(x.shape, x.dtype), state))
     assert r.state["act"].shape == (0,) and r.state["nested"]["e"].shape == (2, 0)
     np.testing.assert_array_equal(np.asarray(r.state["w"]), np.arange(3.0))
+
+
+_FULL_DISK = r"""
+import resource, signal, sys
+import jax.numpy as jnp, numpy as np
+from s2e_jax.checkpoint import Checkpointer, CheckpointError
+
+d = sys.argv[1]
+w = lambda seed: jnp.asarray(np.random.default_rng(seed).normal(size=200_000), jnp.float32)
+with Checkpointer(d, async_save=False) as ck:
+    ck.save(1, {"w": w(0)}, config={"s": 1})
+signal.signal(signal.SIGXFSZ, signal.SIG_IGN)      # a file-size limit stands in for a full disk
+resource.setrlimit(resource.RLIMIT_FSIZE, (400_000, resource.RLIM_INFINITY))
+try:
+    with Checkpointer(d) as ck:
+        ck.save(2, {"w": w(1)}, config={"s": 2})
+except CheckpointError as e:
+    print("REFUSED", e)
+"""
+
+
+def test_full_disk_during_a_checkpoint_save(tmp_path):
+    """The failed save is one CheckpointError naming the folder; no half-written step loads:
+    the next Checkpointer sees step 1 only and restores it bitwise."""
+    import os
+    import pathlib
+    import subprocess
+    import sys
+
+    root = pathlib.Path(__file__).resolve().parents[1]
+    env = dict(os.environ, PYTHONPATH=str(root), JAX_PLATFORMS="cpu")
+    r = subprocess.run([sys.executable, "-c", _FULL_DISK, str(tmp_path / "ck")], env=env,
+                       capture_output=True, text=True, timeout=300)
+    assert f"REFUSED saving a checkpoint in {tmp_path / 'ck'} failed" in r.stdout, (
+        r.stdout, r.stderr[-2000:])
+    assert "is the disk full?" in r.stdout
+    with Checkpointer(tmp_path / "ck") as ck:
+        assert ck.all_steps() == [1]
+        got = ck.restore({"w": jax.ShapeDtypeStruct((200_000,), jnp.float32)})
+    assert got.step == 1
+    want = np.random.default_rng(0).normal(size=200_000).astype(np.float32)
+    assert_bitwise(got.state["w"], want)
