@@ -317,15 +317,25 @@ def update(cfg: FinetuneConfig, s: Setup, ts: ppo.TrainState, flat, k_perm):
         pairs = list(zip(grads, critic, strict=True))
         m["ppo/grad_norm_value"] = optax.global_norm([g for g, c in pairs if c])
         m["ppo/grad_norm_policy"] = optax.global_norm([g for g, c in pairs if not c])
-        updates, opt_state = ppo.optimizer(pc).update(grads, opt_state, train)
-        train = ppo.adamw_step(train, updates, lr, pc.weight_decay)
-        lr = ppo.adapt_lr(lr, m["ppo/approx_kl"], pc)
+        updates, new_opt = ppo.optimizer(pc).update(grads, opt_state, train)
+        new_train = ppo.adamw_step(train, updates, lr, pc.weight_decay)
+        # a minibatch with a non-finite loss or gradient is skipped (parameters, moments and
+        # learning rate kept) and counted
+        ok = jp.isfinite(loss) & jp.all(jp.stack([jp.isfinite(g).all() for g in grads]))
+        keep = lambda new, old: jax.tree.map(lambda a, b: jp.where(ok, a, b), new, old)  # noqa: E731
+        train, opt_state = keep(new_train, train), keep(new_opt, opt_state)
+        lr = jp.where(ok, ppo.adapt_lr(lr, m["ppo/approx_kl"], pc), lr)
         m["ppo/loss"], m["ppo/lr"] = loss, lr
+        m = {k: jp.where(ok, v, 0.0) for k, v in m.items()}
+        m["ppo/ok"] = ok.astype(jp.float32)
         return (train, opt_state, lr), m
 
     (train, opt_state, lr), ms = jax.lax.scan(body, (train0, ts.opt_state, ts.lr), idx)
     params = ppo.merge(train, frozen, s.mask, treedef)
-    return params, opt_state, lr, {k: v.mean() for k, v in ms.items()}
+    n_ok = ms["ppo/ok"].sum()
+    metrics = {k: v.sum() / jp.maximum(n_ok, 1.0) for k, v in ms.items() if k != "ppo/ok"}
+    metrics["ppo/skipped_updates"] = ms["ppo/ok"].shape[0] - n_ok   # of this iteration
+    return params, opt_state, lr, metrics
 
 
 def refresh_layouts(cfg: FinetuneConfig, s: Setup, ts: ppo.TrainState, env_state):
@@ -416,9 +426,12 @@ def run(cfg: FinetuneConfig) -> dict[str, float]:
             metrics["env_steps"] = i * cfg.envs * cfg.ppo.horizon
             metrics["wall_s"] = time.monotonic() - t0
             last = run_.log(i, metrics)
-            if not math.isfinite(last["ppo/loss"]):
-                raise FloatingPointError(f"non-finite PPO loss at iteration {i}; last "
-                                         f"checkpoint: {ckpt.latest_step()}")
+            updates = cfg.ppo.epochs * (cfg.envs * cfg.ppo.horizon
+                                        // ppo.minibatch_size(cfg.ppo, cfg.envs))
+            if last["ppo/skipped_updates"] >= updates or not math.isfinite(last["ppo/loss"]):
+                raise FloatingPointError(f"every PPO update of iteration {i} had a non-finite "
+                                         f"loss or gradient; last checkpoint: "
+                                         f"{ckpt.latest_step()}")
             why = agreed(stop.reason(metrics["wall_s"]))   # all processes stop together
             if i % cfg.checkpoint_every == 0 or i == cfg.iterations or why:
                 ckpt.save(i, {"train": ts, "env": env_state}, config=to_dict(cfg))

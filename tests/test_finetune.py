@@ -201,3 +201,26 @@ def test_worlds_see_new_layouts_deterministically(exported, tmp_path):
     np.testing.assert_array_equal(g, first)
     assert not fresh.any()
     np.testing.assert_array_equal(cached_goals(every2, 2)[0], cached_goals(cfg, 2)[0])
+
+
+def test_non_finite_minibatches_are_skipped_and_counted(exported, tmp_path):
+    """A minibatch whose loss or gradient is not finite leaves parameters, Adam moments and
+    the learning rate as they were and is counted; the finite ones still update."""
+    cfg = _cfg(exported[0], tmp_path, 1)
+    s = finetune.Setup(cfg)
+    ts, env = finetune.init_state(cfg, s)
+    _, flat, _, (_, k_perm) = jax.jit(lambda t, e: finetune.rollout(cfg, s, t, e))(ts, env)
+    update = jax.jit(lambda t, f, k: finetune.update(cfg, s, t, f, k))
+    total = cfg.ppo.epochs * (cfg.envs * cfg.ppo.horizon // cfg.ppo.minibatch)
+    traj, adv, ret = flat
+    # every advantage NaN: every update skipped, the state bitwise as it was
+    params, opt, lr, m = update(ts, (traj, jp.full_like(adv, jp.nan), ret), k_perm)
+    assert int(m["ppo/skipped_updates"]) == total and float(lr) == float(ts.lr)
+    for x, y in zip(jax.tree.leaves((ts.params, ts.opt_state)), jax.tree.leaves((params, opt)),
+                    strict=True):
+        assert np.asarray(x).tobytes() == np.asarray(y).tobytes()
+    # one NaN sample: only the minibatches that hold it are skipped
+    params, _, _, m = update(ts, (traj, adv.at[0].set(jp.nan), ret), k_perm)
+    assert int(m["ppo/skipped_updates"]) == cfg.ppo.epochs        # once per epoch
+    assert np.isfinite(float(m["ppo/loss"]))
+    assert all(np.isfinite(np.asarray(x)).all() for x in jax.tree.leaves(params))
