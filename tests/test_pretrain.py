@@ -98,6 +98,13 @@ def test_bad_config_rejected_before_compile(shards_dir, tmp_path):
     with pytest.raises(ConfigError, match="patch_grid"):
         pretrain.run(dataclasses.replace(cfg, model=dataclasses.replace(cfg.model,
                                                                        patch_grid=3)))
+    # anchors of another count: refused naming the file and both counts, before compiling
+    wrong = tmp_path / "anchors-3.npz"
+    np.savez(wrong, end=np.ones((3, 2), np.float32), start=np.zeros((3, 2), np.float32),
+             count=np.ones(3), space=np.array("shape"))
+    with pytest.raises(ConfigError, match=rf"{wrong} holds 3 anchors but "
+                                          rf"model.num_anchors={cfg.model.num_anchors}"):
+        pretrain.run(dataclasses.replace(cfg, anchors=str(wrong)))
 
 
 def test_sweep_anchors_table(shards_dir, tmp_path):
