@@ -30,17 +30,28 @@ _REGISTRY: dict[str, dict[str, Any]] = {
     "sidewalk-quadruped": {"robot": "quadruped"},
     "sidewalk-humanoid": {"robot": "humanoid"},
 }
+# joystick locomotion (envs/locomotion.py): name -> LocomotionConfig overrides
+_LOCOMOTION: dict[str, str] = {"go2-joystick": "quadruped", "g1-joystick": "humanoid"}
 
 
 def names() -> list[str]:
     """Registered environment names."""
-    return sorted(_REGISTRY)
+    return sorted([*_REGISTRY, *_LOCOMOTION])
 
 
-def config_for(name: str, **overrides: Any) -> EnvConfig:
-    """The resolved EnvConfig of a registered env plus keyword overrides (nested as dicts)."""
+def config_for(name: str, **overrides: Any):
+    """The resolved config of a registered env plus keyword overrides (nested as dicts):
+    an ``EnvConfig`` for the sidewalk envs, a ``LocomotionConfig`` for the joystick envs."""
     from envs import typed_config as config_lib
 
+    if name in _LOCOMOTION:
+        from envs import locomotion
+
+        base = locomotion.HUMANOID_DEFAULTS if _LOCOMOTION[name] == "humanoid" else {}
+        cfg = config_lib.from_dict(locomotion.LocomotionConfig, base)
+        for key, value in _flatten(overrides):
+            cfg = config_lib.replace(cfg, key, value)
+        return cfg
     if name not in _REGISTRY:
         raise ValueError(f"unknown env {name!r} (known: {', '.join(names())})")
     cfg = config_lib.from_dict(EnvConfig, _REGISTRY[name])
@@ -63,6 +74,14 @@ def make(name: str, **overrides: Any):
     """Build a registered env, e.g. ``make("sidewalk-wheeled", task="obstacle")``."""
     from envs.sidewalk import SidewalkEnv
 
+    if isinstance(name, str) and name in _LOCOMOTION:
+        from envs.locomotion import JoystickEnv
+
+        return JoystickEnv(config_for(name, **overrides))
+    if type(name).__name__ == "LocomotionConfig":
+        from envs.locomotion import JoystickEnv
+
+        return JoystickEnv(name)
     cfg = name if isinstance(name, EnvConfig) else config_for(name, **overrides)
     return SidewalkEnv(cfg)
 

@@ -35,6 +35,9 @@ class Command:
     presets: str
     run: str
     positional: tuple[str, ...] = ()   # config keys filled by bare arguments, in order
+    # without --preset / --config, an override of this key picks the preset of its value
+    # (`s2e locomotion train robot=humanoid` starts from the humanoid preset)
+    preset_key: str = ""
 
 
 COMMANDS: tuple[Command, ...] = (
@@ -68,6 +71,10 @@ COMMANDS: tuple[Command, ...] = (
             "s2e_jax.export:presets", "s2e_jax.artifact:export_run", ("run",)),
     Command("check-export", "replay an artefact's parity check (ARTEFACT): errors, latency, hashes",
             "s2e_jax.artifact:check_presets", "s2e_jax.artifact:check_run", ("artefact",)),
+    Command("locomotion train", "joystick locomotion (go2 / g1 in MJX) with brax PPO (robot=)",
+            "s2e_jax.locomotion:presets", "s2e_jax.locomotion:run", preset_key="robot"),
+    Command("locomotion eval", "velocity tracking, slow commands and falls of a walking policy",
+            "s2e_jax.locomotion:eval_presets", "s2e_jax.locomotion:evaluate", ("policy",)),
     Command("anchors", "K-means anchors over shards, with the anchor plot",
             "s2e_jax.data.anchors:presets", "s2e_jax.data.anchors:run"),
     Command("data inspect", "trajectories, frames, hours, per-dataset stats, rejects (SRC)",
@@ -125,7 +132,10 @@ def resolve_config(cmd: Command, preset: str | None, config_path: str | None,
         cls = type(next(iter(presets.values())))
         cfg = config_lib.load_json(cls, config_path)
     else:
-        name = preset or next(iter(presets))
+        picked = [o.split("=", 1)[1] for o in overrides
+                  if cmd.preset_key and o.startswith(cmd.preset_key + "=")]
+        name = preset or (picked[-1] if picked and picked[-1] in presets else None) \
+            or next(iter(presets))
         if name not in presets:
             raise config_lib.ConfigError(
                 f"unknown preset {name!r} for `s2e {cmd.name}` (known: {', '.join(presets)})")
