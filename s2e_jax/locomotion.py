@@ -135,11 +135,21 @@ def save_params(path: pathlib.Path, params) -> None:
 
 
 def load_params(path: pathlib.Path, template):
+    """Parameters of ``template``'s structure and shapes from ``path`` (else ValueError naming
+    the file and the first leaf that differs)."""
     try:
-        return serialization.from_bytes(template, path.read_bytes())
-    except Exception as e:  # noqa: BLE001 - msgpack / shape errors: name the file
+        params = serialization.from_bytes(template, path.read_bytes())
+    except Exception as e:  # noqa: BLE001 - msgpack / structure errors: name the file
         raise ValueError(f"{path}: not a locomotion checkpoint of this config's networks "
                          f"({type(e).__name__}: {e})") from None
+    got = jax.tree_util.tree_flatten_with_path(params)[0]
+    want = jax.tree_util.tree_flatten_with_path(template)[0]
+    for (key, a), (_, b) in zip(got, want, strict=True):
+        if np.shape(a) != np.shape(b):
+            raise ValueError(f"{path}: not a locomotion checkpoint of this config's networks "
+                             f"({jax.tree_util.keystr(key)} has shape {np.shape(a)}, the "
+                             f"config's networks {np.shape(b)})")
+    return params
 
 
 @dataclasses.dataclass
