@@ -131,6 +131,10 @@
     <position name="RR_thigh" joint="RR_thigh_joint" class="back_hip"/>
     <position name="RR_calf" joint="RR_calf_joint" class="knee"/>
   </actuator>
+  <keyframe>
+    <key name="home" qpos="0 0 0.287 1 0 0 0  0 0.9 -1.8  0 0.9 -1.8  0 0.9 -1.8  0 0.9 -1.8"
+         ctrl="0 0.9 -1.8  0 0.9 -1.8  0 0.9 -1.8  0 0.9 -1.8"/>
+  </keyframe>
   <sensor>
     <gyro name="gyro" site="imu"/>
     <velocimeter name="local_linvel" site="imu"/>

@@ -20,8 +20,4 @@
     <pair geom1="RL_foot" geom2="floor" condim="3" friction="0.6 0.6"/>
     <pair geom1="RR_foot" geom2="floor" condim="3" friction="0.6 0.6"/>
   </contact>
-  <keyframe>
-    <key name="home" qpos="0 0 0.287 1 0 0 0  0 0.9 -1.8  0 0.9 -1.8  0 0.9 -1.8  0 0.9 -1.8"
-         ctrl="0 0.9 -1.8  0 0.9 -1.8  0 0.9 -1.8  0 0.9 -1.8"/>
-  </keyframe>
 </mujoco>

@@ -65,6 +65,11 @@ class EnvConfig:
     """One sidewalk navigation environment: robot, task, layout split, camera, rewards."""
 
     robot: Literal["wheeled", "quadruped", "humanoid"] = "wheeled"
+    # legged robots: "legged" simulates the legs under a walking policy (envs/robots/
+    # walking.py; `locomotion_policy` a file, default the one in assets/locomotion/),
+    # "ideal" a planar base tracking the command (fast; ablations and CPU tests)
+    locomotion: Literal["ideal", "legged"] = "ideal"
+    locomotion_policy: str = ""
     task: Task = "both"
     split: Split = "train"
     mode: Literal["train", "eval"] = "train"   # eval: collisions counted, not terminal

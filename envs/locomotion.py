@@ -23,15 +23,25 @@ resets its own per-episode info (command, clocks, last action) in the same step.
 from __future__ import annotations
 
 import dataclasses
+import functools
+import json
+import pathlib
 from typing import Any, Literal
 
 import jax
 import jax.numpy as jp
 import mujoco
+import numpy as np
 from brax.envs.base import Env, State
+from brax.training.acme import running_statistics, specs
+from brax.training.agents.ppo import networks as ppo_networks
+from flax import serialization
 from mujoco import mjx
 
 from envs.robots.base import RobotModelError, assets_dir
+from envs.typed_config import from_dict
+
+SHIPPED = {"quadruped": "go2", "humanoid": "g1"}
 
 
 @dataclasses.dataclass(frozen=True)
@@ -308,17 +318,24 @@ class JoystickEnv(Env):
         linvel = data.sensordata[self._linvel:self._linvel + 3]
         grav = self._gravity(data)
         q, qd = data.qpos[7:] - self._home, data.qvel[6:]
-        clock = ([jp.cos(info["phase"]), jp.sin(info["phase"])] if self._clock else [])
-        state = jp.concatenate([noisy(ks[0], gyro, r.gyro_noise),
-                                noisy(ks[1], grav, r.gravity_noise),
-                                noisy(ks[2], q, r.joint_noise), noisy(ks[3], qd, r.vel_noise),
-                                info["last_act"], info["command"], *clock])
+        state = proprio(noisy(ks[0], gyro, r.gyro_noise), noisy(ks[1], grav, r.gravity_noise),
+                        noisy(ks[2], q, r.joint_noise), noisy(ks[3], qd, r.vel_noise),
+                        info["last_act"], info["command"],
+                        info["phase"] if self._clock else None)
         feet_z = data.site_xpos[self._feet, 2]
         priv = jp.concatenate([
             state, linvel, gyro, grav, data.qpos[2:3], feet_z, info["feet_air_time"],
             data.actuator_force, info["friction"][None], info["body_mass"][self._root][None],
             info["push"], jp.stack([info["cmd_left"], info["push_left"]])])
         return {"state": state, "privileged_state": priv}
+
+
+def proprio(gyro, gravity, q, qd, last_act, command, phase=None) -> jax.Array:
+    """The actor's observation ``[45]`` (``[49]`` with a gait clock): body angular velocity,
+    gravity in the body frame, joint angles minus home, joint velocities, last action,
+    command (vx, vy, wz), and cos / sin of the two feet's clock phases."""
+    clock = [] if phase is None else [jp.cos(phase), jp.sin(phase)]
+    return jp.concatenate([gyro, gravity, q, qd, last_act, command, *clock])
 
 
 def _bcast(done: jax.Array, like: jax.Array) -> jax.Array:
@@ -471,3 +488,93 @@ def _reward_terms(env, data, action, info, feet, done) -> dict[str, jax.Array]:
     """Every active term, unscaled."""
     return {k: jp.asarray(REWARDS[k](env, data, action, info, feet, done), jp.float32)
             for k in active_terms(env.cfg.reward)}
+
+
+# -- the walking policy file (written by `s2e locomotion train`) -----------------------
+def make_networks(policy_hidden, value_hidden, obs_size: dict, action_size: int):
+    """brax PPO networks: the actor on ``state``, the critic on ``privileged_state``, both
+    behind the running-statistics observation normaliser."""
+    return ppo_networks.make_ppo_networks(
+        obs_size, action_size, preprocess_observations_fn=running_statistics.normalize,
+        policy_hidden_layer_sizes=tuple(policy_hidden),
+        value_hidden_layer_sizes=tuple(value_hidden),
+        policy_obs_key="state", value_obs_key="privileged_state")
+
+
+def init_params(policy_hidden, value_hidden, obs_size: dict, action_size: int,
+                key: jax.Array):
+    """(normaliser, policy, value) parameters of fresh networks (the checkpoint template)."""
+    nets = make_networks(policy_hidden, value_hidden, obs_size, action_size)
+    k_p, k_v = jax.random.split(key)
+    spec = {k: specs.Array(v, jp.dtype("float32")) for k, v in obs_size.items()}
+    return (running_statistics.init_state(spec), nets.policy_network.init(k_p),
+            nets.value_network.init(k_v))
+
+
+def save_params(path: pathlib.Path, params) -> None:
+    """Write (normaliser, policy, value) as flax msgpack, atomically."""
+    tmp = path.with_name(path.name + ".tmp")
+    tmp.write_bytes(serialization.to_bytes(jax.device_get(params)))
+    tmp.replace(path)
+
+
+def load_params(path: pathlib.Path, template):
+    """Parameters of ``template``'s structure and shapes from ``path`` (else ValueError naming
+    the file and the first leaf that differs)."""
+    try:
+        params = serialization.from_bytes(template, path.read_bytes())
+    except Exception as e:  # noqa: BLE001 - msgpack / structure errors: name the file
+        raise ValueError(f"{path}: not a locomotion checkpoint of this config's networks "
+                         f"({type(e).__name__}: {e})") from None
+    got = jax.tree_util.tree_flatten_with_path(params)[0]
+    want = jax.tree_util.tree_flatten_with_path(template)[0]
+    for (key, a), (_, b) in zip(got, want, strict=True):
+        if np.shape(a) != np.shape(b):
+            raise ValueError(f"{path}: not a locomotion checkpoint of this config's networks "
+                             f"({jax.tree_util.keystr(key)} has shape {np.shape(a)}, the "
+                             f"config's networks {np.shape(b)})")
+    return params
+
+
+@dataclasses.dataclass
+class LocoPolicy:
+    """A trained walking policy: ``act(state_obs [..., n]) -> action [..., 12]`` (deterministic,
+    jittable), with the env config it was trained in and its training card."""
+
+    env_cfg: LocomotionConfig
+    hidden: tuple[tuple[int, ...], tuple[int, ...]]     # policy, value layer sizes
+    params: Any
+    card: dict
+
+    @functools.cached_property
+    def _policy(self):
+        env = JoystickEnv(self.env_cfg)
+        nets = make_networks(*self.hidden, env.observation_size, env.action_size)
+        return ppo_networks.make_inference_fn(nets)(self.params, deterministic=True)
+
+    def act(self, obs: dict[str, jax.Array]) -> jax.Array:
+        return self._policy(obs, jax.random.PRNGKey(0))[0]
+
+
+def load_policy(path: str | pathlib.Path) -> LocoPolicy:
+    """A policy written by :func:`write_policy` (e.g. ``assets/locomotion/go2.msgpack``)."""
+    path = pathlib.Path(path)
+    meta_path = path.with_suffix(".json")
+    if not path.is_file() or not meta_path.is_file():
+        raise FileNotFoundError(f"locomotion policy {path} (and {meta_path.name} beside it) "
+                                f"not found")
+    meta = json.loads(meta_path.read_text())
+    if meta.get("format") != "s2e-locomotion-policy":
+        raise ValueError(f"{meta_path}: not a locomotion policy card (format "
+                         f"{meta.get('format')!r})")
+    env_cfg = from_dict(LocomotionConfig, meta["env"])
+    hidden = (tuple(meta["ppo"]["policy_hidden"]), tuple(meta["ppo"]["value_hidden"]))
+    env = JoystickEnv(env_cfg)
+    template = init_params(*hidden, env.observation_size, env.action_size,
+                           jax.random.PRNGKey(0))[:2]
+    return LocoPolicy(env_cfg, hidden, load_params(path, template), meta["card"])
+
+
+def shipped_policy(robot: str) -> pathlib.Path:
+    """The walking policy shipped for ``robot`` in ``assets/locomotion/``."""
+    return assets_dir() / "locomotion" / f"{SHIPPED[robot]}.msgpack"

@@ -53,6 +53,7 @@ def episodes_from(env, controller, state, steps: int, record: bool = True):
     m = {k: state.metrics[f"episode/{k}"] for k in METRICS}
     m["arrived"] = (state.info["terminal_reason"] == 1).astype(jp.float32)
     m["offwalk"] = (state.info["terminal_reason"] == 2).astype(jp.float32)
+    m["fell"] = (state.info["terminal_reason"] == 4).astype(jp.float32)
     return m, traj, state
 
 

@@ -70,12 +70,20 @@ class SidewalkEnv:
         if not 0 <= cfg.pd_index < cfg.horizon:
             raise ValueError(f"env.pd_index {cfg.pd_index} outside [0, horizon={cfg.horizon})")
         self.cfg = cfg
-        self.robot = make_robot(cfg.robot)
-        self.n_sub = int(round(cfg.control_dt / cfg.physics_dt))
+        self.robot = make_robot(cfg.robot, cfg.locomotion, cfg.locomotion_policy)
+        # a walking robot brings its own physics step and 50 Hz control (hold_substeps)
+        self.sub_dt = getattr(self.robot, "physics_dt", cfg.physics_dt)
+        self.n_sub = int(round(cfg.control_dt / self.sub_dt))
+        self.n_hold = getattr(self.robot, "hold_substeps", self.n_sub)
+        if self.n_sub % self.n_hold:
+            raise ValueError(f"env.control_dt {cfg.control_dt} is not a whole number of the "
+                             f"robot's control steps ({self.n_hold} x {self.sub_dt} s)")
         sc = cfg.scene
         self.nb, self.nr, self.np = (sc.max_box_obstacles, sc.max_round_obstacles,
                                      sc.max_pedestrians)
         self.mj_model = self._build_model()
+        if hasattr(self.robot, "bind"):
+            self.robot.bind(self.mj_model)
         # this process's first device (put_model's default, jax.devices()[0], belongs to
         # process 0 in a jax.distributed run)
         self.mjx_model = mjx.put_model(self.mj_model, device=jax.local_devices()[0])
@@ -103,7 +111,7 @@ class SidewalkEnv:
     # -- model ----------------------------------------------------------------------------
     def _build_model(self) -> mujoco.MjModel:
         spec = self.robot.spec()
-        spec.option.timestep = self.cfg.physics_dt
+        spec.option.timestep = self.sub_dt
         spec.add_material(name="ground", rgba=[0.5, 0.5, 0.5, 1])
         spec.worldbody.add_geom(name="floor", type=mujoco.mjtGeom.mjGEOM_PLANE,
                                 size=[50, 50, 0.1], contype=_FLOOR, conaffinity=0,
@@ -123,6 +131,8 @@ class SidewalkEnv:
                        size=[scene_lib.PED_RADIUS, scene_lib.PED_HEIGHT / 2
                              - scene_lib.PED_RADIUS, 0], contype=_OBST, conaffinity=0,
                        density=0)
+        if hasattr(self.robot, "finish_spec"):
+            self.robot.finish_spec(spec)
         return spec.compile()
 
     def _geom_size(self, layout: scene_lib.Layout) -> jax.Array:
@@ -201,7 +211,7 @@ class SidewalkEnv:
         info = dict(layout=layout, ped_pos=layout.ped_pos, ped_vel=layout.ped_vel, rng=k_next,
                     steps=jp.zeros((), jp.int32), **metrics_lib.init(),
                     terminal_reason=jp.zeros((), jp.int32),
-                    last_action=jp.zeros((cfg.horizon, 2)))
+                    last_action=jp.zeros((cfg.horizon, 2)), robot=self._control_state())
         metrics = {f"reward/{k}": zero for k in self.reward_names()}
         metrics.update(self._episode_metrics(info, layout))
         metrics["cmd/v"], metrics["cmd/w"] = zero, zero
@@ -225,14 +235,13 @@ class SidewalkEnv:
         action = jp.nan_to_num(jp.asarray(action, jp.float32).reshape(cfg.horizon, 2))
         v_cmd, w_cmd = pd_control(action, cfg.pd_index, cfg.control_dt, self.robot.v_max,
                                   self.robot.w_max)
-        ctrl = self.robot.command(v_cmd, w_cmd)
         m = self.mjx_model.replace(geom_size=self._geom_size(layout))
         xy0, yaw0 = self.robot.pose(state.data.qpos)
 
         def substep(carry, _):
-            data, ped_pos, ped_vel, yaw_prev, turn, hit_o, hit_p = carry
+            data, ctrl, ped_pos, ped_vel, yaw_prev, turn, hit_o, hit_p = carry
             ped_pos, ped_vel = scene_lib.move_pedestrians(layout, ped_pos, ped_vel,
-                                                          cfg.physics_dt)
+                                                          self.sub_dt)
             mocap_pos, _ = self._mocap(layout, ped_pos)
             data = data.replace(ctrl=ctrl, mocap_pos=mocap_pos)
             data = mjx.step(m, data)
@@ -240,12 +249,22 @@ class SidewalkEnv:
             dyaw = jp.abs(jp.angle(jp.exp(1j * (yaw - yaw_prev))))
             h_o, h_p = self._contact_hits(data)
             hit_o, hit_p = hit_o | h_o, hit_p | h_p
-            return (data, ped_pos, ped_vel, yaw, turn + dyaw, hit_o, hit_p), None
+            return (data, ctrl, ped_pos, ped_vel, yaw, turn + dyaw, hit_o, hit_p), None
+
+        def control_step(carry, _):
+            # the robot's control decision (a walking robot's 50 Hz policy step), held for
+            # n_hold physics substeps
+            (data, *rest), rstate = carry
+            ctrl, rstate = self._control(data, v_cmd, w_cmd, rstate)
+            inner, _ = jax.lax.scan(substep, (data, ctrl, *rest[1:]), None,
+                                    length=self.n_hold)
+            return (inner, rstate), None
 
         f = jp.zeros((), bool)
-        carry = (state.data, info["ped_pos"], info["ped_vel"], yaw0, jp.zeros(()), f, f)
-        (data, ped_pos, ped_vel, _, turn, hit_o, hit_p), _ = jax.lax.scan(
-            substep, carry, None, length=self.n_sub)
+        carry = (state.data, jp.zeros(self.mj_model.nu), info["ped_pos"], info["ped_vel"],
+                 yaw0, jp.zeros(()), f, f)
+        ((data, _, ped_pos, ped_vel, _, turn, hit_o, hit_p), rstate), _ = jax.lax.scan(
+            control_step, (carry, info["robot"]), None, length=self.n_sub // self.n_hold)
 
         xy, yaw = self.robot.pose(data.qpos)
         vel = (xy - xy0) / cfg.control_dt
@@ -279,8 +298,9 @@ class SidewalkEnv:
         reward = sum(scaled.values())
 
         train = cfg.mode == "train"
-        terminated = arrived | off | (hit & train)
-        reason = jp.select([arrived, off, hit & train], [1, 2, 3], 0)
+        fell = self._fell(data)
+        terminated = arrived | off | (hit & train) | fell
+        reason = jp.select([arrived, off, hit & train, fell], [1, 2, 3, 4], 0)
 
         rgb, depth = self.render(layout, ped_pos, data.cam_xpos[self._cam],
                                  data.cam_xmat[self._cam].reshape(3, 3))
@@ -288,12 +308,24 @@ class SidewalkEnv:
         obs = dict(frames=frames, depth=depth, goal_point=self._goal_point(layout, xy, yaw),
                    goal_image=state.obs["goal_image"])
         info = dict(info, **acc, ped_pos=ped_pos, ped_vel=ped_vel, steps=info["steps"] + 1,
-                    terminal_reason=reason, last_action=action)
+                    terminal_reason=reason, last_action=action, robot=rstate)
         metrics = {f"reward/{k}": v for k, v in scaled.items()}
         metrics.update(self._episode_metrics(info, layout))
         metrics["cmd/v"], metrics["cmd/w"] = v_cmd, w_cmd
         return state.replace(data=data, obs=obs, reward=reward,
                              done=terminated.astype(jp.float32), metrics=metrics, info=info)
+
+    # -- the robot's control (wheels: one command per step; walking: its locomotion policy)
+    def _control_state(self) -> dict:
+        return self.robot.control_state() if hasattr(self.robot, "control") else {}
+
+    def _control(self, data, v, w, rstate):
+        if hasattr(self.robot, "control"):
+            return self.robot.control(data, v, w, rstate)
+        return self.robot.command(v, w), rstate
+
+    def _fell(self, data) -> jax.Array:
+        return self.robot.fell(data) if hasattr(self.robot, "fell") else jp.zeros((), bool)
 
     def observation_shapes(self) -> dict[str, tuple[int, ...]]:
         c = self.cfg.camera

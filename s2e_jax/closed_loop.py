@@ -11,12 +11,14 @@ from envs.config import EnvConfig
 
 
 def eval_env(image_size: int = 64, history: int = 10, horizon: int = 10, *,
-             robot: str = "wheeled", task: str = "both", split: str = "heldout") -> EnvConfig:
-    """An eval-mode env with the given camera and action horizon (waypoints per action)."""
+             robot: str = "wheeled", task: str = "both", split: str = "heldout",
+             locomotion: str = "ideal") -> EnvConfig:
+    """An eval-mode env with the given camera and action horizon (waypoints per action);
+    ``locomotion="legged"``: legged robots walk on simulated legs."""
     cam = dataclasses.replace(EnvConfig().camera, height=image_size, width=image_size,
                               history=history)
     return EnvConfig(robot=robot, task=task, split=split, mode="eval", camera=cam,
-                     horizon=horizon)
+                     horizon=horizon, locomotion=locomotion)
 
 
 def env_for(model_cfg, task: str, split: str = "heldout") -> EnvConfig:

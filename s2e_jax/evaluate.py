@@ -63,6 +63,9 @@ class EvalConfig:
     references: tuple[str, ...] = REFERENCES
     tasks: tuple[str, ...] = TASKS
     robots: tuple[str, ...] = ("wheeled",)
+    # legged robots: "legged" walks them on simulated legs under the shipped walking policy
+    # (a fall is a failure), "ideal" slides a planar base
+    locomotion: Literal["ideal", "legged"] = "ideal"
     bench: NavBenchConfig = NavBenchConfig()
     goal: Literal["point", "image", "both"] = "both"
     # policies act with a draw from their mixture (mode from the scores, then the Gaussian;
@@ -106,10 +109,11 @@ def suite(bench: NavBenchConfig, tasks: tuple[str, ...] = TASKS) -> dict[str, np
 
 
 def bench_env(robot: str = "wheeled", image_size: int = 64, history: int = 10,
-              horizon: int = 10, split: str = "heldout") -> EnvConfig:
+              horizon: int = 10, split: str = "heldout", locomotion: str = "ideal") -> EnvConfig:
     """The env of the suite: held-out split (or ``split``), evaluation mode, the given camera
-    and action horizon (waypoints per action)."""
-    return closed_loop.eval_env(image_size, history, horizon, robot=robot, split=split)
+    and action horizon (waypoints per action), the legged robots' ``locomotion``."""
+    return closed_loop.eval_env(image_size, history, horizon, robot=robot, split=split,
+                                locomotion=locomotion)
 
 
 def suite_name(bench: NavBenchConfig) -> str:
@@ -286,15 +290,16 @@ def check_policy(path: str) -> None:
                               f"with checkpoints/")
 
 
-def load_driver(path: str, robot: str, goal: str, spacing: float,
-                sample: bool = False, split: str = "heldout") -> tuple[Driver, dict]:
+def load_driver(path: str, robot: str, goal: str, spacing: float, sample: bool = False,
+                split: str = "heldout", locomotion: str = "ideal") -> tuple[Driver, dict]:
     """``(driver, header)`` of a BC or RL policy, with an env matching its camera and horizon."""
     import jax.numpy as jp
 
     from s2e_jax.export import load_any
 
     params, anchors, model, header = load_any(path)
-    env_cfg = bench_env(robot, model.image_size, model.context, model.horizon, split)
+    env_cfg = bench_env(robot, model.image_size, model.context, model.horizon, split,
+                        locomotion)
     weights = {"params": params, "anchors": jp.asarray(anchors)}
     return Driver(kind=header["kind"], env_cfg=env_cfg, model=model,
                   spacing=spacing or header["spacing"], goal=goal, sample=sample,
@@ -413,11 +418,11 @@ def run(cfg: EvalConfig) -> dict:
                 for label, path in entries + [(r, None) for r in cfg.references]]
         for i, (label, path, robot) in enumerate(jobs):
             if path is None:
-                driver = Driver(kind=label, env_cfg=bench_env(robot, cfg.image_size,
-                                                              split=cfg.bench.split))
+                driver = Driver(kind=label, env_cfg=bench_env(
+                    robot, cfg.image_size, split=cfg.bench.split, locomotion=cfg.locomotion))
             else:
                 driver, _ = load_driver(path, robot, cfg.goal, cfg.spacing, cfg.sample,
-                                        cfg.bench.split)
+                                        cfg.bench.split, cfg.locomotion)
             print(f"[{i + 1}/{len(jobs)}] {label} ({driver.kind}) on {robot}: {n} episodes")
             metrics, traj, lay = run_suite(driver, episodes, cfg.bench.steps, cfg.batch,
                                            progress=progress)

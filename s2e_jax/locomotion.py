@@ -17,7 +17,6 @@ policy, not the same bitwise trajectory. The finished run writes ``policy.msgpac
 from __future__ import annotations
 
 import dataclasses
-import functools
 import json
 import pathlib
 import time
@@ -26,16 +25,19 @@ from typing import Any, Literal
 import jax
 import jax.numpy as jp
 import numpy as np
-from brax.training.acme import running_statistics, specs
 from brax.training.agents.ppo import networks as ppo_networks
-from flax import serialization
 
 import envs
-from envs.locomotion import JoystickEnv, LocomotionConfig
-from envs.typed_config import ConfigError, from_dict, to_dict
-
-ROBOT_ENVS = {"quadruped": "go2-joystick", "humanoid": "g1-joystick"}
-SHIPPED = {"quadruped": "go2", "humanoid": "g1"}
+from envs.locomotion import (
+    JoystickEnv,
+    LocomotionConfig,
+    init_params,
+    load_params,
+    load_policy,
+    make_networks,
+    save_params,
+)
+from envs.typed_config import ConfigError, to_dict
 
 
 @dataclasses.dataclass(frozen=True)
@@ -102,74 +104,18 @@ def eval_presets() -> dict[str, LocoEvalConfig]:
     return {"default": LocoEvalConfig(), "tiny": LocoEvalConfig(worlds=4, seconds=0.2)}
 
 
-# -- networks and the policy file --------------------------------------------------------
-def make_networks(ppo_cfg: LocoPPOConfig, obs_size: dict, action_size: int):
-    return ppo_networks.make_ppo_networks(
-        obs_size, action_size, preprocess_observations_fn=running_statistics.normalize,
-        policy_hidden_layer_sizes=ppo_cfg.policy_hidden,
-        value_hidden_layer_sizes=ppo_cfg.value_hidden,
-        policy_obs_key="state", value_obs_key="privileged_state")
-
-
+# -- the policy file (read by envs.locomotion.load_policy) ----------------------------
 def _network_factory(ppo_cfg: LocoPPOConfig):
     def factory(obs_size, action_size, preprocess_observations_fn=None):
         del preprocess_observations_fn      # always the running-statistics normaliser
-        return make_networks(ppo_cfg, obs_size, action_size)
+        return make_networks(ppo_cfg.policy_hidden, ppo_cfg.value_hidden, obs_size,
+                             action_size)
     return factory
 
 
-def init_params(ppo_cfg: LocoPPOConfig, obs_size: dict, action_size: int, key: jax.Array):
-    """(normaliser, policy, value) parameters of fresh networks (the checkpoint template)."""
-    nets = make_networks(ppo_cfg, obs_size, action_size)
-    k_p, k_v = jax.random.split(key)
-    spec = {k: specs.Array(v, jp.dtype("float32")) for k, v in obs_size.items()}
-    return (running_statistics.init_state(spec), nets.policy_network.init(k_p),
-            nets.value_network.init(k_v))
-
-
-def save_params(path: pathlib.Path, params) -> None:
-    """Write (normaliser, policy, value) as flax msgpack, atomically."""
-    tmp = path.with_name(path.name + ".tmp")
-    tmp.write_bytes(serialization.to_bytes(jax.device_get(params)))
-    tmp.replace(path)
-
-
-def load_params(path: pathlib.Path, template):
-    """Parameters of ``template``'s structure and shapes from ``path`` (else ValueError naming
-    the file and the first leaf that differs)."""
-    try:
-        params = serialization.from_bytes(template, path.read_bytes())
-    except Exception as e:  # noqa: BLE001 - msgpack / structure errors: name the file
-        raise ValueError(f"{path}: not a locomotion checkpoint of this config's networks "
-                         f"({type(e).__name__}: {e})") from None
-    got = jax.tree_util.tree_flatten_with_path(params)[0]
-    want = jax.tree_util.tree_flatten_with_path(template)[0]
-    for (key, a), (_, b) in zip(got, want, strict=True):
-        if np.shape(a) != np.shape(b):
-            raise ValueError(f"{path}: not a locomotion checkpoint of this config's networks "
-                             f"({jax.tree_util.keystr(key)} has shape {np.shape(a)}, the "
-                             f"config's networks {np.shape(b)})")
-    return params
-
-
-@dataclasses.dataclass
-class LocoPolicy:
-    """A trained walking policy: ``act(state_obs [..., n]) -> action [..., 12]`` (deterministic,
-    jittable), with the env config it was trained in and its training card."""
-
-    env_cfg: LocomotionConfig
-    ppo_cfg: LocoPPOConfig
-    params: Any
-    card: dict
-
-    @functools.cached_property
-    def _policy(self):
-        env = JoystickEnv(self.env_cfg)
-        nets = make_networks(self.ppo_cfg, env.observation_size, env.action_size)
-        return ppo_networks.make_inference_fn(nets)(self.params, deterministic=True)
-
-    def act(self, obs: dict[str, jax.Array]) -> jax.Array:
-        return self._policy(obs, jax.random.PRNGKey(0))[0]
+def _template(ppo_cfg: LocoPPOConfig, env: JoystickEnv, seed: int):
+    return init_params(ppo_cfg.policy_hidden, ppo_cfg.value_hidden, env.observation_size,
+                       env.action_size, jax.random.PRNGKey(seed))
 
 
 def write_policy(path: pathlib.Path, cfg: LocomotionTrainConfig, params, card: dict) -> None:
@@ -178,32 +124,6 @@ def write_policy(path: pathlib.Path, cfg: LocomotionTrainConfig, params, card: d
     meta = {"format": "s2e-locomotion-policy", "version": 1, "robot": cfg.robot,
             "env": to_dict(cfg.env), "ppo": to_dict(cfg.ppo), "card": card}
     path.with_suffix(".json").write_text(json.dumps(meta, indent=1) + "\n")
-
-
-def load_policy(path: str | pathlib.Path) -> LocoPolicy:
-    """A policy written by :func:`write_policy` (e.g. ``assets/locomotion/go2.msgpack``)."""
-    path = pathlib.Path(path)
-    meta_path = path.with_suffix(".json")
-    if not path.is_file() or not meta_path.is_file():
-        raise FileNotFoundError(f"locomotion policy {path} (and {meta_path.name} beside it) "
-                                f"not found")
-    meta = json.loads(meta_path.read_text())
-    if meta.get("format") != "s2e-locomotion-policy":
-        raise ValueError(f"{meta_path}: not a locomotion policy card (format "
-                         f"{meta.get('format')!r})")
-    env_cfg = from_dict(LocomotionConfig, meta["env"])
-    ppo_cfg = from_dict(LocoPPOConfig, meta["ppo"])
-    env = JoystickEnv(env_cfg)
-    template = init_params(ppo_cfg, env.observation_size, env.action_size,
-                           jax.random.PRNGKey(0))[:2]
-    return LocoPolicy(env_cfg, ppo_cfg, load_params(path, template), meta["card"])
-
-
-def shipped_policy(robot: str) -> pathlib.Path:
-    """The walking policy shipped for ``robot`` in ``assets/locomotion/``."""
-    from envs.robots.base import assets_dir
-
-    return assets_dir() / "locomotion" / f"{SHIPPED[robot]}.msgpack"
 
 
 # -- training --------------------------------------------------------------------------
@@ -257,8 +177,7 @@ def run(cfg: LocomotionTrainConfig) -> dict[str, float]:
     t0 = time.monotonic()
     env = JoystickEnv(cfg.env)
     run_dir = pathlib.Path(cfg.resume) if cfg.resume else None
-    template = init_params(cfg.ppo, env.observation_size, env.action_size,
-                           jax.random.PRNGKey(cfg.seed))
+    template = _template(cfg.ppo, env, cfg.seed)
     with Run(cfg.out_dir, cfg.name, cfg, directory=run_dir) as run_, \
             StopSignal(cfg.max_minutes) as stop:
         done_steps, restore = 0, None
@@ -428,7 +347,8 @@ def tracking_report(commands: np.ndarray, res: dict[str, np.ndarray]) -> dict[st
 
 
 def _card(cfg, env, params, steps, run_dir) -> dict:
-    nets = make_networks(cfg.ppo, env.observation_size, env.action_size)
+    nets = make_networks(cfg.ppo.policy_hidden, cfg.ppo.value_hidden, env.observation_size,
+                         env.action_size)
     policy = ppo_networks.make_inference_fn(nets)((params[0], params[1]), deterministic=True)
     act = lambda obs: policy(obs, jax.random.PRNGKey(0))[0]   # noqa: E731
     cmds = eval_commands(cfg.env)

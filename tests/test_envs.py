@@ -56,7 +56,8 @@ def _with_layout(state, **changes):
 
 # -- registry and bad input ------------------------------------------------------------------
 def test_registry_names_and_unknown():
-    assert envs.names() == ["sidewalk-humanoid", "sidewalk-quadruped", "sidewalk-wheeled"]
+    assert envs.names() == ["g1-joystick", "go2-joystick", "sidewalk-humanoid",
+                           "sidewalk-quadruped", "sidewalk-wheeled"]
     with pytest.raises(ValueError, match="sidewalk-wheeled"):
         envs.make("sidewalk-flying")
 

@@ -300,7 +300,56 @@ def test_tiny_training_run_resume_and_policy_file(tmp_path):
     a = jax.jit(pol.act)(s.obs)
     assert a.shape == (12,) and np.isfinite(np.asarray(a)).all()
     # a checkpoint of other networks is refused naming the file
-    big = dataclasses.replace(tiny.ppo, policy_hidden=(64, 64))
-    template = job.init_params(big, env.observation_size, 12, jax.random.PRNGKey(0))
+    template = loco.init_params((64, 64), (32, 32), env.observation_size, 12,
+                                jax.random.PRNGKey(0))
     with pytest.raises(ValueError, match="128.msgpack|not a locomotion checkpoint"):
         job.load_params(job._checkpoints(run_dir)[0][1], template)
+
+
+# -- the hierarchy: sidewalk navigation on simulated legs ---------------------------------
+@pytest.fixture(scope="module")
+def untrained_go2_policy(tmp_path_factory):
+    """A walking-policy file of the tiny networks with untrained weights (it falls)."""
+    from s2e_jax import locomotion as job
+
+    cfg = job.presets()["tiny"]
+    path = tmp_path_factory.mktemp("loco") / "untrained_go2.msgpack"
+    job.write_policy(path, cfg, job._template(cfg.ppo, loco.JoystickEnv(cfg.env), 0),
+                     {"note": "untrained"})
+    return path
+
+
+@pytest.mark.slow
+def test_hierarchy_steps_deterministic_and_a_fall_terminates(untrained_go2_policy):
+    from envs.config import CameraConfig, EnvConfig
+    from envs.sidewalk import SidewalkEnv
+    from tests.test_envs import TINY_SCENE
+
+    cfg = EnvConfig(robot="quadruped", locomotion="legged",
+                    locomotion_policy=str(untrained_go2_policy), task="empty",
+                    scene=TINY_SCENE, camera=CameraConfig(height=16, width=16, history=2))
+    env = SidewalkEnv(cfg)
+    # 0.2 s navigation step = 10 policy steps x 5 substeps of 4 ms; feet pairs on the floor
+    assert (env.n_sub, env.n_hold, env.sub_dt) == (50, 5, 0.004)
+    assert env.mj_model.npair == 4
+    reset, step = jax.jit(env.reset), jax.jit(env.step)
+    s0 = reset(jax.random.PRNGKey(0))
+    assert float(s0.data.qpos[2]) == pytest.approx(0.287, abs=1e-3)
+    act = jp.tile(jp.array([0.25, 0.0]), (cfg.horizon, 1)) * jp.arange(1, 11)[:, None]
+    a, b = step(s0, act), step(reset(jax.random.PRNGKey(0)), act)
+    assert np.array_equal(a.data.qpos, b.data.qpos)
+    assert float(a.metrics["cmd/v"]) > 0 and a.info["robot"]["last_act"].shape == (12,)
+    assert not np.allclose(a.info["robot"]["last_act"], 0.0)   # the policy acted
+    # the camera rides on the trunk: its height moves with the body
+    assert abs(float(a.data.cam_xpos[env._cam][2] - s0.data.cam_xpos[env._cam][2])) > 1e-4
+    # upside down: a fall, the episode ends (terminal reason 4), in eval mode too
+    flipped = s0.data.qpos.at[3:7].set(jp.array([0.0, 1.0, 0.0, 0.0]))
+    f = step(s0.replace(data=s0.data.replace(qpos=flipped)), act)
+    assert float(f.done) == 1.0 and int(f.info["terminal_reason"]) == 4
+
+
+def test_walking_policy_of_another_robot_is_refused(untrained_go2_policy):
+    from envs.robots import make_robot
+
+    with pytest.raises(ValueError, match="trained for quadruped"):
+        make_robot("humanoid", "legged", str(untrained_go2_policy))

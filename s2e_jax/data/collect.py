@@ -27,6 +27,8 @@ class CollectConfig:
     min_steps: int = 20
     seed: int = 0
     robot: Literal["wheeled", "quadruped", "humanoid"] = "wheeled"
+    # legged robots: "legged" walks them on simulated legs (the camera sees the gait)
+    locomotion: Literal["ideal", "legged"] = "ideal"
     dataset: str = ""                # the dataset label in the records; "": sim_<robot>
     spacing: float = 0.25            # metric waypoint spacing (m); the expert drives <= 1.4 m/s
     split: Literal["train", "heldout"] = "train"
@@ -60,6 +62,7 @@ def trajectories(cfg: CollectConfig, progress=None):
         if driver is None:
             env_cfg, controller = (EnvConfig(robot=cfg.robot, task=task, split=cfg.split,
                                              mode="train", camera=cfg.camera,
+                                             locomotion=cfg.locomotion,
                                              scene=SceneConfig(train_styles=cfg.styles)),
                                    expert.CONTROLLERS["expert"])
         else:
@@ -103,7 +106,8 @@ def _policy_driver(cfg: CollectConfig):
     def driver(task):
         env_cfg = closed_loop.env_for(model, task, cfg.split)
         scene = dataclasses.replace(env_cfg.scene, train_styles=cfg.styles)
-        env_cfg = dataclasses.replace(env_cfg, robot=cfg.robot, mode="train", scene=scene)
+        env_cfg = dataclasses.replace(env_cfg, robot=cfg.robot, mode="train", scene=scene,
+                                      locomotion=cfg.locomotion)
         return env_cfg, closed_loop.controller(header["kind"], params, anchors, model, env_cfg,
                                                header["spacing"])
 
