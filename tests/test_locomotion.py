@@ -353,3 +353,20 @@ def test_walking_policy_of_another_robot_is_refused(untrained_go2_policy):
 
     with pytest.raises(ValueError, match="trained for quadruped"):
         make_robot("humanoid", "legged", str(untrained_go2_policy))
+
+
+@pytest.mark.slow
+def test_locomotion_eval_cli_reports_tracking(untrained_go2_policy, tmp_path, capsys):
+    from s2e_jax import cli
+
+    out = tmp_path / "report.json"
+    assert cli.main(["locomotion", "eval", "--preset", "tiny", str(untrained_go2_policy),
+                     f"out={out}"]) == 0
+    rep = json.loads(out.read_text())
+    assert set(rep) >= {"tracking_error_v", "tracking_error_w", "slow_speed_ratio_min",
+                        "fall_rate", "per_command"}
+    assert len(rep["per_command"]) == 9      # stand, 2 forward, side, turn, arc, 3 slow
+    assert "v error" in capsys.readouterr().out
+    # a missing policy file: one line, exit 2, naming the file
+    assert cli.main(["locomotion", "eval", str(tmp_path / "nope.msgpack")]) == 2
+    assert "nope.msgpack" in capsys.readouterr().err
