@@ -90,7 +90,7 @@ class RandomizeConfig:
     friction: tuple[float, float] = (0.4, 1.0)     # foot-floor friction
     mass_scale: tuple[float, float] = (0.9, 1.1)   # every link's mass
     payload: tuple[float, float] = (-1.0, 1.0)     # kg added to the root body
-    push_every_s: tuple[float, float] = (1.0, 3.0)
+    push_every_s: tuple[float, float] = (2.0, 5.0)
     push_speed: tuple[float, float] = (0.0, 0.5)   # m/s added to the base xy velocity
     joint_noise: float = 0.03       # observation noise (uniform +-), rad
     vel_noise: float = 1.5          # rad/s on joint velocities

@@ -10,8 +10,9 @@ evaluation the job logs TensorBoard / metrics.jsonl, saves ``checkpoints/<step>.
 (normaliser, policy and value parameters) and checks the time box. ``resume=RUN`` continues
 from the last checkpoint's parameters and step count; brax's optimiser moments and worlds
 start afresh in each call (brax's trainer does not expose them), so a resumed run is the same
-policy, not the same bitwise trajectory. The finished run writes ``policy.msgpack`` +
-``policy.json`` (config and training card), the format shipped in ``assets/locomotion/``.
+policy, not the same bitwise trajectory. Every call ends by writing the latest policy as
+``policy.msgpack`` + ``policy.json`` (config and training card: steps, ``finished``, wall
+clock, card, tracking errors, falls), the format shipped in ``assets/locomotion/``.
 """
 
 from __future__ import annotations
@@ -58,7 +59,7 @@ class LocoPPOConfig:
     reward_scaling: float = 1.0
     policy_hidden: tuple[int, ...] = (512, 256, 128)
     value_hidden: tuple[int, ...] = (512, 256, 128)
-    num_evals: int = 10          # checkpoints (and time-box checks) per run
+    num_evals: int = 20          # checkpoints (and time-box checks) per run
 
 
 @dataclasses.dataclass(frozen=True)
@@ -193,20 +194,21 @@ def run(cfg: LocomotionTrainConfig) -> dict[str, float]:
             last = _train(cfg, env, run_, restore, done_steps, left, stop, t0, ppo_train,
                           progress)
         ckpts = _checkpoints(run_.dir)
-        if ckpts and ckpts[-1][0] >= cfg.ppo.num_timesteps:
+        if ckpts:        # the policy so far (finished or stopped by the time box), its card
             steps, path = ckpts[-1]
             params = load_params(path, template)
             card = _card(cfg, env, params, steps, run_.dir)
             write_policy(run_.path("policy.msgpack"), cfg, params, card)
-            last.update({f"final/{k}": v for k, v in card.items()
-                         if isinstance(v, int | float)})
-            run_.log(steps, {f"final/{k}": v for k, v in card.items()
-                             if isinstance(v, int | float)})
-            print(f"locomotion done: {run_.dir}/policy.msgpack "
-                  f"(v error {card['tracking_error_v']:.3f} m/s, falls {card['fall_rate']:.3f})")
-        else:
-            print(f"locomotion: stopped at {ckpts[-1][0] if ckpts else 0} of "
-                  f"{cfg.ppo.num_timesteps} env steps; continue with resume={run_.dir}")
+            scalars = {f"final/{k}": v for k, v in card.items() if isinstance(v, int | float)}
+            last.update(scalars)
+            run_.log(steps, scalars)
+            print(f"locomotion: {run_.dir}/policy.msgpack at {steps} of "
+                  f"{cfg.ppo.num_timesteps} env steps (v error {card['tracking_error_v']:.3f} "
+                  f"m/s, w error {card['tracking_error_w']:.3f} rad/s, falls "
+                  f"{card['fall_rate']:.3f})")
+        if not ckpts or ckpts[-1][0] < cfg.ppo.num_timesteps:
+            print(f"locomotion: stopped before {cfg.ppo.num_timesteps} env steps; continue "
+                  f"with resume={run_.dir}")
     return last
 
 
@@ -360,7 +362,8 @@ def _card(cfg, env, params, steps, run_dir) -> dict:
             if line.strip()]
     wall = max((r.get("wall_s", 0.0) for r in rows), default=0.0)
     sps = [r["env_steps_per_s"] for r in rows if "env_steps_per_s" in r]
-    return {"env_steps": int(steps), "train_wall_s": float(wall),
+    return {"env_steps": int(steps), "finished": bool(steps >= cfg.ppo.num_timesteps),
+            "train_wall_s": float(wall),
             "env_steps_per_s": float(sps[-1]) if sps else float("nan"),
             "device": jax.devices()[0].device_kind, "eval_s": time.monotonic() - t, **rep}
 
