@@ -131,6 +131,28 @@ def _load(folder: pathlib.Path, name: str, dataset: str, spacing: float, rate: f
                       frames=stacked, dataset=dataset, spacing=spacing, name=name)
 
 
+def is_traj_folder(path: str | os.PathLike) -> bool:
+    """True when ``path`` is one trajectory folder (it holds ``traj_data.pkl``)."""
+    return (pathlib.Path(path) / "traj_data.pkl").is_file()
+
+
+def load_gnm(folder: str | os.PathLike, dataset: str, *, rate_hz: float | None = None,
+             table_path: str | os.PathLike | None = None,
+             image_size: tuple[int, int] | None = None) -> Item:
+    """One trajectory folder -> :class:`Trajectory` or ``(name, reason)``, as :func:`iter_gnm`
+    reads each of its folders (same arguments)."""
+    info = dataset_info(dataset, table_path)
+    rate = check_rate(info.rate_hz if rate_hz is None else rate_hz)
+    folder = pathlib.Path(folder)
+    if not folder.is_dir():
+        raise FileNotFoundError(f"{folder}: not a GNM trajectory folder")
+    name = f"{dataset}/{folder.name}"
+    try:
+        return _load(folder, name, dataset, info.spacing, rate, check_image_size(image_size))
+    except Exception as e:  # noqa: BLE001 - never raise for one trajectory
+        return name, f"{type(e).__name__}: {e}"
+
+
 def iter_gnm(src: str | os.PathLike, dataset: str, *, rate_hz: float | None = None,
              table_path: str | os.PathLike | None = None,
              image_size: tuple[int, int] | None = None) -> Iterator[Item]:
