@@ -71,6 +71,8 @@ COMMANDS: tuple[Command, ...] = (
             "s2e_jax.export:presets", "s2e_jax.artifact:export_run", ("run",)),
     Command("check-export", "replay an artefact's parity check (ARTEFACT): errors, latency, hashes",
             "s2e_jax.artifact:check_presets", "s2e_jax.artifact:check_run", ("artefact",)),
+    Command("replay", "an export open loop on GNM footage (--policy FILE SRC): minADE/FDE, videos",
+            "s2e_jax.replay:presets", "s2e_jax.replay:run", ("src",)),
     Command("locomotion train", "joystick locomotion (go2 / g1 in MJX) with brax PPO (robot=)",
             "s2e_jax.locomotion:presets", "s2e_jax.locomotion:run", preset_key="robot"),
     Command("locomotion eval", "velocity tracking, slow commands and falls of a walking policy",
