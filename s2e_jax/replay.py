@@ -237,6 +237,7 @@ def write_video(path: pathlib.Path, out: dict, cfg: ReplayConfig) -> pathlib.Pat
     frames = [draw_frame(f, w, m, p, g, cfg) for f, w, m, p, g in
               zip(out["frames"], out["waypoints"], out["mode_weights"], out["path"],
                   out["goal"], strict=True)]
+    frames = [f[:f.shape[0] // 2 * 2, :f.shape[1] // 2 * 2] for f in frames]   # yuv420p: even
     imageio.mimwrite(path, frames, fps=cfg.fps, macro_block_size=1)
     return path
 

@@ -106,10 +106,12 @@ def test_replay_one_folder_via_cli(tmp_path, exported, capsys):
     path, _ = exported
     traj = write_gnm_traj(tmp_path, "one", 9)
     assert cli.main(["replay", "--policy", path, str(traj), f"out_dir={tmp_path / 'r'}",
-                     "video=false", "goal_steps=2"]) == 0
+                     "video=false", "goal_steps=2", "goal=both"]) == 0
     (folder,) = (tmp_path / "r").iterdir()
     res = json.loads((folder / "metrics.json").read_text())
     assert list(res["trajectories"]) == ["recon/one"] and res["goal_steps"] == 2
+    # 9 samples at 4 Hz = 2 s: 11 steps at 5 Hz, 7 with a 4-step future
+    assert res["goal"] == "both" and res["trajectories"]["recon/one"]["frames"] == 11 - 4
     assert not (folder / "one" / "replay.mp4").exists()
     assert "replay: 1 trajectories" in capsys.readouterr().out
 
