@@ -1,6 +1,7 @@
 """Legged robots in physics: the Go2-class / G1-class MJCF (masses, sizes, limits, standing at
 zero action), the joystick envs (jit / vmap, determinism, reward terms on hand cases,
-commands, falls) and the brax-PPO training job (tiny run, resume, policy file)."""
+commands, falls), the brax-PPO training job (tiny run, resume, policy file) and the walking
+hierarchy in the sidewalk scenes. Tests that compile an MJX env are marked slow."""
 
 from __future__ import annotations
 
@@ -113,6 +114,7 @@ def go2():
     return env, jax.jit(env.reset), jax.jit(env.step)
 
 
+@pytest.mark.slow
 def test_registered_and_shapes(go2):
     env, reset, step = go2
     assert {"go2-joystick", "g1-joystick"} <= set(envs.names())
@@ -123,6 +125,7 @@ def test_registered_and_shapes(go2):
     assert envs.config_for("g1-joystick").gait_hz[1] > 0
 
 
+@pytest.mark.slow
 def test_reset_step_deterministic_and_vmapped(go2):
     env, reset, step = go2
     keys = jax.random.split(jax.random.PRNGKey(3), 2)
@@ -144,6 +147,7 @@ def test_reset_step_deterministic_and_vmapped(go2):
     assert np.allclose(s1.pipeline_state.qpos, s2.pipeline_state.qpos[0], atol=1e-6)
 
 
+@pytest.mark.slow
 def test_stands_in_mjx_at_zero_action_without_pushes(go2):
     env, reset, step = go2
     s = reset(jax.random.PRNGKey(1))
@@ -167,6 +171,7 @@ def _data(env, qvel=None, quat=None, q=None):
     return mjx.forward(env.mjx_model, d)
 
 
+@pytest.mark.slow
 def test_reward_terms_hand_cases(go2):
     env, reset, _ = go2
     info = dict(reset(jax.random.PRNGKey(0)).info, command=jp.array([1.0, 0.0, 0.5]))
@@ -233,6 +238,7 @@ def test_commands_ranges_zero_slow_and_nav_switching():
     assert len(gaps) > 10 and gaps.min() >= 0.2 - 1e-6 and gaps.max() <= 1.0 + cfg.ctrl_dt
 
 
+@pytest.mark.slow
 def test_fall_terminates_and_resets_episode_info(go2):
     env, reset, step = go2
     s = reset(jax.random.PRNGKey(0))
@@ -245,6 +251,7 @@ def test_fall_terminates_and_resets_episode_info(go2):
     assert int(s2.info["step"]) == 0
 
 
+@pytest.mark.slow
 def test_domain_randomisation_per_world(go2):
     env, reset, _ = go2
     a, b = reset(jax.random.PRNGKey(0)), reset(jax.random.PRNGKey(1))
@@ -348,6 +355,7 @@ def test_hierarchy_steps_deterministic_and_a_fall_terminates(untrained_go2_polic
     assert float(f.done) == 1.0 and int(f.info["terminal_reason"]) == 4
 
 
+@pytest.mark.slow
 def test_walking_policy_of_another_robot_is_refused(untrained_go2_policy):
     from envs.robots import make_robot
 
