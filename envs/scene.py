@@ -11,6 +11,8 @@ The walkable area is the two sidewalk bands minus tree pits, plus the crosswalk.
 
 from __future__ import annotations
 
+import dataclasses
+
 import jax
 import jax.numpy as jp
 from flax import struct
@@ -444,3 +446,126 @@ def move_pedestrians(layout: Layout, pos: jax.Array, vel: jax.Array, dt: float):
     vel = jp.where(over | under, -vel, vel)
     new = jp.clip(new, layout.ped_lo, layout.ped_hi)
     return new, vel
+
+
+@dataclasses.dataclass(frozen=True)
+class SocialForce:
+    """Social-force parameters (Helbing & Molnar 1995): relaxation time ``tau`` [s] towards
+    the desired velocity, exponential repulsion ``a * exp((r - d) / b)`` [m/s^2] from other
+    pedestrians, the robot and obstacles (``d`` centre distance or distance to the surface,
+    ``r`` the contact distance), a sideways share ``side`` of the pedestrian/robot repulsion
+    (pass on the right: breaks head-on symmetry), the anticipation ``horizon`` [s] and a speed
+    cap of ``speed_cap`` x the desired speed."""
+
+    tau: float = 0.5
+    a_ped: float = 2.0
+    b_ped: float = 0.3
+    a_robot: float = 4.0
+    b_robot: float = 0.4
+    a_obs: float = 2.0
+    b_obs: float = 0.2
+    side: float = 0.5
+    horizon: float = 1.0
+    speed_cap: float = 1.3
+
+
+SOCIAL_FORCE = SocialForce()
+
+
+def _box_away(layout: Layout, xy: jax.Array) -> tuple[jax.Array, jax.Array]:
+    """Distance from points ``xy [N, 2]`` to the (yawed) box footprints and the unit
+    direction from the nearest surface point -> ``d [N, NB]``, ``n [N, NB, 2]`` (inside a
+    box: ``d = 0``, ``n`` away from its centre)."""
+    rel = xy[:, None] - layout.box_pos[None]
+    c, s = jp.cos(layout.box_yaw), jp.sin(layout.box_yaw)
+    lx = c * rel[..., 0] + s * rel[..., 1]
+    ly = -s * rel[..., 0] + c * rel[..., 1]
+    hx, hy = layout.box_half[:, 0], layout.box_half[:, 1]
+    ox, oy = lx - jp.clip(lx, -hx, hx), ly - jp.clip(ly, -hy, hy)
+    d = jp.sqrt(ox**2 + oy**2)
+    inside = d < 1e-6
+    cx, cy = jp.where(inside, lx, ox), jp.where(inside, ly, oy)
+    norm = jp.maximum(jp.sqrt(cx**2 + cy**2), 1e-6)
+    cx, cy = cx / norm, cy / norm
+    n = jp.stack([c * cx - s * cy, s * cx + c * cy], -1)
+    return d, n
+
+
+def _repel(a: float, b: float, r: jax.Array, d: jax.Array) -> jax.Array:
+    """Exponential repulsion magnitude, clipped at ``20 a`` (deep overlap)."""
+    return a * jp.exp(jp.minimum((r - d) / b, jp.log(20.0)))
+
+
+def _anticipated(rel: jax.Array, dv: jax.Array, horizon: float):
+    """Offset ``[..., 2]`` at the closest approach within ``horizon`` s of two walkers at
+    offset ``rel`` closing at ``dv`` (own minus other velocity), and the unit direction to
+    push along (that offset; the current one where they would meet head-on)."""
+    dv2 = (dv**2).sum(-1)
+    t = jp.clip(-(rel * dv).sum(-1) / jp.maximum(dv2, 1e-9), 0.0, horizon)
+    fut = rel + dv * t[..., None]
+    now = rel / jp.sqrt((rel**2).sum(-1, keepdims=True) + 1e-12)
+    n = fut + 0.05 * now
+    return fut, n / jp.sqrt((n**2).sum(-1, keepdims=True) + 1e-12), now
+
+
+def social_force(layout: Layout, pos: jax.Array, vel: jax.Array, des: jax.Array,
+                 robot_xy: jax.Array, robot_radius: float | jax.Array,
+                 params: SocialForce = SOCIAL_FORCE) -> jax.Array:
+    """Social-force acceleration ``[NP, 2]`` of pedestrians at ``pos``/``vel`` ``[NP, 2]``
+    wanting ``des [NP, 2]``, around the active pedestrians, the robot (a still disc of
+    ``robot_radius`` at ``robot_xy [2]``) and the active box / round obstacles.
+
+    Pedestrian and robot repulsion act on the anticipated distance (closest approach within
+    ``params.horizon`` at the current velocities), radially plus a ``side`` share turned
+    +90 deg (both walkers of a head-on pair keep to their right).
+    """
+    p = params
+    rot = lambda n: jp.stack([-n[..., 1], n[..., 0]], -1)
+    acc = (des - vel) / p.tau
+    # other pedestrians
+    npd = pos.shape[0]
+    fut, n, now = _anticipated(pos[:, None] - pos[None], vel[:, None] - vel[None], p.horizon)
+    dist = jp.sqrt((fut**2).sum(-1) + 1e-12)
+    other = layout.ped_on[None] & ~jp.eye(npd, dtype=bool)
+    mag = jp.where(other, _repel(p.a_ped, p.b_ped, 2 * PED_RADIUS, dist), 0.0)
+    acc += (mag[..., None] * (n + p.side * rot(now))).sum(1)
+    # the robot
+    fut, n, now = _anticipated(pos - robot_xy, vel, p.horizon)
+    dist = jp.sqrt((fut**2).sum(-1) + 1e-12)
+    mag = _repel(p.a_robot, p.b_robot, PED_RADIUS + robot_radius, dist)
+    acc += mag[:, None] * (n + p.side * rot(now))
+    # round obstacles (distance to the surface)
+    rel = pos[:, None] - layout.round_pos[None]
+    dist = jp.sqrt((rel**2).sum(-1) + 1e-12)
+    n = rel / dist[..., None]
+    mag = jp.where(layout.round_on[None], _repel(
+        p.a_obs, p.b_obs, PED_RADIUS, dist - layout.round_radius[None]), 0.0)
+    acc += (mag[..., None] * n).sum(1)
+    # boxes (distance to the yawed footprint)
+    dist, n = _box_away(layout, pos)
+    mag = jp.where(layout.box_on[None], _repel(p.a_obs, p.b_obs, PED_RADIUS, dist), 0.0)
+    return acc + (mag[..., None] * n).sum(1)
+
+
+def move_pedestrians_reactive(layout: Layout, pos: jax.Array, vel: jax.Array, des: jax.Array,
+                              robot_xy: jax.Array, robot_radius: float | jax.Array, dt: float,
+                              params: SocialForce = SOCIAL_FORCE):
+    """Advance reactive pedestrians by ``dt`` -> (pos, vel, des), all ``[NP, 2]``.
+
+    ``des`` is the scripted velocity (``move_pedestrians``' one): it flips where the
+    pedestrian reaches a wall of its box ``[ped_lo, ped_hi]``, as the scripted bounce does.
+    ``vel`` follows the social force (``social_force``; semi-implicit Euler), capped at
+    ``params.speed_cap`` x the desired speed; positions stay inside the box (the velocity
+    component into a wall is reflected).
+    """
+    acc = social_force(layout, pos, vel, des, robot_xy, robot_radius, params)
+    vel = vel + acc * dt
+    cap = params.speed_cap * jp.linalg.norm(des, axis=-1, keepdims=True)
+    speed = jp.linalg.norm(vel, axis=-1, keepdims=True)
+    vel = vel * jp.minimum(1.0, cap / jp.maximum(speed, 1e-9))
+    new = pos + vel * dt
+    over = new > layout.ped_hi
+    under = new < layout.ped_lo
+    des = jp.where((over & (des > 0)) | (under & (des < 0)), -des, des)
+    vel = jp.where((over & (vel > 0)) | (under & (vel < 0)), -vel, vel)
+    return jp.clip(new, layout.ped_lo, layout.ped_hi), vel, des
