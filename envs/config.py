@@ -48,6 +48,10 @@ class SceneConfig:
     # "wide" (any colours outside the held-out palettes, wider tiles, a light gain); the
     # held-out split is the same either way
     train_styles: Literal["narrow", "wide"] = "narrow"
+    # pedestrian motion: "scripted" (constant velocity, bouncing in a box, blind to the robot)
+    # or "reactive" (a social-force model around the scripted velocity: they avoid each
+    # other, the robot and obstacles; envs/scene.py: move_pedestrians_reactive)
+    pedestrians: Literal["scripted", "reactive"] = "scripted"
 
 
 @dataclasses.dataclass(frozen=True)

@@ -212,6 +212,8 @@ class SidewalkEnv:
                     steps=jp.zeros((), jp.int32), **metrics_lib.init(),
                     terminal_reason=jp.zeros((), jp.int32),
                     last_action=jp.zeros((cfg.horizon, 2)), robot=self._control_state())
+        if cfg.scene.pedestrians == "reactive":     # the scripted (desired) velocity
+            info["ped_des"] = layout.ped_vel
         metrics = {f"reward/{k}": zero for k in self.reward_names()}
         metrics.update(self._episode_metrics(info, layout))
         metrics["cmd/v"], metrics["cmd/w"] = zero, zero
@@ -237,11 +239,19 @@ class SidewalkEnv:
                                   self.robot.w_max)
         m = self.mjx_model.replace(geom_size=self._geom_size(layout))
         xy0, yaw0 = self.robot.pose(state.data.qpos)
+        reactive = cfg.scene.pedestrians == "reactive"
 
         def substep(carry, _):
             data, ctrl, ped_pos, ped_vel, yaw_prev, turn, hit_o, hit_p = carry
-            ped_pos, ped_vel = scene_lib.move_pedestrians(layout, ped_pos, ped_vel,
-                                                          self.sub_dt)
+            if reactive:                            # ped_vel: (actual, desired)
+                robot_xy, _ = self.robot.pose(data.qpos)
+                ped_pos, *ped_vel = scene_lib.move_pedestrians_reactive(
+                    layout, ped_pos, *ped_vel, robot_xy, self.robot.footprint_radius,
+                    self.sub_dt)
+                ped_vel = tuple(ped_vel)
+            else:
+                ped_pos, ped_vel = scene_lib.move_pedestrians(layout, ped_pos, ped_vel,
+                                                              self.sub_dt)
             mocap_pos, _ = self._mocap(layout, ped_pos)
             data = data.replace(ctrl=ctrl, mocap_pos=mocap_pos)
             data = mjx.step(m, data)
@@ -261,10 +271,14 @@ class SidewalkEnv:
             return (inner, rstate), None
 
         f = jp.zeros((), bool)
-        carry = (state.data, jp.zeros(self.mj_model.nu), info["ped_pos"], info["ped_vel"],
+        ped_vel0 = (info["ped_vel"], info["ped_des"]) if reactive else info["ped_vel"]
+        carry = (state.data, jp.zeros(self.mj_model.nu), info["ped_pos"], ped_vel0,
                  yaw0, jp.zeros(()), f, f)
         ((data, _, ped_pos, ped_vel, _, turn, hit_o, hit_p), rstate), _ = jax.lax.scan(
             control_step, (carry, info["robot"]), None, length=self.n_sub // self.n_hold)
+        ped_extra = {}
+        if reactive:
+            ped_vel, ped_extra = ped_vel[0], {"ped_des": ped_vel[1]}
 
         xy, yaw = self.robot.pose(data.qpos)
         vel = (xy - xy0) / cfg.control_dt
@@ -308,7 +322,7 @@ class SidewalkEnv:
         obs = dict(frames=frames, depth=depth, goal_point=self._goal_point(layout, xy, yaw),
                    goal_image=state.obs["goal_image"])
         info = dict(info, **acc, ped_pos=ped_pos, ped_vel=ped_vel, steps=info["steps"] + 1,
-                    terminal_reason=reason, last_action=action, robot=rstate)
+                    terminal_reason=reason, last_action=action, robot=rstate, **ped_extra)
         metrics = {f"reward/{k}": v for k, v in scaled.items()}
         metrics.update(self._episode_metrics(info, layout))
         metrics["cmd/v"], metrics["cmd/w"] = v_cmd, w_cmd
