@@ -12,13 +12,15 @@ from envs.config import EnvConfig
 
 def eval_env(image_size: int = 64, history: int = 10, horizon: int = 10, *,
              robot: str = "wheeled", task: str = "both", split: str = "heldout",
-             locomotion: str = "ideal") -> EnvConfig:
+             locomotion: str = "ideal", pedestrians: str = "scripted") -> EnvConfig:
     """An eval-mode env with the given camera and action horizon (waypoints per action);
-    ``locomotion="legged"``: legged robots walk on simulated legs."""
+    ``locomotion="legged"``: legged robots walk on simulated legs; ``pedestrians``: the
+    scene's pedestrian model (``scripted`` or ``reactive``)."""
     cam = dataclasses.replace(EnvConfig().camera, height=image_size, width=image_size,
                               history=history)
+    scene = dataclasses.replace(EnvConfig().scene, pedestrians=pedestrians)
     return EnvConfig(robot=robot, task=task, split=split, mode="eval", camera=cam,
-                     horizon=horizon, locomotion=locomotion)
+                     horizon=horizon, locomotion=locomotion, scene=scene)
 
 
 def env_for(model_cfg, task: str, split: str = "heldout") -> EnvConfig:

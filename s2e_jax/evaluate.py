@@ -52,6 +52,9 @@ class NavBenchConfig:
     # seen in training; layouts still new): a diagnostic of in-distribution success beside
     # the benchmark, labelled as such; NavBench-MJX itself is "heldout"
     split: Literal["heldout", "train"] = "heldout"
+    # the pedestrian model (same layouts): "reactive" social-force pedestrians run the suite
+    # as VERSION + "-reactive"
+    pedestrians: Literal["scripted", "reactive"] = "scripted"
 
 
 @dataclasses.dataclass(frozen=True)
@@ -109,16 +112,20 @@ def suite(bench: NavBenchConfig, tasks: tuple[str, ...] = TASKS) -> dict[str, np
 
 
 def bench_env(robot: str = "wheeled", image_size: int = 64, history: int = 10,
-              horizon: int = 10, split: str = "heldout", locomotion: str = "ideal") -> EnvConfig:
+              horizon: int = 10, split: str = "heldout", locomotion: str = "ideal",
+              pedestrians: str = "scripted") -> EnvConfig:
     """The env of the suite: held-out split (or ``split``), evaluation mode, the given camera
-    and action horizon (waypoints per action), the legged robots' ``locomotion``."""
+    and action horizon (waypoints per action), the legged robots' ``locomotion``, the
+    ``pedestrians`` model."""
     return closed_loop.eval_env(image_size, history, horizon, robot=robot, split=split,
-                                locomotion=locomotion)
+                                locomotion=locomotion, pedestrians=pedestrians)
 
 
 def suite_name(bench: NavBenchConfig) -> str:
-    """``VERSION``, marked when the episodes are not the benchmark's held-out styles."""
-    return VERSION if bench.split == "heldout" else f"{VERSION} ({bench.split} styles)"
+    """``VERSION`` (``-reactive`` with reactive pedestrians), marked when the episodes are not
+    the benchmark's held-out styles."""
+    version = VERSION + ("-reactive" if bench.pedestrians == "reactive" else "")
+    return version if bench.split == "heldout" else f"{version} ({bench.split} styles)"
 
 
 def layouts(env_cfg: EnvConfig, episodes: dict[str, np.ndarray]):
@@ -291,7 +298,8 @@ def check_policy(path: str) -> None:
 
 
 def load_driver(path: str, robot: str, goal: str, spacing: float, sample: bool = False,
-                split: str = "heldout", locomotion: str = "ideal") -> tuple[Driver, dict]:
+                split: str = "heldout", locomotion: str = "ideal",
+                pedestrians: str = "scripted") -> tuple[Driver, dict]:
     """``(driver, header)`` of a BC or RL policy, with an env matching its camera and horizon."""
     import jax.numpy as jp
 
@@ -299,7 +307,7 @@ def load_driver(path: str, robot: str, goal: str, spacing: float, sample: bool =
 
     params, anchors, model, header = load_any(path)
     env_cfg = bench_env(robot, model.image_size, model.context, model.horizon, split,
-                        locomotion)
+                        locomotion, pedestrians)
     weights = {"params": params, "anchors": jp.asarray(anchors)}
     return Driver(kind=header["kind"], env_cfg=env_cfg, model=model,
                   spacing=spacing or header["spacing"], goal=goal, sample=sample,
@@ -419,10 +427,11 @@ def run(cfg: EvalConfig) -> dict:
         for i, (label, path, robot) in enumerate(jobs):
             if path is None:
                 driver = Driver(kind=label, env_cfg=bench_env(
-                    robot, cfg.image_size, split=cfg.bench.split, locomotion=cfg.locomotion))
+                    robot, cfg.image_size, split=cfg.bench.split, locomotion=cfg.locomotion,
+                    pedestrians=cfg.bench.pedestrians))
             else:
                 driver, _ = load_driver(path, robot, cfg.goal, cfg.spacing, cfg.sample,
-                                        cfg.bench.split, cfg.locomotion)
+                                        cfg.bench.split, cfg.locomotion, cfg.bench.pedestrians)
             print(f"[{i + 1}/{len(jobs)}] {label} ({driver.kind}) on {robot}: {n} episodes")
             metrics, traj, lay = run_suite(driver, episodes, cfg.bench.steps, cfg.batch,
                                            progress=progress)

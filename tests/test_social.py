@@ -127,3 +127,14 @@ def test_env_reactive_resets_and_steps():
     assert on.any()
     moved = np.linalg.norm(np.asarray(s2.info["ped_pos"] - s.info["ped_pos"]), axis=-1)
     assert (moved[on] > 0.1).all()
+
+
+def test_navbench_reactive_version():
+    from s2e_jax import config as C
+    from s2e_jax import evaluate
+
+    cfg = C.apply_overrides(evaluate.EvalConfig(), ["bench.pedestrians=reactive"])
+    assert evaluate.suite_name(cfg.bench) == "navbench-mjx-v1-reactive"
+    assert evaluate.suite_name(evaluate.NavBenchConfig()) == evaluate.VERSION
+    assert evaluate.bench_env(pedestrians="reactive").scene.pedestrians == "reactive"
+    assert evaluate.bench_env().scene == SceneConfig()          # the pinned suite's env
