@@ -138,3 +138,7 @@ def test_navbench_reactive_version():
     assert evaluate.suite_name(evaluate.NavBenchConfig()) == evaluate.VERSION
     assert evaluate.bench_env(pedestrians="reactive").scene.pedestrians == "reactive"
     assert evaluate.bench_env().scene == SceneConfig()          # the pinned suite's env
+    env = C.apply_overrides(EnvConfig(), ["scene.pedestrians=reactive"])
+    assert env.scene.pedestrians == "reactive" and EnvConfig().scene.pedestrians == "scripted"
+    with pytest.raises(C.ConfigError):
+        C.apply_overrides(EnvConfig(), ["scene.pedestrians=zombie"])
