@@ -72,16 +72,13 @@ def _flatten(d: dict[str, Any], prefix: str = ""):
 
 def make(name: str, **overrides: Any):
     """Build a registered env, e.g. ``make("sidewalk-wheeled", task="obstacle")``."""
+    from envs.locomotion import JoystickEnv, LocomotionConfig
     from envs.sidewalk import SidewalkEnv
 
-    if isinstance(name, str) and name in _LOCOMOTION:
-        from envs.locomotion import JoystickEnv
-
-        return JoystickEnv(config_for(name, **overrides))
-    if type(name).__name__ == "LocomotionConfig":
-        from envs.locomotion import JoystickEnv
-
+    if isinstance(name, LocomotionConfig):
         return JoystickEnv(name)
+    if isinstance(name, str) and name in _LOCOMOTION:
+        return JoystickEnv(config_for(name, **overrides))
     cfg = name if isinstance(name, EnvConfig) else config_for(name, **overrides)
     return SidewalkEnv(cfg)
 

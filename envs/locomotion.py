@@ -299,13 +299,10 @@ class JoystickEnv(Env):
                 "air_time_at_touch": air, "air_time": jp.where(contact, 0.0, air)}
 
     def _gravity(self, data: mjx.Data) -> jax.Array:
-        """Gravity direction in the root frame ``[3]`` ((0, 0, -1) when upright)."""
-        return data.xmat[self._root].T @ jp.array([0.0, 0.0, -1.0])
+        return gravity_in_body(data, self._root)
 
     def _fell(self, data: mjx.Data) -> jax.Array:
-        up_z = -self._gravity(data)[2]
-        bad = ~jp.isfinite(data.qpos).all() | ~jp.isfinite(data.qvel).all()
-        return ((up_z < 0.5) | (data.qpos[2] < self.cfg.fall_height) | bad).astype(jp.float32)
+        return fallen(data, self._root, self.cfg.fall_height).astype(jp.float32)
 
     def _obs(self, data: mjx.Data, info, key: jax.Array) -> dict[str, jax.Array]:
         r = self.cfg.randomize
@@ -328,6 +325,19 @@ class JoystickEnv(Env):
             data.actuator_force, info["friction"][None], info["body_mass"][self._root][None],
             info["push"], jp.stack([info["cmd_left"], info["push_left"]])])
         return {"state": state, "privileged_state": priv}
+
+
+def gravity_in_body(data: mjx.Data, root: int) -> jax.Array:
+    """Gravity direction in the root body's frame ``[3]`` ((0, 0, -1) when upright)."""
+    return data.xmat[root].T @ jp.array([0.0, 0.0, -1.0])
+
+
+def fallen(data: mjx.Data, root: int, fall_height: float) -> jax.Array:
+    """A fall ``[]`` bool: the root tilted past 60 degrees, below ``fall_height``, or a
+    non-finite state."""
+    up_z = -gravity_in_body(data, root)[2]
+    bad = ~jp.isfinite(data.qpos).all() | ~jp.isfinite(data.qvel).all()
+    return (up_z < 0.5) | (data.qpos[2] < fall_height) | bad
 
 
 def proprio(gyro, gravity, q, qd, last_act, command, phase=None) -> jax.Array:

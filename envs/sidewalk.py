@@ -72,9 +72,9 @@ class SidewalkEnv:
         self.cfg = cfg
         self.robot = make_robot(cfg.robot, cfg.locomotion, cfg.locomotion_policy)
         # a walking robot brings its own physics step and 50 Hz control (hold_substeps)
-        self.sub_dt = getattr(self.robot, "physics_dt", cfg.physics_dt)
+        self.sub_dt = self.robot.physics_dt or cfg.physics_dt
         self.n_sub = int(round(cfg.control_dt / self.sub_dt))
-        self.n_hold = getattr(self.robot, "hold_substeps", self.n_sub)
+        self.n_hold = self.robot.hold_substeps or self.n_sub
         if self.n_sub % self.n_hold:
             raise ValueError(f"env.control_dt {cfg.control_dt} is not a whole number of the "
                              f"robot's control steps ({self.n_hold} x {self.sub_dt} s)")
@@ -82,8 +82,7 @@ class SidewalkEnv:
         self.nb, self.nr, self.np = (sc.max_box_obstacles, sc.max_round_obstacles,
                                      sc.max_pedestrians)
         self.mj_model = self._build_model()
-        if hasattr(self.robot, "bind"):
-            self.robot.bind(self.mj_model)
+        self.robot.bind(self.mj_model)
         # this process's first device (put_model's default, jax.devices()[0], belongs to
         # process 0 in a jax.distributed run)
         self.mjx_model = mjx.put_model(self.mj_model, device=jax.local_devices()[0])
@@ -131,8 +130,7 @@ class SidewalkEnv:
                        size=[scene_lib.PED_RADIUS, scene_lib.PED_HEIGHT / 2
                              - scene_lib.PED_RADIUS, 0], contype=_OBST, conaffinity=0,
                        density=0)
-        if hasattr(self.robot, "finish_spec"):
-            self.robot.finish_spec(spec)
+        self.robot.finish_spec(spec)
         return spec.compile()
 
     def _geom_size(self, layout: scene_lib.Layout) -> jax.Array:
@@ -211,7 +209,7 @@ class SidewalkEnv:
         info = dict(layout=layout, ped_pos=layout.ped_pos, ped_vel=layout.ped_vel, rng=k_next,
                     steps=jp.zeros((), jp.int32), **metrics_lib.init(),
                     terminal_reason=jp.zeros((), jp.int32),
-                    last_action=jp.zeros((cfg.horizon, 2)), robot=self._control_state())
+                    last_action=jp.zeros((cfg.horizon, 2)), robot=self.robot.control_state())
         if cfg.scene.pedestrians == "reactive":     # the scripted (desired) velocity
             info["ped_des"] = layout.ped_vel
         metrics = {f"reward/{k}": zero for k in self.reward_names()}
@@ -265,7 +263,7 @@ class SidewalkEnv:
             # the robot's control decision (a walking robot's 50 Hz policy step), held for
             # n_hold physics substeps
             (data, *rest), rstate = carry
-            ctrl, rstate = self._control(data, v_cmd, w_cmd, rstate)
+            ctrl, rstate = self.robot.control(data, v_cmd, w_cmd, rstate)
             inner, _ = jax.lax.scan(substep, (data, ctrl, *rest[1:]), None,
                                     length=self.n_hold)
             return (inner, rstate), None
@@ -312,7 +310,7 @@ class SidewalkEnv:
         reward = sum(scaled.values())
 
         train = cfg.mode == "train"
-        fell = self._fell(data)
+        fell = self.robot.fell(data)
         terminated = arrived | off | (hit & train) | fell
         reason = jp.select([arrived, off, hit & train, fell], [1, 2, 3, 4], 0)
 
@@ -328,18 +326,6 @@ class SidewalkEnv:
         metrics["cmd/v"], metrics["cmd/w"] = v_cmd, w_cmd
         return state.replace(data=data, obs=obs, reward=reward,
                              done=terminated.astype(jp.float32), metrics=metrics, info=info)
-
-    # -- the robot's control (wheels: one command per step; walking: its locomotion policy)
-    def _control_state(self) -> dict:
-        return self.robot.control_state() if hasattr(self.robot, "control") else {}
-
-    def _control(self, data, v, w, rstate):
-        if hasattr(self.robot, "control"):
-            return self.robot.control(data, v, w, rstate)
-        return self.robot.command(v, w), rstate
-
-    def _fell(self, data) -> jax.Array:
-        return self.robot.fell(data) if hasattr(self.robot, "fell") else jp.zeros((), bool)
 
     def observation_shapes(self) -> dict[str, tuple[int, ...]]:
         c = self.cfg.camera

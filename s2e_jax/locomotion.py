@@ -251,10 +251,9 @@ def _train(cfg, env, run_, restore, done_steps, left, stop, t0, ppo_train, progr
         if why and step > 0:
             raise _TimeUp(why)
 
-    train_env = env
     try:
         ppo_train.train(
-            environment=train_env, num_timesteps=left, num_evals=evals + 1,
+            environment=env, num_timesteps=left, num_evals=evals + 1,
             episode_length=cfg.env.episode_steps, num_envs=p.num_envs,
             batch_size=p.batch_size, num_minibatches=p.num_minibatches,
             unroll_length=p.unroll_length, num_updates_per_batch=p.num_updates_per_batch,

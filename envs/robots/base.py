@@ -70,6 +70,31 @@ class Robot(abc.ABC):
     def command(self, v: jax.Array, w: jax.Array) -> jax.Array:
         """Actuator controls ``[nu]`` tracking body velocity ``v`` and yaw rate ``w``."""
 
+    # -- control over a navigation step: the defaults hold one command for every substep;
+    #    a walking robot (envs/robots/walking.py) overrides them with its locomotion policy
+    physics_dt: float | None = None     # None: the env's physics_dt
+    hold_substeps: int | None = None    # substeps per control decision; None: the whole step
+
+    def finish_spec(self, spec: mujoco.MjSpec) -> None:
+        """Add to the scene's spec once the floor exists (e.g. foot-floor pairs)."""
+        del spec
+
+    def bind(self, model: mujoco.MjModel) -> None:
+        """Read indices from the compiled scene model."""
+        del model
+
+    def control_state(self) -> dict:
+        """What the controller carries from one decision to the next (none)."""
+        return {}
+
+    def control(self, data, v: jax.Array, w: jax.Array, state: dict):
+        """One control decision -> (actuator controls ``[nu]``, new state)."""
+        return self.command(v, w), state
+
+    def fell(self, data) -> jax.Array:
+        """Whether the robot has fallen (a terminal failure); a base on wheels cannot."""
+        return jp.zeros((), bool)
+
     def pose(self, qpos: jax.Array) -> tuple[jax.Array, jax.Array]:
         """Root ``xy [2]`` and ``yaw []`` from a free joint at qpos[0:7]."""
         q = qpos[3:7]

@@ -84,7 +84,7 @@ class WalkingRobot(Robot):
         """One 50 Hz locomotion step -> (PD targets ``[12]``, new state)."""
         cmd = self.command(v, w)
         gyro = data.sensordata[self._gyro:self._gyro + 3]
-        grav = data.xmat[self._root].T @ jp.array([0.0, 0.0, -1.0])
+        grav = loco.gravity_in_body(data, self._root)
         obs = loco.proprio(gyro, grav, data.qpos[7:] - self._home, data.qvel[6:],
                            state["last_act"], cmd, state["phase"] if self._clock else None)
         act = self.policy.act({"state": obs})
@@ -92,6 +92,5 @@ class WalkingRobot(Robot):
         return target, dict(state, last_act=act, phase=state["phase"] + state["phase_dt"])
 
     def fell(self, data: mjx.Data) -> jax.Array:
-        up_z = data.xmat[self._root][2, 2]
-        return (up_z < 0.5) | (data.qpos[2] < self.policy.env_cfg.fall_height)
+        return loco.fallen(data, self._root, self.policy.env_cfg.fall_height)
 
