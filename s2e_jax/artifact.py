@@ -40,6 +40,7 @@ import time
 import numpy as np
 
 from s2e_jax import deploy
+from s2e_jax.models.config import GoalMode
 
 TOLERANCES = {"fp32": (2e-3, 2e-4), "fp16": (1e-2, 1e-2)}        # (rtol, atol)
 META_FORMAT, META_VERSION = "s2e-artefact", 1
@@ -67,7 +68,8 @@ def io_table(model: dict, anchors: int) -> dict:
                     "RGB frame history NHWC, oldest first, last = now, 0.2 s apart"),
                 row("goal_point", "float32", ["B", 2], "goal in the robot frame, metres"),
                 row("goal_image", "uint8", ["B", s, s, 3], "RGB image taken at the goal"),
-                row("goal_mode", "int32", ["B"], "0 none, 1 image, 2 point, 3 both")],
+                row("goal_mode", "int32", ["B"],
+                    ", ".join(f"{int(m)} {m.name.lower()}" for m in GoalMode))],
         outputs=[row("waypoints", "float32", ["B", anchors, t, 2],
                      "every mode's trajectory, metres, robot frame (x forward, y left)"),
                  row("mode_weights", "float32", ["B", anchors], "mixture weights"),
@@ -94,7 +96,7 @@ def recorded_inputs(path: str) -> dict:
     return dict(frames=d["frames"].astype(np.uint8),
                 goal_point=d["goal_point"].astype(np.float32),
                 goal_image=d["goal_image"].astype(np.uint8),
-                goal_mode=d.get("goal_mode", np.full((n,), 3)).astype(np.int32))
+                goal_mode=d.get("goal_mode", np.full((n,), int(GoalMode.BOTH))).astype(np.int32))
 
 
 def parity(out: dict, ref: dict, rtol: float, atol: float) -> dict:

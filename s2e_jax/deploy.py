@@ -20,9 +20,10 @@ import pathlib
 
 import numpy as np
 
+from s2e_jax.models.config import GoalMode  # no jax: a plain enum
+
 INPUTS = ("frames", "goal_point", "goal_image", "goal_mode")
 OUTPUTS = ("waypoints", "mode_weights", "velocity_scale")
-GOAL_MODES = {"none": 0, "image": 1, "point": 2, "both": 3}
 
 # (v_max m/s, w_max rad/s) of envs/robots (WheeledRobot, QuadrupedRobot, HumanoidRobot);
 # tests/test_deploy.py checks them against the robot classes
@@ -169,13 +170,15 @@ class Policy:
         and / or the goal image (uint8 ``[H, W, 3]``); the goal mode follows from which of the
         two are given (both: 3, point only: 2, image only: 1, neither: 0)."""
         frames = self.push(frame)
-        mode = (2 if goal_point_m is not None else 0) + (1 if goal_image is not None else 0)
+        point, image = goal_point_m is not None, goal_image is not None
+        mode = (GoalMode.BOTH if point and image else GoalMode.POINT if point
+                else GoalMode.IMAGE if image else GoalMode.NONE)
         s = self.image_size
         gi = (np.zeros((s, s, 3), np.uint8) if goal_image is None
               else self._check_image(goal_image, "goal_image"))
         gp = np.zeros(2, np.float32) if goal_point_m is None else \
             np.asarray(goal_point_m, np.float32).reshape(2)
-        out = self.runner(frames[None], gp[None], gi[None], np.array([mode], np.int32))
+        out = self.runner(frames[None], gp[None], gi[None], np.array([int(mode)], np.int32))
         self.last = out
         best = int(np.argmax(out["mode_weights"][0]))
         return np.asarray(out["waypoints"][0, best], np.float32)

@@ -27,7 +27,7 @@ from envs.config import TASKS, EnvConfig
 from s2e_jax import distributions as dist
 from s2e_jax import ppo
 from s2e_jax.config import ConfigError
-from s2e_jax.models.config import ModelConfig, named
+from s2e_jax.models.config import GoalMode, ModelConfig, named
 
 
 @dataclasses.dataclass(frozen=True)
@@ -144,7 +144,7 @@ class Setup:
             head["bias"] = jp.full_like(head["bias"], cfg.init_log_std)
             self.params = dict(self.params, std_head=head)
         self.mask = trainable_mask(self.params, self.mode, m)
-        self.goal_mode = {"image": 1, "point": 2, "both": 3}[cfg.goal]
+        self.goal_mode = int(GoalMode.parse(cfg.goal))
 
 
 def place(cfg: FinetuneConfig, ts: ppo.TrainState, env_state, devices: int = 0):

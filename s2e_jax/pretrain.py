@@ -25,7 +25,7 @@ from flax import struct
 from s2e_jax import augment, losses
 from s2e_jax.config import ConfigError
 from s2e_jax.data.loader import LoaderConfig
-from s2e_jax.models.config import ModelConfig, named
+from s2e_jax.models.config import GoalMode, ModelConfig, named
 from s2e_jax.models.policy import (
     S2EPolicy,
     frozen_mask,
@@ -174,7 +174,7 @@ def train_step(cfg: PretrainConfig, state: TrainState, batch: dict, anchors: jax
 def eval_step(cfg: PretrainConfig, params, batch: dict, anchors: jax.Array):
     """Predictions with both goals given -> (trajectories [B, M, T, 2], probs [B, M], loss)."""
     model = S2EPolicy(cfg.model)
-    mode = jp.full((batch["waypoints"].shape[0],), 3)
+    mode = jp.full((batch["waypoints"].shape[0],), int(GoalMode.BOTH))
     out = model.apply({"params": params}, batch, anchors, mode)
     loss, _ = losses.agdm_loss(out, batch, anchors, cfg.model.variant)
     traj, probs = losses.predicted_trajectories(out, anchors, cfg.model.variant)

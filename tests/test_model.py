@@ -193,3 +193,12 @@ def test_gmm_action_static_and_traced_flag_by_hand():
     for m, want in ((1, [0.0, 3.0]), (0, [2.0, 0.0])):        # within 5 std of the mean
         got = wp[mode[:, 0] == m][:, 0, 0]
         np.testing.assert_allclose(got, np.broadcast_to(want, got.shape), atol=0.15)
+
+
+def test_goal_mode_names_values_and_error():
+    from s2e_jax.models.config import GoalMode
+    assert [(m.name, int(m)) for m in GoalMode] == [("NONE", 0), ("IMAGE", 1), ("POINT", 2),
+                                                    ("BOTH", 3)]
+    assert GoalMode.parse("point") is GoalMode.POINT
+    with pytest.raises(ValueError, match="goal must be one of.*'sideways'"):
+        GoalMode.parse("sideways")

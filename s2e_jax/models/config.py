@@ -3,7 +3,26 @@
 from __future__ import annotations
 
 import dataclasses
+import enum
 from typing import Literal
+
+
+class GoalMode(enum.IntEnum):
+    """Which goal tokens the policy sees: the model's ``goal_mode`` input ``[B] int32``."""
+    NONE = 0
+    IMAGE = 1
+    POINT = 2
+    BOTH = 3
+
+    @classmethod
+    def parse(cls, name: str) -> GoalMode:
+        """``"none" | "image" | "point" | "both"`` -> the mode; a clear error otherwise."""
+        try:
+            return cls[name.upper()]
+        except (KeyError, AttributeError):
+            raise ValueError(f"goal must be one of {[m.name.lower() for m in cls]}, "
+                             f"got {name!r}") from None
+
 
 
 @dataclasses.dataclass(frozen=True)

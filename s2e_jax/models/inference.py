@@ -15,10 +15,8 @@ import jax.numpy as jp
 
 from s2e_jax import distributions as dist
 from s2e_jax import losses
-from s2e_jax.models.config import ModelConfig
+from s2e_jax.models.config import GoalMode, ModelConfig
 from s2e_jax.models.policy import S2EPolicy
-
-GOAL_MODES = {"none": 0, "image": 1, "point": 2, "both": 3}
 
 
 def model_obs(obs: dict, spacing: float) -> dict:
@@ -42,12 +40,6 @@ def gmm_action(gmm: dist.GMM, scale: jax.Array, rng: jax.Array, sample):
     return shape * sc[:, :, None], mode
 
 
-def _check_goal(goal: str) -> int:
-    if goal not in GOAL_MODES:
-        raise ValueError(f"goal must be one of {list(GOAL_MODES)}, got {goal!r}")
-    return GOAL_MODES[goal]
-
-
 def _bc_action(cfg: ModelConfig, out: dict, anchors, rng, sample: bool):
     """Normalised waypoints ``[B, T, 2]`` from the last decoder layer of ``S2EPolicy``."""
     if cfg.variant == "discrete":
@@ -60,7 +52,7 @@ def _bc_action(cfg: ModelConfig, out: dict, anchors, rng, sample: bool):
 def make_policy(cfg: ModelConfig, params, anchors: jax.Array, *, spacing: float = 0.25,
                 goal: str = "both", sample: bool = False) -> Callable:
     """``policy(obs, rng) -> [B, T, 2]`` metric waypoints; deterministic unless ``sample``."""
-    goal_mode = _check_goal(goal)
+    goal_mode = int(GoalMode.parse(goal))
     model = S2EPolicy(cfg)
     anchors = jp.asarray(anchors)
 
@@ -82,7 +74,7 @@ def make_cached_policy(cfg: ModelConfig, params, anchors: jax.Array, *, kind: st
     stateless policy while the env shifts its frame history by one per step."""
     from s2e_jax.models.rl import RLPolicy
 
-    goal_mode = _check_goal(goal)
+    goal_mode = int(GoalMode.parse(goal))
     model = RLPolicy(cfg) if kind == "rl" else S2EPolicy(cfg)
     variables = {"params": params}
     anchors = jp.asarray(anchors)
@@ -124,7 +116,7 @@ def make_mixture(cfg: ModelConfig, params, anchors: jax.Array, *, kind: str = "b
     finetuned std, rho = 0), for analysis; waypoints = shape x scale x spacing."""
     from s2e_jax.models.rl import RLPolicy
 
-    goal_mode = _check_goal(goal)
+    goal_mode = int(GoalMode.parse(goal))
     anchors = jp.asarray(anchors)
 
     def mixture(obs):

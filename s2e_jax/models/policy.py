@@ -25,7 +25,7 @@ import jax
 import jax.numpy as jp
 from flax import linen as nn
 
-from s2e_jax.models.config import ModelConfig
+from s2e_jax.models.config import GoalMode, ModelConfig
 
 NEG = -1e9
 
@@ -291,8 +291,8 @@ class S2EPolicy(nn.Module):
         patches = self.patch_proj(grid_pool(current, c.patch_grid))
         goal_img = self.goal_img_proj(grid_pool(goal_image, c.goal_grid))
         goal_pt = self.goal_point_mlp(goal_point.astype(jp.float32))[:, None]
-        use_img = (goal_mode == 1) | (goal_mode == 3)
-        use_pt = (goal_mode == 2) | (goal_mode == 3)
+        use_img = (goal_mode == GoalMode.IMAGE) | (goal_mode == GoalMode.BOTH)
+        use_pt = (goal_mode == GoalMode.POINT) | (goal_mode == GoalMode.BOTH)
         goal_pt = jp.where(use_pt[:, None, None], goal_pt, self.mask_tokens[0])
         goal_img = jp.where(use_img[:, None, None], goal_img, self.mask_tokens[1])
         x = jp.concatenate([past, patches, goal_pt, goal_img], 1) + self.pos
@@ -324,5 +324,5 @@ class S2EPolicy(nn.Module):
 
 
 def sample_goal_mode(key: jax.Array, batch: int, probs) -> jax.Array:
-    """Stochastic goal masking: 0 neither, 1 image only, 2 point only, 3 both -> ``[batch]``."""
-    return jax.random.choice(key, 4, (batch,), p=jp.asarray(probs))
+    """Stochastic goal masking: ``probs [4]`` over ``GoalMode`` -> ``[batch]`` int."""
+    return jax.random.choice(key, len(GoalMode), (batch,), p=jp.asarray(probs))
