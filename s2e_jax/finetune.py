@@ -16,18 +16,26 @@ import dataclasses
 import math
 import pathlib
 import time
-from typing import Literal
+from typing import Any, Literal, NamedTuple
 
 import jax
 import jax.numpy as jp
 import numpy as np
 import optax
 
+from envs import wrappers
 from envs.config import TASKS, EnvConfig
+from envs.sidewalk import SidewalkEnv
 from s2e_jax import distributions as dist
 from s2e_jax import ppo
-from s2e_jax.config import ConfigError
+from s2e_jax.checkpoint import Checkpointer
+from s2e_jax.config import ConfigError, to_dict
 from s2e_jax.models.config import GoalMode, ModelConfig, named
+from s2e_jax.models.inference import model_obs
+from s2e_jax.models.policy import pretrained_encoder, with_encoder
+from s2e_jax.models.rl import RLPolicy, from_pretrained, trainable_mask
+from s2e_jax.parallel import agreed, data_mesh, initialize_distributed, shardings, synced
+from s2e_jax.run import Run, StopSignal, progress
 
 
 @dataclasses.dataclass(frozen=True)
@@ -93,11 +101,6 @@ class Setup:
     """Everything an iteration needs, built (and checked) before any compile."""
 
     def __init__(self, cfg: FinetuneConfig):
-        from envs import wrappers
-        from envs.sidewalk import SidewalkEnv
-        from s2e_jax.models.policy import pretrained_encoder, with_encoder
-        from s2e_jax.models.rl import RLPolicy, from_pretrained, trainable_mask
-
         encoder = None
         if cfg.scratch:
             self.model_cfg, anchors, pre = cfg.model, default_anchors(
@@ -150,8 +153,6 @@ class Setup:
 def place(cfg: FinetuneConfig, ts: ppo.TrainState, env_state, devices: int = 0):
     """Shard the worlds over every device (or the first ``devices``; mesh axis ``data``),
     replicate the train state."""
-    from s2e_jax.parallel import data_mesh, shardings
-
     mesh = data_mesh(devices)
     if cfg.envs % mesh.size:
         raise ConfigError(f"envs={cfg.envs} must be a multiple of the {mesh.size} devices")
@@ -177,27 +178,34 @@ def init_state(cfg: FinetuneConfig, s: Setup):
     return ts, env_state
 
 
-def _act(s: Setup, params, o, memory, kmask, key, cfg: FinetuneConfig):
-    """Model input ``o`` and its encoder memory -> (metric waypoints, stored input, mask,
-    mode, shape, log-prob, log q_mode, value), the action sampled from the GMM; ``stored`` is the
-    encoder memory (RAM, DecFT) or the model input (full: the update re-encodes it)."""
-    from s2e_jax.models.rl import RLPolicy
+class Action(NamedTuple):
+    """One sampled action of every world and what the PPO update needs of it."""
+    waypoints: jax.Array     # [B, T, 2] metres, robot frame (what the env steps with)
+    stored: Any              # encoder memory [B, L, d] (RAM, DecFT) or the model input (full)
+    mask: jax.Array          # [B, L] bool, the memory's key mask
+    mode: jax.Array          # [B] int, the sampled mixture component
+    shape: jax.Array         # [B, T, 2] normalised trajectory shape of that component
+    logp: jax.Array          # [B] joint log-prob of (mode, shape)
+    log_q: jax.Array         # [B] log weight of the mode
+    value: jax.Array         # [B] critic
 
+
+def _act(s: Setup, params, o, memory, kmask, key, cfg: FinetuneConfig) -> Action:
+    """Model input ``o`` and its encoder memory -> the ``Action`` sampled from the GMM;
+    ``stored`` is the encoder memory (RAM, DecFT) or the model input (full: the update
+    re-encodes it)."""
     gmm, scale, value = s.rl.apply({"params": params}, memory, kmask, s.anchors,
                                    method=RLPolicy.heads)
     shape, mode = dist.sample(gmm, key)
     logp = ppo.joint_log_prob(gmm, mode, shape)
     sc = jp.take_along_axis(scale, mode[:, None], -1)[:, 0]
     stored = o if s.mode == "full" else jax.lax.stop_gradient(memory)
-    return (shape * sc[:, None, None] * cfg.spacing, stored, kmask, mode, shape, logp,
-            ppo.mode_log_weight(gmm, mode), value)
+    return Action(shape * sc[:, None, None] * cfg.spacing, stored, kmask, mode, shape, logp,
+                  ppo.mode_log_weight(gmm, mode), value)
 
 
 def _policy(s: Setup, params, obs, key, cfg: FinetuneConfig):
     """Full encode of the observation -> ``_act``'s outputs."""
-    from s2e_jax.models.inference import model_obs
-    from s2e_jax.models.rl import RLPolicy
-
     b = obs["frames"].shape[0]
     o = model_obs(obs, cfg.spacing)
     memory, kmask = s.rl.apply({"params": params}, o, jp.full((b,), s.goal_mode),
@@ -207,8 +215,6 @@ def _policy(s: Setup, params, obs, key, cfg: FinetuneConfig):
 
 def _features(s: Setup, params, images):
     """``[B, n, H, W, 3]`` -> feature maps ``[B, n, h, w, C]``."""
-    from s2e_jax.models.rl import RLPolicy
-
     f = s.rl.apply({"params": params}, images.reshape((-1,) + images.shape[2:]),
                    method=RLPolicy.frame_features)
     return f.reshape(images.shape[:2] + f.shape[1:])
@@ -225,9 +231,6 @@ def _policy_cached(s: Setup, params, obs, past, fresh, key, cfg: FinetuneConfig)
     previous steps: the CNN runs on the current frame and the goal image only. A world that
     just restarted (``fresh``) holds its first frame k + 1 times (the env's reset), so its
     past is that frame's features. Returns ``_act``'s outputs and the next step's past."""
-    from s2e_jax.models.inference import model_obs
-    from s2e_jax.models.rl import RLPolicy
-
     b = obs["frames"].shape[0]
     f = _features(s, params, jp.stack([obs["frames"][:, -1], obs["goal_image"]], 1))
     now = f[:, 0].mean((1, 2))                                              # [B, C]
@@ -251,11 +254,10 @@ def rollout(cfg: FinetuneConfig, s: Setup, ts: ppo.TrainState, env_state):
             out, past = _policy_cached(s, ts.params, es.obs, past, fresh, k, cfg)
         else:
             out = _policy(s, ts.params, es.obs, k, cfg)
-        wp, stored, kmask, mode, shape, logp, log_q, value = out
-        nxt = s.env.step(es, wp)
-        tr = ppo.Transition(memory=stored, mask=kmask, mode=mode, shape=shape, logp=logp,
-                            value=value, reward=nxt.reward * pc.reward_scale, done=nxt.done,
-                            truncation=nxt.info["truncation"], log_q=log_q)
+        nxt = s.env.step(es, out.waypoints)
+        tr = ppo.Transition(memory=out.stored, mask=out.mask, mode=out.mode, shape=out.shape,
+                            logp=out.logp, value=out.value, reward=nxt.reward * pc.reward_scale,
+                            done=nxt.done, truncation=nxt.info["truncation"], log_q=out.log_q)
         fin = nxt.info["final_metrics"]
         info = {"reward/total": nxt.reward.mean(), "episodes": nxt.done.sum(),
                 **{k: (v * nxt.done).sum() for k, v in fin.items() if k.startswith("episode/")},
@@ -272,7 +274,7 @@ def rollout(cfg: FinetuneConfig, s: Setup, ts: ppo.TrainState, env_state):
              else jp.zeros((b, 0)))
     (env_state, _, _), (traj, infos) = jax.lax.scan(
         step, (env_state, past0, jp.zeros((b,), bool)), jax.random.split(k_roll, pc.horizon))
-    *_, bootstrap = _policy(s, ts.params, env_state.obs, k_roll, cfg)
+    bootstrap = _policy(s, ts.params, env_state.obs, k_roll, cfg).value
     adv, returns = ppo.gae(traj.reward, traj.value, bootstrap, traj.done, traj.truncation,
                            pc.gamma, pc.gae_lambda)
     infos["ppo/advantage_std"] = adv.std()
@@ -283,8 +285,6 @@ def rollout(cfg: FinetuneConfig, s: Setup, ts: ppo.TrainState, env_state):
 
 def update(cfg: FinetuneConfig, s: Setup, ts: ppo.TrainState, flat, k_perm):
     """Epochs x minibatches of PPO updates (one ``lax.scan``) -> (train, opt, lr, metrics)."""
-    from s2e_jax.models.rl import RLPolicy
-
     pc = cfg.ppo
     n = cfg.envs * pc.horizon
     mb_size = ppo.minibatch_size(pc, cfg.envs)
@@ -341,8 +341,6 @@ def update(cfg: FinetuneConfig, s: Setup, ts: ppo.TrainState, flat, k_perm):
 def refresh_layouts(cfg: FinetuneConfig, s: Setup, ts: ppo.TrainState, env_state):
     """Every ``cfg.refresh_every`` iterations, new cached resets for the worlds' next restarts
     (new layouts, routes, pedestrian starts), drawn from ``(seed, iteration)``."""
-    from envs import wrappers
-
     if cfg.refresh_every <= 0:
         return env_state
 
@@ -389,15 +387,8 @@ def jit_iteration(cfg: FinetuneConfig, s: Setup, ts: ppo.TrainState, env_state):
 
 
 def run(cfg: FinetuneConfig) -> dict[str, float]:
-    from s2e_jax.checkpoint import Checkpointer
-    from s2e_jax.config import to_dict
-    from s2e_jax.parallel import agreed, synced
-    from s2e_jax.run import Run, StopSignal, progress
-
     t0 = time.monotonic()            # wall_s / max_minutes: the whole run, setup included
     if cfg.distributed:
-        from s2e_jax.parallel import initialize_distributed
-
         initialize_distributed(cfg.coordinator, cfg.num_processes, cfg.process_id)
     # several processes: each builds the same full setup on its own first device, then
     # `place` spreads the worlds over every process's devices
