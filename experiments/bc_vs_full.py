@@ -174,7 +174,7 @@ def _paired(pattern: pathlib.Path, labels: list[str]) -> str:
 def run(cfg: BCvsFullConfig) -> dict:
     from s2e_jax import finetune
     from s2e_jax.config import ConfigError
-    from s2e_jax.export import load_any
+    from s2e_jax.restore import load_any
     from s2e_jax.run import Run, free_compiled
 
     if not cfg.policy:

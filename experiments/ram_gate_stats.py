@@ -58,8 +58,8 @@ def stats(run: str, envs: int = 16, seed: int = 0, bc: str = "",
 
     from s2e_jax import config as config_lib
     from s2e_jax import finetune
-    from s2e_jax.export import load_any
     from s2e_jax.models.rl import RLPolicy
+    from s2e_jax.restore import load_any
 
     run_dir = pathlib.Path(run)
     params, _, _, header = load_any(run_dir)

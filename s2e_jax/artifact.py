@@ -119,8 +119,8 @@ def parity(out: dict, ref: dict, rtol: float, atol: float) -> dict:
 
 def _source(run: str, step: int | None):
     """``(params, anchors, ModelConfig, header, source info)`` of a policy file or run."""
-    from s2e_jax.export import load_any, restore_run
     from s2e_jax.models.config import ModelConfig
+    from s2e_jax.restore import load_any, restore_run
 
     p = pathlib.Path(run)
     policy_file = p / "policy.msgpack" if p.is_dir() and not (p / "checkpoints").is_dir() else p

@@ -284,6 +284,27 @@ class Checkpointer:
             data_state=dict(out["data_state"]) if has_data else None,
         )
 
+    def restore_saved(self, step: int | None = None) -> Restored:
+        """Restore ``step`` (default: latest) in the structure, shapes and dtypes it was saved
+        with, as host arrays in nested dicts / lists (a dataclass comes back as a dict of its
+        fields, a PRNG key as its uint32 data, a zero-size leaf as None): reading a run
+        without the job code that wrote it."""
+        step = self._check_step(step)
+        try:
+            meta = self._mngr.item_metadata(step)["state"]
+        except Exception as e:  # orbax raises many types
+            raise CheckpointError(
+                f"cannot read state metadata of step {step} in {self.directory}: {e}"
+            ) from e
+        sharding = jax.sharding.SingleDeviceSharding(jax.devices()[0])
+        abstract = jax.tree.map(
+            lambda m: jax.ShapeDtypeStruct(tuple(m.shape), m.dtype, sharding=sharding),
+            getattr(meta, "tree", meta))
+        out = self._mngr.restore(step, args=ocp.args.Composite(
+            state=ocp.args.StandardRestore(abstract), config=ocp.args.JsonRestore()))
+        return Restored(step=step, state=jax.device_get(out["state"]),
+                        config=dict(out["config"]), data_state=None)
+
     def latest_step(self) -> int | None:
         """The newest step (finalised, unless a save of this instance is still in flight)."""
         return self._mngr.latest_step()

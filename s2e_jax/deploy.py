@@ -98,7 +98,7 @@ class FlaxRunner:
     @classmethod
     def load(cls, path) -> tuple[FlaxRunner, dict]:
         from s2e_jax.config import to_dict
-        from s2e_jax.export import load_any
+        from s2e_jax.restore import load_any
 
         params, anchors, model, header = load_any(path)
         runner = cls(params, anchors, model, header.get("kind", "bc"), header["spacing"])

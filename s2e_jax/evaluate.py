@@ -303,7 +303,7 @@ def load_driver(path: str, robot: str, goal: str, spacing: float, sample: bool =
     """``(driver, header)`` of a BC or RL policy, with an env matching its camera and horizon."""
     import jax.numpy as jp
 
-    from s2e_jax.export import load_any
+    from s2e_jax.restore import load_any
 
     params, anchors, model, header = load_any(path)
     env_cfg = bench_env(robot, model.image_size, model.context, model.horizon, split,

@@ -35,6 +35,7 @@ from s2e_jax.models.inference import model_obs
 from s2e_jax.models.policy import pretrained_encoder, with_encoder
 from s2e_jax.models.rl import RLPolicy, from_pretrained, trainable_mask
 from s2e_jax.parallel import agreed, data_mesh, initialize_distributed, shardings, synced
+from s2e_jax.restore import default_anchors, load_any
 from s2e_jax.run import Run, StopSignal, progress
 
 
@@ -91,12 +92,6 @@ def presets() -> dict[str, FinetuneConfig]:
     return {"default": base, "tiny": tiny}
 
 
-def default_anchors(m: int, horizon: int) -> np.ndarray:
-    """A forward fan of ``m`` end points (for training from scratch without data)."""
-    ang = np.linspace(-1.0, 1.0, m) if m > 1 else np.zeros(1)
-    return (horizon * np.stack([np.cos(ang), np.sin(ang)], -1)).astype(np.float32)
-
-
 class Setup:
     """Everything an iteration needs, built (and checked) before any compile."""
 
@@ -110,8 +105,6 @@ class Setup:
             if not cfg.policy:
                 raise ConfigError("policy: give an exported policy (s2e export RUN), or "
                                   "scratch=true")
-            from s2e_jax.export import load_any
-
             pre, anchors, self.model_cfg, header = load_any(cfg.policy)
             if header["kind"] != "bc":
                 raise ConfigError(f"policy: {cfg.policy} is a {header['kind']!r} policy; "

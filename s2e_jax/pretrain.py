@@ -24,6 +24,7 @@ from flax import struct
 
 from s2e_jax import augment, losses
 from s2e_jax.config import ConfigError
+from s2e_jax.data import anchors as anchors_lib
 from s2e_jax.data.loader import LoaderConfig
 from s2e_jax.models.config import GoalMode, ModelConfig, named
 from s2e_jax.models.policy import (
@@ -34,6 +35,7 @@ from s2e_jax.models.policy import (
     with_encoder,
 )
 from s2e_jax.parallel import data_mesh, device_batch, initialize_distributed, shardings
+from s2e_jax.restore import ANCHORS_FILE, load_any
 
 
 @dataclasses.dataclass(frozen=True)
@@ -143,7 +145,7 @@ def init_state(cfg: PretrainConfig, anchors: jax.Array, encoder: dict | str | No
     model = S2EPolicy(cfg.model)
     k_init, k_run = jax.random.split(jax.random.PRNGKey(cfg.seed))
     init = jax.jit(model.init)
-    params = init(k_init, dummy_obs(cfg.model), anchors, jp.array([3]))["params"]
+    params = init(k_init, dummy_obs(cfg.model), anchors, jp.array([int(GoalMode.BOTH)]))["params"]
     params = with_encoder(params, encoder)
     return TrainState(step=jp.zeros((), jp.int32), params=params,
                       opt_state=optimizer(cfg).init(params), rng=k_run)
@@ -214,14 +216,10 @@ def _check_table_fits(loader) -> None:
 
 
 def load_anchors(cfg: PretrainConfig) -> np.ndarray:
-    from s2e_jax.data import anchors as anchors_lib
-
     if cfg.init and not cfg.anchors:
-        from s2e_jax.export import load_any
-
         return np.asarray(load_any(cfg.init)[1])
     m = cfg.model.num_anchors
-    path = pathlib.Path(cfg.anchors or pathlib.Path(cfg.data.sources[0]) / f"anchors-{m}.npz")
+    path = pathlib.Path(cfg.anchors or anchors_lib.default_path(cfg.data.sources[0], m))
     if cfg.anchors and not path.is_file():
         raise ConfigError(f"anchors: file not found: {path}")
     # several processes: process 0 runs K-means and writes the file, the others wait for it
@@ -244,8 +242,6 @@ def load_anchors(cfg: PretrainConfig) -> np.ndarray:
 
 def _with_init_model(cfg: PretrainConfig) -> PretrainConfig:
     """The model config of the ``init`` policy (it must be a BC export)."""
-    from s2e_jax.export import load_any
-
     _, _, model, header = load_any(cfg.init)
     if header["kind"] != "bc":
         raise ConfigError(f"init: {cfg.init} is a {header['kind']!r} policy; BC finetuning "
@@ -357,6 +353,8 @@ def run(cfg: PretrainConfig) -> dict[str, float]:
                 loader.set_state(own_loader_state(restored.data_state, restored.step))
             print(f"resumed {run_.dir} at step {restored.step}")
         run_.confirm()
+        if run_.primary:   # restore.restore_run reads a run's anchors from here
+            np.save(run_.path(ANCHORS_FILE), np.asarray(jax.device_get(anchors)))
         table = eval_table = None
         if cfg.data.frames == "index":      # every frame on the device once, gathered per batch
             _check_table_fits(loader)

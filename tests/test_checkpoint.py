@@ -356,3 +356,29 @@ def test_full_disk_during_a_checkpoint_save(tmp_path):
     assert got.step == 1
     want = np.random.default_rng(0).normal(size=200_000).astype(np.float32)
     assert_bitwise(got.state["w"], want)
+
+
+def test_restore_saved_reads_a_step_without_a_target(tmp_path):
+    """``restore_saved`` gives the saved tree as host arrays: a dataclass as a dict of its
+    fields, a PRNG key as its uint32 data, a zero-size leaf as None, values bitwise."""
+    from flax import struct
+
+    @struct.dataclass
+    class State:
+        params: dict
+        rng: jax.Array
+
+    state = {"train": State({"w": jnp.arange(6.0).reshape(2, 3), "b": jnp.ones(2, jnp.bfloat16)},
+                            jax.random.key(3)),
+             "env": {"x": jnp.arange(4), "none": jnp.zeros((0, 2))}}
+    with Checkpointer(tmp_path, async_save=False) as ck:
+        ck.save(7, state, config={"a": 1})
+    with Checkpointer(tmp_path, async_save=False) as ck:
+        r = ck.restore_saved()
+    assert r.step == 7 and r.config == {"a": 1}
+    np.testing.assert_array_equal(r.state["train"]["params"]["w"], np.arange(6.0).reshape(2, 3))
+    assert r.state["train"]["params"]["b"].dtype == jnp.bfloat16
+    np.testing.assert_array_equal(r.state["train"]["rng"],
+                                  np.asarray(jax.random.key_data(jax.random.key(3))))
+    assert r.state["env"]["none"] is None
+    assert isinstance(r.state["env"]["x"], np.ndarray)

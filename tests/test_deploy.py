@@ -85,8 +85,8 @@ def test_artefact_acts_like_the_flax_policy(exported, artefacts):
     import jax
     import jax.numpy as jp
 
-    from s2e_jax.export import load_any
     from s2e_jax.models import inference
+    from s2e_jax.restore import load_any
 
     params, anchors, model, header = load_any(exported[0])
     pol = inference.make_policy(model, params, anchors, spacing=header["spacing"], goal="both")

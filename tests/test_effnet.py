@@ -343,8 +343,9 @@ def test_pretrain_run_resume_export_keep_the_weights(weights, state_dict, tmp_pa
     exported encoder is the file's, bitwise."""
     from s2e_jax.data import bench as data_bench
     from s2e_jax.data.loader import LoaderConfig
-    from s2e_jax.export import ExportConfig, load_exported
+    from s2e_jax.export import ExportConfig
     from s2e_jax.export import run as export_run
+    from s2e_jax.restore import load_exported
 
     src = data_bench.synthetic(str(tmp_path / "syn"), n=4, steps=20, size=32)
     m = dataclasses.replace(_model(weights), patch_grid=8, goal_grid=4)

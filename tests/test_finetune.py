@@ -85,13 +85,18 @@ def test_minibatch_count_sets_the_size():
     assert minibatch_size(PPOConfig(minibatch=512), 4096) == 512
 
 
-def test_time_box_checkpoints_and_the_run_exports_as_an_rl_policy(exported, tmp_path):
+def test_time_box_checkpoints_and_the_run_exports_as_an_rl_policy(exported, tmp_path,
+                                                                   monkeypatch):
     """max_minutes stops after the iteration that passes it, with a checkpoint; s2e export of
-    the finetuning run gives an ``rl`` policy holding the checkpointed parameters."""
+    the finetuning run gives an ``rl`` policy holding the checkpointed parameters, without
+    building an environment."""
     import json
 
-    from s2e_jax.export import ExportConfig, load_any
+    from envs.sidewalk import SidewalkEnv
+
+    from s2e_jax.export import ExportConfig
     from s2e_jax.export import run as export_run
+    from s2e_jax.restore import load_any
 
     policy, _ = exported
     cfg = dataclasses.replace(_cfg(policy, tmp_path, 50), checkpoint_every=100,
@@ -102,6 +107,11 @@ def test_time_box_checkpoints_and_the_run_exports_as_an_rl_policy(exported, tmp_
     assert [r["step"] for r in rows] == [1] and rows[0]["wall_s"] > 0
     state = _final(cfg, run)
     assert int(state["train"].iteration) == 1
+
+    def no_env(*a, **k):
+        raise AssertionError("restoring a run built an environment")
+
+    monkeypatch.setattr(SidewalkEnv, "__init__", no_env)
     params, _, model, header = load_any(export_run(ExportConfig(run=str(run))))
     assert header["kind"] == "rl" and header["spacing"] == cfg.spacing and model == MODEL
     for x, y in zip(jax.tree.leaves(state["train"].params), jax.tree.leaves(params),

@@ -14,12 +14,7 @@ PACKAGES = ("envs", "s2e_jax", "experiments")
 
 # Cycles left on purpose: each a sorted tuple of its modules, with the reason. A new cycle
 # (or a known one that grows) fails the test.
-ALLOWED: dict[tuple[str, ...], str] = {
-    ("s2e_jax.export", "s2e_jax.finetune", "s2e_jax.pretrain"):
-        "the jobs read their start policy with export.load_any, which also takes a run folder "
-        "and restores it with the job that wrote it (export.restore_run); breaking it changes "
-        "what the jobs accept, not a move",
-}
+ALLOWED: dict[tuple[str, ...], str] = {}
 
 
 def _modules() -> dict[str, pathlib.Path]:

@@ -116,8 +116,9 @@ def test_pretrain_resume_over_two_processes_is_exact(tmp_path):
     import numpy as np
 
     from s2e_jax.data import bench as data_bench
-    from s2e_jax.export import ExportConfig, load_exported
+    from s2e_jax.export import ExportConfig
     from s2e_jax.export import run as export_run
+    from s2e_jax.restore import load_exported
 
     shards = data_bench.synthetic(str(tmp_path / "syn"), n=6, steps=24, size=16)
     coordinator = _coordinator()

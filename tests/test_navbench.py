@@ -227,10 +227,10 @@ def test_config_errors_name_the_key(tmp_path):
 def test_eval_end_to_end_with_an_exported_policy(tmp_path):
     from s2e_jax.checkpoint import export_policy
     from s2e_jax.config import to_dict
-    from s2e_jax.finetune import default_anchors
     from s2e_jax.models.config import named
     from s2e_jax.models.policy import S2EPolicy
     from s2e_jax.pretrain import dummy_obs
+    from s2e_jax.restore import default_anchors
 
     model = named("tiny")
     anchors = jp.asarray(default_anchors(model.num_anchors, model.horizon))

@@ -13,8 +13,9 @@ from s2e_jax import cli, parallel, pretrain
 from s2e_jax.config import ConfigError
 from s2e_jax.data import bench as data_bench
 from s2e_jax.data.loader import LoaderConfig
-from s2e_jax.export import ExportConfig, load_exported
+from s2e_jax.export import ExportConfig
 from s2e_jax.export import run as export_run
+from s2e_jax.restore import load_exported
 
 pytestmark = pytest.mark.slow   # job-level: `make test-fast` skips this file
 

@@ -132,6 +132,11 @@ def plot(anchors: dict[str, np.ndarray], path: str | pathlib.Path, title: str = 
     plt.close(fig)
 
 
+def default_path(source: str | pathlib.Path, num_anchors: int) -> pathlib.Path:
+    """Where ``s2e anchors`` (and pretraining) put the anchors of a data source."""
+    return pathlib.Path(source) / f"anchors-{num_anchors}.npz"
+
+
 def load(path: str | pathlib.Path) -> dict[str, np.ndarray]:
     path = pathlib.Path(path)
     if not path.is_file():
@@ -147,7 +152,7 @@ def load(path: str | pathlib.Path) -> dict[str, np.ndarray]:
 
 def run(cfg: AnchorConfig) -> pathlib.Path:
     anchors = compute(cfg)
-    out = pathlib.Path(cfg.out or pathlib.Path(cfg.sources[0]) / f"anchors-{cfg.num_anchors}.npz")
+    out = pathlib.Path(cfg.out or default_path(cfg.sources[0], cfg.num_anchors))
     out.parent.mkdir(parents=True, exist_ok=True)
     with open(out, "wb") as f:
         np.savez(f, **anchors)

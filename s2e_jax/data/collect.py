@@ -99,7 +99,7 @@ def trajectories(cfg: CollectConfig, progress=None):
 def _policy_driver(cfg: CollectConfig):
     """``task -> (env config, controller)`` of an exported policy (most likely trajectory)."""
     from s2e_jax import closed_loop
-    from s2e_jax.export import load_any
+    from s2e_jax.restore import load_any
 
     params, anchors, model, header = load_any(cfg.policy)
 
