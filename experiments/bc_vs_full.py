@@ -151,9 +151,7 @@ def _sft(cfg: BCvsFullConfig, root: pathlib.Path) -> pathlib.Path:
                           goal_max=pretrain.presets()["small"].data.goal_max),   # as BC's
         eval_every=max(cfg.sft_steps // 2, 1), checkpoint_every=max(cfg.sft_steps // 2, 1),
         eval_batches=2, log_every=max(cfg.sft_steps // 20, 1))
-    pretrain.run(pcfg)
-    (run,) = [p for p in root.iterdir() if p.name.startswith("sft-")]
-    return export.run(export.ExportConfig(run=str(run)))
+    return export.run(export.ExportConfig(run=str(pretrain.run(pcfg).dir)))
 
 
 def _paired(pattern: pathlib.Path, labels: list[str]) -> str:
@@ -196,9 +194,8 @@ def run(cfg: BCvsFullConfig) -> dict:
             fcfg = dataclasses.replace(cfg.finetune, name=m, out_dir=str(root),
                                        policy="" if scratch else cfg.policy, mode=mode,
                                        scratch=scratch, model=model, max_minutes=cfg.minutes)
-            finetune.run(fcfg)
+            runs[m] = finetune.run(fcfg).dir
             free_compiled()
-            (runs[m],) = [p for p in root.iterdir() if p.name.startswith(f"{m}-")]
             entries.append(f"{m}={runs[m]}")
         if runs:
             curves(run_.path("curves.png"), runs)

@@ -54,7 +54,7 @@ def main(argv=None) -> dict:
                                         camera=dataclasses.replace(
                                             collect.CollectConfig().camera, height=32,
                                             width=32, history=2)))
-    return pretrain.run(config(a.mode, a.variant, data))
+    return pretrain.run(config(a.mode, a.variant, data)).metrics
 
 
 if __name__ == "__main__":

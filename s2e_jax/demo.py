@@ -82,8 +82,8 @@ def run(cfg: DemoConfig) -> dict:
 
     from envs import expert, viz
     from s2e_jax import pretrain
-    from s2e_jax.checkpoint import Checkpointer
     from s2e_jax.data import collect
+    from s2e_jax.restore import restore_run
     from s2e_jax.run import Run, free_compiled, progress
 
     for c in cfg.controllers:
@@ -104,30 +104,23 @@ def run(cfg: DemoConfig) -> dict:
         pcfg = dataclasses.replace(cfg.pretrain, name="pretrain", out_dir=str(run_.dir),
                                    data=dataclasses.replace(cfg.pretrain.data,
                                                             sources=(data_dir,)))
-        offline = pretrain.run(pcfg)
+        pre = pretrain.run(pcfg)
+        offline = pre.metrics
         free_compiled()
-        (pdir,) = [p for p in run_.dir.iterdir() if p.name.startswith("pretrain-")]
-        anchors = pretrain.load_anchors(pcfg)
-        target = jax.eval_shape(lambda: pretrain.init_state(pcfg, anchors))
-        with Checkpointer(pdir / "checkpoints", async_save=False) as ck:
-            params = ck.restore(target).state.params
+        bc, _ = restore_run(pre.dir)
+        params, anchors = bc["params"], bc["anchors"]
         controllers = list(cfg.controllers)
         rl_params = None
         if cfg.finetune.iterations > 0:
             # 4. RAM + PPO from the exported BC policy
             from s2e_jax import export, finetune
 
-            policy_file = export.run(export.ExportConfig(run=str(pdir)))
+            policy_file = export.run(export.ExportConfig(run=str(pre.dir)))
             fcfg = dataclasses.replace(cfg.finetune, name="finetune", out_dir=str(run_.dir),
                                        policy=str(policy_file), scratch=False,
                                        spacing=cfg.collect.spacing)
-            finetune.run(fcfg)
+            rl_params = restore_run(finetune.run(fcfg).dir)[0]["params"]
             free_compiled()
-            (fdir,) = [p for p in run_.dir.iterdir() if p.name.startswith("finetune-")]
-            fs = finetune.Setup(fcfg)
-            ts, env_state = finetune.init_state(fcfg, fs)
-            with Checkpointer(fdir / "checkpoints", async_save=False) as ck:
-                rl_params = ck.restore({"train": ts, "env": env_state}).state["train"].params
             controllers.append("full")
         # 5. a NavBench-MJX subset (held-out scenes), every task in one batch per controller
         import jax.numpy as jp

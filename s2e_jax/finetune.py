@@ -36,7 +36,7 @@ from s2e_jax.models.policy import pretrained_encoder, with_encoder
 from s2e_jax.models.rl import RLPolicy, from_pretrained, trainable_mask
 from s2e_jax.parallel import agreed, data_mesh, initialize_distributed, shardings, synced
 from s2e_jax.restore import default_anchors, load_any
-from s2e_jax.run import Run, StopSignal, progress
+from s2e_jax.run import Run, RunResult, StopSignal, progress
 
 
 @dataclasses.dataclass(frozen=True)
@@ -379,7 +379,8 @@ def jit_iteration(cfg: FinetuneConfig, s: Setup, ts: ppo.TrainState, env_state):
                    out_shardings=(shard_of(ts), shard_of(env_state), ts.lr.sharding))
 
 
-def run(cfg: FinetuneConfig) -> dict[str, float]:
+def run(cfg: FinetuneConfig) -> RunResult:
+    """``s2e finetune`` -> the run folder and its last metrics."""
     t0 = time.monotonic()            # wall_s / max_minutes: the whole run, setup included
     if cfg.distributed:
         initialize_distributed(cfg.coordinator, cfg.num_processes, cfg.process_id)
@@ -423,4 +424,4 @@ def run(cfg: FinetuneConfig) -> dict[str, float]:
                 print(f"finetune: {why} at iteration {i}; checkpoint saved")
                 break
         print(f"finetune done: {run_.dir}")
-    return last
+    return RunResult(run_.dir, last)

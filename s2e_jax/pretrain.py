@@ -21,12 +21,14 @@ import jax.numpy as jp
 import numpy as np
 import optax
 from flax import struct
+from jax.experimental import multihost_utils
 
 from s2e_jax import augment, losses
-from s2e_jax.config import ConfigError
+from s2e_jax.checkpoint import Checkpointer, load_policy
+from s2e_jax.config import ConfigError, to_dict
 from s2e_jax.data import anchors as anchors_lib
-from s2e_jax.data.loader import LoaderConfig
-from s2e_jax.models.config import GoalMode, ModelConfig, named
+from s2e_jax.data.loader import LoaderConfig, make_loader
+from s2e_jax.models.config import GoalMode, ModelConfig, check, named
 from s2e_jax.models.policy import (
     S2EPolicy,
     frozen_mask,
@@ -34,8 +36,18 @@ from s2e_jax.models.policy import (
     sample_goal_mode,
     with_encoder,
 )
-from s2e_jax.parallel import data_mesh, device_batch, initialize_distributed, shardings
+from s2e_jax.parallel import (
+    agreed,
+    data_mesh,
+    device_batch,
+    gathered,
+    initialize_distributed,
+    shardings,
+    sync,
+    synced,
+)
 from s2e_jax.restore import ANCHORS_FILE, load_any
+from s2e_jax.run import Run, RunResult, StopSignal, progress
 
 
 @dataclasses.dataclass(frozen=True)
@@ -186,8 +198,6 @@ def eval_step(cfg: PretrainConfig, params, batch: dict, anchors: jax.Array):
 def loader_states(loader) -> dict:
     """The loader state a checkpoint keeps: this process's, or with several processes every
     process's (each reads its own share of the stream; process 0 writes the JSON)."""
-    from s2e_jax.parallel import gathered
-
     states = gathered(json.dumps(loader.get_state()))
     return json.loads(states[0]) if len(states) == 1 else {
         "processes": [json.loads(x) for x in states]}
@@ -227,8 +237,6 @@ def load_anchors(cfg: PretrainConfig) -> np.ndarray:
         anchors_lib.run(anchors_lib.AnchorConfig(sources=cfg.data.sources, num_anchors=m,
                                                  horizon=cfg.model.horizon, out=str(path)))
     if jax.process_count() > 1:   # a barrier without collectives: K-means may take minutes
-        from s2e_jax.parallel import sync
-
         sync(f"anchors {path}")
     try:
         end = anchors_lib.load(path)["end"]
@@ -268,10 +276,6 @@ def _all_rows(x: np.ndarray) -> np.ndarray:
     """Every process's rows of ``x``, concatenated in process order."""
     if jax.process_count() == 1:
         return x
-    from jax.experimental import multihost_utils
-
-    from s2e_jax.parallel import sync
-
     sync("all_rows")
     return np.asarray(multihost_utils.process_allgather(x, tiled=True))
 
@@ -301,14 +305,8 @@ def evaluate(cfg, params, loader, anchors, eval_fn, batches: int,
             "eval/loss": float(np.mean(loss)), **{f"eval/{k}": v for k, v in modes.items()}}
 
 
-def run(cfg: PretrainConfig) -> dict[str, float]:
-    """``s2e pretrain``."""
-    from s2e_jax.checkpoint import Checkpointer
-    from s2e_jax.config import to_dict
-    from s2e_jax.data.loader import make_loader
-    from s2e_jax.models.config import check
-    from s2e_jax.parallel import agreed, synced
-    from s2e_jax.run import Run, StopSignal, progress
+def run(cfg: PretrainConfig) -> RunResult:
+    """``s2e pretrain`` -> the run folder and its last metrics."""
 
     t0 = time.monotonic()            # wall_s / max_minutes: the whole run, setup included
     if cfg.init:
@@ -340,8 +338,6 @@ def run(cfg: PretrainConfig) -> dict[str, float]:
         batch_sh, repl = shardings(data_mesh())
         state = init_state(cfg, anchors, encoder)
         if cfg.init:
-            from s2e_jax.checkpoint import load_policy
-
             tree, _ = load_policy(cfg.init, target={"params": state.params, "anchors": anchors})
             state = state.replace(params=tree["params"])
         state = jax.device_put(state, repl)
@@ -402,4 +398,4 @@ def run(cfg: PretrainConfig) -> dict[str, float]:
                          f" what the time box fits for an annealed policy)" if lr > 0.1 else ""))
                 break
         print(f"pretrain done: {run_.dir}")
-        return last
+        return RunResult(run_.dir, last)

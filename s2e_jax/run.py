@@ -12,12 +12,18 @@ import math
 import os
 import pathlib
 from collections.abc import Iterable, Mapping
-from typing import Any
+from typing import Any, NamedTuple
 
 import numpy as np
 
 from s2e_jax import config as config_lib
 from s2e_jax.parallel import _processes, gathered
+
+
+class RunResult(NamedTuple):
+    """What a training job returns: its run folder and its last logged metrics."""
+    dir: pathlib.Path
+    metrics: dict[str, float]
 
 
 def quiet() -> bool:

@@ -42,7 +42,7 @@ def run(cfg: SweepConfig) -> list[dict]:
                                         variant="single" if m == 1 else cfg.base.model.variant)
             sub = dataclasses.replace(cfg.base, name=f"anchors-{m}", out_dir=str(run_.dir),
                                       model=model, anchors="", resume="")
-            last = pretrain.run(sub)
+            last = pretrain.run(sub).metrics
             row = {"anchors": m, "min_ade_m": last["eval/min_ade_m"],
                    "min_fde_m": last["eval/min_fde_m"], "map": last["eval/map"],
                    "mode_acc": last["eval/mode_acc"], "p_max": last["eval/p_max"]}

@@ -35,7 +35,7 @@ def _final(cfg, run_dir):
 def test_ram_ppo_runs_freezes_and_resumes(exported, tmp_path):
     policy, pre = exported
     cfg = _cfg(policy, tmp_path / "a", 2)
-    last = finetune.run(cfg)
+    last = finetune.run(cfg).metrics
     for k in ("ppo/loss", "ppo/approx_kl", "ppo/entropy", "reward/goal_coarse"):
         assert np.isfinite(last[k]), k
     assert last["layouts_seen"] >= cfg.envs
@@ -93,7 +93,6 @@ def test_time_box_checkpoints_and_the_run_exports_as_an_rl_policy(exported, tmp_
     import json
 
     from envs.sidewalk import SidewalkEnv
-
     from s2e_jax.export import ExportConfig
     from s2e_jax.export import run as export_run
     from s2e_jax.restore import load_any

@@ -51,7 +51,7 @@ cfg = dataclasses.replace(finetune.presets()["tiny"], envs=8, iterations=2, out_
 if who != "ref":
     cfg = dataclasses.replace(cfg, distributed=True, coordinator=coordinator, num_processes=2,
                               process_id=int(who))
-last = finetune.run(cfg)
+last = finetune.run(cfg).metrics
 assert jax.device_count() == 4 and jax.process_count() == (1 if who == "ref" else 2)
 print("LAST", json.dumps({k: v for k, v in last.items() if k != "wall_s"}))
 """

@@ -37,7 +37,7 @@ def _cfg(shards_dir, tmp_path, **kw):
 def test_resume_is_exact_and_export_round_trips(shards_dir, tmp_path):
     cfg = _cfg(shards_dir, tmp_path / "a", steps=6, checkpoint_every=3, eval_every=6,
                log_every=1)
-    last = pretrain.run(cfg)
+    last = pretrain.run(cfg).metrics
     assert np.isfinite(last["loss/total"]) and 0.0 <= last["eval/map"] <= 1.0
     (run_a,) = (tmp_path / "a").iterdir()
     # the same run stopped at step 3, then resumed to step 6
@@ -188,7 +188,7 @@ def test_time_box_stops_with_eval_and_checkpoint(shards_dir, tmp_path, capsys):
 
     cfg = _cfg(shards_dir, tmp_path, steps=50, checkpoint_every=100, eval_every=100,
                log_every=10, max_minutes=1e-6, warmup=1)
-    last = pretrain.run(cfg)
+    last = pretrain.run(cfg).metrics
     out = capsys.readouterr().out
     assert "at step 1 of 50" in out and "schedule stopped at lr = 1.00 x peak" in out
     (run,) = tmp_path.iterdir()
