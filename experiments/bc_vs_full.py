@@ -36,8 +36,15 @@ import pathlib
 import sys
 
 from envs.config import TASKS, EnvConfig
-from s2e_jax import evaluate, ppo
+from experiments import paired_success
+from s2e_jax import config as config_lib
+from s2e_jax import evaluate, export, finetune, ppo, pretrain
+from s2e_jax.config import ConfigError
+from s2e_jax.data import collect
+from s2e_jax.data.loader import LoaderConfig
 from s2e_jax.finetune import FinetuneConfig
+from s2e_jax.restore import load_any
+from s2e_jax.run import Run, free_compiled
 
 METHODS = ("full", "decft", "ppo-scratch", "sft")
 
@@ -133,10 +140,6 @@ def curves(path, runs: dict[str, pathlib.Path]) -> None:
 
 
 def _sft(cfg: BCvsFullConfig, root: pathlib.Path) -> pathlib.Path:
-    from s2e_jax import export, pretrain
-    from s2e_jax.data import collect
-    from s2e_jax.data.loader import LoaderConfig
-
     data = root / "data-sft"
     worlds = min(cfg.sft_episodes, 512)
     collect.run(collect.CollectConfig(out=str(data), overwrite=True, policy=cfg.policy,
@@ -156,8 +159,6 @@ def _sft(cfg: BCvsFullConfig, root: pathlib.Path) -> pathlib.Path:
 
 def _paired(pattern: pathlib.Path, labels: list[str]) -> str:
     """Each method against BC on the episodes of the eval folder matching ``pattern``."""
-    from experiments import paired_success
-
     (folder,) = sorted(pattern.parent.glob(pattern.name))
     eps = paired_success.load([folder / "episodes.jsonl"])
     lines = ["", "", "Paired against BC (all tasks; exact McNemar test):", ""]
@@ -170,11 +171,6 @@ def _paired(pattern: pathlib.Path, labels: list[str]) -> str:
 
 
 def run(cfg: BCvsFullConfig) -> dict:
-    from s2e_jax import finetune
-    from s2e_jax.config import ConfigError
-    from s2e_jax.restore import load_any
-    from s2e_jax.run import Run, free_compiled
-
     if not cfg.policy:
         raise ConfigError("policy: give the exported BC policy (s2e export RUN)")
     for m in cfg.methods:
@@ -232,8 +228,6 @@ def main(argv=None) -> dict | None:
     """``python -m experiments.bc_vs_full [--preset P] [--show-config] key=value ...``"""
     import argparse
     import json
-
-    from s2e_jax import config as config_lib
 
     rows = config_lib.describe(BCvsFullConfig())
     width = max(len(k) for k, _, _ in rows)

@@ -24,15 +24,18 @@ import time
 
 import numpy as np
 
+from s2e_jax.checkpoint import export_policy
+from s2e_jax.config import to_dict
+from s2e_jax.deploy import Policy, controller
+from s2e_jax.export import ExportConfig
+from s2e_jax.export import run as export_run
+from s2e_jax.models.config import named
+from s2e_jax.models.policy import S2EPolicy
+
 
 def make_policy_file(name: str, path: pathlib.Path) -> None:
     import jax
     import jax.numpy as jp
-
-    from s2e_jax.checkpoint import export_policy
-    from s2e_jax.config import to_dict
-    from s2e_jax.models.config import named
-    from s2e_jax.models.policy import S2EPolicy
 
     model = named(name)
     if name == "tiny":
@@ -48,8 +51,6 @@ def make_policy_file(name: str, path: pathlib.Path) -> None:
 
 
 def time_policy(path, calls: int) -> tuple[float, float]:
-    from s2e_jax.deploy import Policy, controller
-
     pol = Policy.load(path)
     s = pol.image_size
     rng = np.random.default_rng(1)
@@ -73,9 +74,6 @@ def main() -> None:
     ap.add_argument("--calls", type=int, default=200)
     ap.add_argument("--out", default="")
     args = ap.parse_args()
-
-    from s2e_jax.export import ExportConfig
-    from s2e_jax.export import run as export_run
 
     rows = []
     with tempfile.TemporaryDirectory() as tmp:

@@ -36,6 +36,10 @@ import tempfile
 
 import numpy as np
 
+from s2e_jax.models import efficientnet as E
+from s2e_jax.models.efficientnet import packaged_weights
+from s2e_jax.models.torch_legacy import load_state_dict
+
 POINTS = ("s4", "s8", "s16", "s32", "head", "logits")
 # the last block of each feature point (index into the 16 blocks), as in efficientnet.FEATURES
 LAST_BLOCK = {"s4": 2, "s8": 4, "s16": 10, "s32": 15}
@@ -98,9 +102,6 @@ def _photo() -> np.ndarray | None:
 
 def flax_outputs(weights: str, x: np.ndarray) -> dict[str, np.ndarray]:
     import jax
-
-    from s2e_jax.models import efficientnet as E
-    from s2e_jax.models.torch_legacy import load_state_dict
 
     sd = load_state_dict(weights)
     out = {}
@@ -226,7 +227,6 @@ def main(argv=None) -> list[dict]:
     if a.torch_side:
         torch_side(*a.torch_side, a.weights)
         return []
-    from s2e_jax.models.efficientnet import packaged_weights
 
     weights = a.weights or packaged_weights()
     if not weights:

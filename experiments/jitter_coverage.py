@@ -27,14 +27,14 @@ import pathlib
 
 import numpy as np
 
+from envs.sidewalk import SidewalkEnv
+from s2e_jax import augment, evaluate
+
 
 def frames(split: str, scenes: int) -> tuple[np.ndarray, np.ndarray]:
     """The first camera frame of each suite episode of streets ``0 .. scenes - 1`` in
     ``split``'s styles -> (uint8 [N, H, W, 3], each frame's street [N])."""
     import jax
-
-    from envs.sidewalk import SidewalkEnv
-    from s2e_jax import evaluate
 
     eps = evaluate.suite(evaluate.NavBenchConfig(scenes=scenes))
     env = SidewalkEnv(evaluate.bench_env(split=split))
@@ -60,8 +60,6 @@ def jittered(images: np.ndarray, strength: float, draws: int, seed: int) -> np.n
     """``draws`` colour transforms of each image -> uint8 [draws * N, H, W, 3]."""
     import jax
     import jax.numpy as jp
-
-    from s2e_jax import augment
 
     out = []
     for i in range(draws):

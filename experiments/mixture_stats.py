@@ -30,7 +30,13 @@ import pathlib
 
 import numpy as np
 
+from envs import rollout
 from envs.config import TASKS
+from envs.sidewalk import SidewalkEnv
+from s2e_jax import evaluate
+from s2e_jax.data.loader import LoaderConfig, make_loader
+from s2e_jax.evaluate import policy_entries
+from s2e_jax.models.inference import make_mixture
 
 COLUMNS = ("q_max", "H_mode", "sigma", "length", "spread", "agree", "shift")
 BINS = (0, 2, 4, 6, 8, 12, 20, 40, 1e9)      # goal distance bins, metres
@@ -40,10 +46,6 @@ def observations(driver, episodes: dict, steps: int):
     """Env states ``[N]`` after ``steps`` steps of ``driver`` from each episode's start, and
     which episodes are still running."""
     import jax
-
-    from envs import rollout
-    from envs.sidewalk import SidewalkEnv
-    from s2e_jax import evaluate
 
     env = SidewalkEnv(driver.env_cfg)
 
@@ -86,9 +88,6 @@ def run(policies: list[tuple[str, str]], steps=(0, 20, 60), scenes: int = 26, ro
     episodes in the held-out styles or (``split="train"``) the train styles."""
     import jax
 
-    from s2e_jax import evaluate
-    from s2e_jax.models.inference import make_mixture
-
     episodes = evaluate.suite(evaluate.NavBenchConfig(scenes=scenes, routes=routes))
     drivers = [evaluate.load_driver(path, "wheeled", "both", 0.0, split=split)[0]
                for _, path in policies]
@@ -126,8 +125,6 @@ def run(policies: list[tuple[str, str]], steps=(0, 20, 60), scenes: int = 26, ro
 
 def data_goal_distances(source: str, goal_max: int, batches: int = 4) -> str:
     """Percentiles of the goal distance (metres) of the loader's samples from ``source``."""
-    from s2e_jax.data.loader import LoaderConfig, make_loader
-
     loader = make_loader(LoaderConfig(sources=(source,), batch_size=256, threads=2,
                                       goal_max=goal_max))
     d = np.concatenate([np.linalg.norm(b["goal_point"], axis=-1) * b["spacing"]
@@ -148,7 +145,6 @@ def main(argv=None) -> str:
     p.add_argument("--data", default=None, help="a shard folder: its loader goal distances")
     p.add_argument("--goal-max", type=int, default=250, help="loader goal offset limit (steps)")
     a = p.parse_args(argv)
-    from s2e_jax.evaluate import policy_entries
 
     entries = policy_entries(tuple(a.policy))     # checked before anything compiles
     table = run(entries, tuple(int(s) for s in a.steps.split(",")), a.scenes, a.routes,

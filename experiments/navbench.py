@@ -19,6 +19,9 @@ import datetime
 import pathlib
 import sys
 
+from s2e_jax import config as config_lib
+from s2e_jax import evaluate
+
 ROWS = (("expert", "Expert (privileged)"), ("bc", "S2E-BC"), ("bc-single", "S2E-BC-Single"),
         ("discrete", "S2E-Discrete"), ("sft", "S2E-SFT"), ("decft", "DecFT-RL"),
         ("ppo-scratch", "S2E-PPO (scratch)"), ("full", "S2E-Full (BC + RAM-PPO)"),
@@ -47,9 +50,6 @@ def table(results: dict, tasks: tuple[str, ...], only_given: bool = False) -> st
 
 def main(argv=None) -> dict:
     import jax
-
-    from s2e_jax import config as config_lib
-    from s2e_jax import evaluate
 
     p = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
     p.add_argument("entries", nargs="*", help="label=path policies, then key=value overrides")

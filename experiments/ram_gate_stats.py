@@ -33,6 +33,11 @@ import pathlib
 
 import numpy as np
 
+from s2e_jax import config as config_lib
+from s2e_jax import finetune
+from s2e_jax.models.rl import RLPolicy
+from s2e_jax.restore import load_any
+
 
 def _ram_off(params):
     """``params`` with every RAM branch's output gate zeroed: the pretrained policy's outputs."""
@@ -55,11 +60,6 @@ def stats(run: str, envs: int = 16, seed: int = 0, bc: str = "",
 
     import jax
     from scipy.special import log_softmax
-
-    from s2e_jax import config as config_lib
-    from s2e_jax import finetune
-    from s2e_jax.models.rl import RLPolicy
-    from s2e_jax.restore import load_any
 
     run_dir = pathlib.Path(run)
     params, _, _, header = load_any(run_dir)

@@ -39,8 +39,12 @@ import time
 
 import numpy as np
 
-from s2e_jax import deploy
-from s2e_jax.models.config import GoalMode
+from s2e_jax import config as config_lib
+from s2e_jax import deploy, export
+from s2e_jax.config import ConfigError
+from s2e_jax.models.config import GoalMode, ModelConfig
+from s2e_jax.models.inference import make_export_fn
+from s2e_jax.restore import load_any, restore_run
 
 TOLERANCES = {"fp32": (2e-3, 2e-4), "fp16": (1e-2, 1e-2)}        # (rtol, atol)
 META_FORMAT, META_VERSION = "s2e-artefact", 1
@@ -119,9 +123,6 @@ def parity(out: dict, ref: dict, rtol: float, atol: float) -> dict:
 
 def _source(run: str, step: int | None):
     """``(params, anchors, ModelConfig, header, source info)`` of a policy file or run."""
-    from s2e_jax.models.config import ModelConfig
-    from s2e_jax.restore import load_any, restore_run
-
     p = pathlib.Path(run)
     policy_file = p / "policy.msgpack" if p.is_dir() and not (p / "checkpoints").is_dir() else p
     if policy_file.is_file():
@@ -190,9 +191,6 @@ def export_artefact(cfg) -> pathlib.Path:
     """``s2e export RUN format=stablehlo|onnx``: build, check parity, write artefact + json +
     npz (all or nothing). ``cfg``: an ``export.ExportConfig``."""
     import jax
-
-    from s2e_jax import config as config_lib
-    from s2e_jax.models.inference import make_export_fn
 
     if cfg.precision not in TOLERANCES:
         raise config_lib.ConfigError(f"precision must be fp32 or fp16, got {cfg.precision!r}")
@@ -268,9 +266,6 @@ def export_artefact(cfg) -> pathlib.Path:
 
 def export_run(cfg) -> pathlib.Path:
     """``s2e export``: an ``ExportConfig`` of any format; msgpack goes to ``export.run``."""
-    from s2e_jax import export
-    from s2e_jax.config import ConfigError
-
     if cfg.format not in ("msgpack", "stablehlo", "onnx"):
         raise ConfigError(f"format must be msgpack, stablehlo or onnx, got {cfg.format!r}")
     return export.run(cfg) if cfg.format == "msgpack" else export_artefact(cfg)
@@ -357,8 +352,6 @@ def check_export(path, repeats: int = 50) -> dict:
 
 def check_run(cfg: CheckExportConfig) -> dict:
     """``s2e check-export ARTEFACT``: prints the report; exit 1 (an error) on any FAIL."""
-    from s2e_jax import config as config_lib
-
     if not cfg.artefact:
         raise config_lib.ConfigError("check-export needs ARTEFACT (a .stablehlo or .onnx file)")
     r = check_export(cfg.artefact, cfg.repeats)

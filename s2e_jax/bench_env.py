@@ -15,7 +15,10 @@ import time
 import jax
 import jax.numpy as jp
 
+from envs import render as render_lib
 from envs.config import CameraConfig, EnvConfig, SceneConfig
+from envs.sidewalk import SidewalkEnv
+from s2e_jax.run import Run, progress
 
 
 @dataclasses.dataclass(frozen=True)
@@ -63,8 +66,6 @@ def _scanned(env, action, steps: int):
 
 
 def measure(env, n: int, steps: int, repeats: int, split: bool) -> dict:
-    from envs import render as render_lib
-
     keys = jax.random.split(jax.random.PRNGKey(0), n)
     state = jax.jit(jax.vmap(env.reset))(keys)
     jax.block_until_ready(state.reward)
@@ -108,9 +109,6 @@ def measure(env, n: int, steps: int, repeats: int, split: bool) -> dict:
 
 
 def run(cfg: BenchEnvConfig) -> list[dict]:
-    from envs.sidewalk import SidewalkEnv
-    from s2e_jax.run import Run, progress
-
     env = SidewalkEnv(cfg.env)
     rows = []
     with Run(cfg.out_dir, cfg.name, cfg) as run_:

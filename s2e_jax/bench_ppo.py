@@ -17,8 +17,11 @@ import time
 
 import jax
 
+from s2e_jax import finetune, flops, ppo
+from s2e_jax.config import ConfigError
 from s2e_jax.finetune import FinetuneConfig
 from s2e_jax.models.config import named
+from s2e_jax.run import Run, progress
 
 
 @dataclasses.dataclass(frozen=True)
@@ -54,8 +57,6 @@ def model_flops(fcfg, s, ts, env_state) -> dict:
     """Matmul + convolution FLOPs of one rollout (the policy; the env's own work is not
     counted) and of one update (every epoch and minibatch, backward included), traced on
     abstract shapes."""
-    from s2e_jax import finetune, flops
-
     roll, (_, flat, _, (_, k_perm)) = jax.make_jaxpr(
         lambda t, e: finetune.rollout(fcfg, s, t, e), return_shape=True)(ts, env_state)
     return {"rollout_flops": flops.jaxpr_flops(roll.jaxpr),
@@ -67,8 +68,6 @@ def measure(cfg: BenchPPOConfig, per_device: int, devices: int = 1) -> dict:
     """One row: the iteration (and, with ``split_timing``, the rollout + GAE alone) at
     ``per_device`` worlds on each of ``devices`` devices (worlds sharded, train state
     replicated); an out-of-memory compile or run gives a row with ``error``."""
-    from s2e_jax import finetune, ppo
-
     n = per_device * devices
     pc = cfg.finetune.ppo
     mb = ppo.minibatch_size(pc, n) if pc.minibatches > 0 else min(pc.minibatch, n * pc.horizon)
@@ -128,8 +127,6 @@ def measure(cfg: BenchPPOConfig, per_device: int, devices: int = 1) -> dict:
 
 def device_counts(devices: tuple[int, ...]) -> list[int]:
     """The ``devices`` option resolved (0: every local device), each checked."""
-    from s2e_jax.config import ConfigError
-
     have = jax.local_device_count()
     out = [d or have for d in devices]
     bad = [d for d in out if not 1 <= d <= have]
@@ -149,8 +146,6 @@ def with_scaling(rows: list[dict], key: str) -> list[dict]:
 
 
 def run(cfg: BenchPPOConfig) -> list[dict]:
-    from s2e_jax.run import Run, progress
-
     rows = []
     grid = [(d, w) for d in device_counts(cfg.devices) for w in cfg.worlds]
     with Run(cfg.out_dir, cfg.name, cfg) as run_:

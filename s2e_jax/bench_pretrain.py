@@ -20,6 +20,13 @@ import jax
 import jax.numpy as jp
 import numpy as np
 
+from s2e_jax import flops, parallel, pretrain
+from s2e_jax.bench_ppo import device_counts, with_scaling
+from s2e_jax.models.config import named
+from s2e_jax.models.policy import S2EPolicy
+from s2e_jax.pretrain import dummy_obs
+from s2e_jax.run import Run
+
 
 @dataclasses.dataclass(frozen=True)
 class BenchPretrainConfig:
@@ -46,9 +53,6 @@ def measure(model_name: str, per_device: int, dtype: str, steps: int, peak: floa
             devices: int = 1) -> dict:
     """One row: the jitted AGDM step on ``per_device`` x ``devices`` samples (batch sharded
     over the first ``devices`` devices, state replicated)."""
-    from s2e_jax import parallel, pretrain
-    from s2e_jax.models.config import named
-
     batch = per_device * devices
     model = dataclasses.replace(named(model_name), dtype=dtype)
     cfg = dataclasses.replace(pretrain.presets()["small"], model=model)
@@ -90,10 +94,6 @@ def measure(model_name: str, per_device: int, dtype: str, steps: int, peak: floa
 
 def forward_flops(model, batch: int) -> float:
     """Matmul + conv FLOPs of the policy's training forward pass on ``batch`` samples."""
-    from s2e_jax import flops
-    from s2e_jax.models.policy import S2EPolicy
-    from s2e_jax.pretrain import dummy_obs
-
     net = S2EPolicy(model)
     obs = dummy_obs(model, batch)
     anchors = jp.zeros((model.num_anchors, 2))
@@ -103,13 +103,10 @@ def forward_flops(model, batch: int) -> float:
 
 
 def run(cfg: BenchPretrainConfig) -> list[dict]:
-    from s2e_jax.run import Run
-
     if not len(cfg.models) == len(cfg.batch_sizes) == len(cfg.dtypes):
         from s2e_jax.config import ConfigError
 
         raise ConfigError("models, batch_sizes and dtypes must have the same length")
-    from s2e_jax.bench_ppo import device_counts, with_scaling
 
     rows = []
     grid = [(n, *spec) for n in device_counts(cfg.devices)

@@ -8,6 +8,7 @@ from __future__ import annotations
 import dataclasses
 
 from envs.config import EnvConfig
+from s2e_jax.models import inference
 
 
 def eval_env(image_size: int = 64, history: int = 10, horizon: int = 10, *,
@@ -36,8 +37,6 @@ def controller(kind: str, params, anchors, model_cfg, env_cfg: EnvConfig, spacin
     RL does) instead of the most likely trajectory; the draw's key is the episode's rng
     folded with the step. ``cache``: carry the past frames' features from step to step
     (the CNN sees one image per step instead of k + 2; same actions)."""
-    from s2e_jax.models import inference
-
     kw = dict(spacing=spacing, goal=goal, sample=sample)
     if cache:
         policy = inference.make_cached_policy(model_cfg, params, anchors, kind=kind, **kw)

@@ -16,13 +16,17 @@ import json
 
 import numpy as np
 
+from envs import expert, viz
 from envs.config import TASKS
-from s2e_jax import ppo
+from s2e_jax import evaluate, ppo, pretrain
+from s2e_jax.data import collect
 from s2e_jax.data.collect import CollectConfig
 from s2e_jax.data.loader import LoaderConfig
 from s2e_jax.finetune import FinetuneConfig
 from s2e_jax.models.config import named
 from s2e_jax.pretrain import PretrainConfig
+from s2e_jax.restore import restore_run
+from s2e_jax.run import Run, free_compiled, progress
 
 _DEMO_MODEL = dataclasses.replace(named("tiny"), image_size=32, cnn_widths=(16, 32),
                                   d_model=64, heads=4, encoder_layers=2, decoder_layers=2,
@@ -79,12 +83,6 @@ def presets() -> dict[str, DemoConfig]:
 
 def run(cfg: DemoConfig) -> dict:
     import jax
-
-    from envs import expert, viz
-    from s2e_jax import pretrain
-    from s2e_jax.data import collect
-    from s2e_jax.restore import restore_run
-    from s2e_jax.run import Run, free_compiled, progress
 
     for c in cfg.controllers:
         if c != "bc" and c not in expert.CONTROLLERS:
@@ -176,8 +174,6 @@ def run(cfg: DemoConfig) -> dict:
 
 def results_table(results: dict, cfg: DemoConfig, offline: dict) -> str:
     """Markdown: per task and controller SR / RC / CT / SPL (mean and 95% interval)."""
-    from s2e_jax import evaluate
-
     m = cfg.pretrain.model
     head = (f"{evaluate.VERSION} subset: {cfg.eval_scenes} held-out scenes x "
             f"{cfg.eval_routes} route(s) per task, {cfg.eval_steps}-step episodes, "

@@ -32,9 +32,16 @@ from typing import Literal
 
 import numpy as np
 
-from envs import expert
+from envs import assets_dir, expert, rollout, scene, viz
 from envs.config import TASKS, EnvConfig
+from envs.robots import ROBOTS
+from envs.scene import task_index
+from envs.sidewalk import SidewalkEnv
 from s2e_jax import closed_loop
+from s2e_jax.checkpoint import CheckpointError, load_policy, read_config
+from s2e_jax.config import ConfigError
+from s2e_jax.restore import load_any
+from s2e_jax.run import Run, progress
 
 VERSION = "navbench-mjx-v1"
 ROOT_SEED = 2_611_000_017      # the suite's own root key; nothing else derives keys from it
@@ -97,8 +104,6 @@ def suite(bench: NavBenchConfig, tasks: tuple[str, ...] = TASKS) -> dict[str, np
     scene, then route, then task, with their ``scene_key, route_key, rng [N, 2]``."""
     import jax
 
-    from envs.scene import task_index
-
     idx = [task_index(t) for t in tasks]
     rows = [(s, r, t) for s in range(bench.scenes) for r in range(bench.routes) for t in idx]
     scene, route, task = (np.array(c, np.int32) for c in zip(*rows, strict=True))
@@ -131,8 +136,6 @@ def suite_name(bench: NavBenchConfig) -> str:
 def layouts(env_cfg: EnvConfig, episodes: dict[str, np.ndarray]):
     """The suite's layouts ``[N]`` (no physics)."""
     import jax
-
-    from envs import scene
 
     fn = jax.jit(jax.vmap(lambda ks, kr, t: scene.sample_layout(
         ks, env_cfg.scene, t, env_cfg.split, route_key=kr)))
@@ -182,9 +185,6 @@ def driver_controller(d: Driver, weights, sample=None):
 @functools.lru_cache(maxsize=16)
 def _suite_fn(d: Driver, steps: int, record: bool):
     import jax
-
-    from envs import rollout
-    from envs.sidewalk import SidewalkEnv
 
     env = SidewalkEnv(d.env_cfg)
 
@@ -266,8 +266,6 @@ def summarize(values: dict[str, np.ndarray]) -> dict[str, dict[str, float]]:
 # ------------------------------------------------------------------------------ controllers
 def policy_entries(specs: tuple[str, ...]) -> list[tuple[str, str]]:
     """``("label=path" | "path", ...)`` -> ``[(label, path)]`` with unique labels."""
-    from s2e_jax.config import ConfigError
-
     out = []
     for spec in specs:
         label, path = spec.split("=", 1) if "=" in spec and not pathlib.Path(spec).exists() \
@@ -285,8 +283,6 @@ def policy_entries(specs: tuple[str, ...]) -> list[tuple[str, str]]:
 def check_policy(path: str) -> None:
     """Refuse an unreadable policy before any run folder exists: an exported file is read
     (header, checksum), a run folder must have a finalised checkpoint with its config."""
-    from s2e_jax.checkpoint import CheckpointError, load_policy, read_config
-
     p = pathlib.Path(path)
     if p.is_dir() and (p / "checkpoints").is_dir():
         read_config(p / "checkpoints")
@@ -303,8 +299,6 @@ def load_driver(path: str, robot: str, goal: str, spacing: float, sample: bool =
     """``(driver, header)`` of a BC or RL policy, with an env matching its camera and horizon."""
     import jax.numpy as jp
 
-    from s2e_jax.restore import load_any
-
     params, anchors, model, header = load_any(path)
     env_cfg = bench_env(robot, model.image_size, model.context, model.horizon, split,
                         locomotion, pedestrians)
@@ -316,9 +310,6 @@ def load_driver(path: str, robot: str, goal: str, spacing: float, sample: bool =
 
 def check(cfg: EvalConfig) -> None:
     """Every name in the config, checked before anything is built or compiled."""
-    from envs.robots import ROBOTS
-    from s2e_jax.config import ConfigError
-
     for t in cfg.tasks:
         if t not in TASKS:
             raise ConfigError(f"tasks: unknown task {t!r} (known: {', '.join(TASKS)})")
@@ -411,9 +402,6 @@ def sr_plot(path, results: dict, suite: str = VERSION) -> None:
 # ------------------------------------------------------------------------------ s2e eval
 def run(cfg: EvalConfig) -> dict:
     """``s2e eval``: every policy and reference on the suite -> tables, JSONL, plots."""
-    from envs import viz
-    from s2e_jax.run import Run, progress
-
     check(cfg)
     entries = policy_entries(cfg.policy)
     for _, path in entries:
@@ -508,8 +496,6 @@ def _videos(cfg, run_, viz, driver, episodes, label):
 
 # ------------------------------------------------------------------------------ the pin
 def pin_path() -> pathlib.Path:
-    from envs import assets_dir
-
     return pathlib.Path(assets_dir()) / f"{VERSION}.json"
 
 

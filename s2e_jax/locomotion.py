@@ -39,6 +39,7 @@ from envs.locomotion import (
     save_params,
 )
 from envs.typed_config import ConfigError, to_dict
+from s2e_jax.run import Run, StopSignal, progress
 
 
 @dataclasses.dataclass(frozen=True)
@@ -170,8 +171,6 @@ def _check(cfg: LocomotionTrainConfig) -> None:
 def run(cfg: LocomotionTrainConfig) -> dict[str, float]:
     """Train (or resume) a joystick locomotion policy; returns the last logged metrics."""
     from brax.training.agents.ppo import train as ppo_train
-
-    from s2e_jax.run import Run, StopSignal, progress
 
     _check(cfg)
     _brax_compat()

@@ -29,7 +29,12 @@ from typing import Literal
 import cv2
 import numpy as np
 
-from s2e_jax.data.record import RATE_HZ, to_robot_frame
+from s2e_jax import losses
+from s2e_jax.config import ConfigError
+from s2e_jax.data.gnm import is_traj_folder, iter_gnm, load_gnm
+from s2e_jax.data.record import RATE_HZ, resample, to_robot_frame, validate
+from s2e_jax.deploy import Policy
+from s2e_jax.run import Run, progress
 
 MODE_RGB = (255, 140, 0)      # predicted modes
 PATH_RGB = (0, 230, 0)        # recorded future path
@@ -105,8 +110,6 @@ def path_metrics(waypoints: np.ndarray, weights: np.ndarray, path: np.ndarray, s
     (:func:`s2e_jax.losses.mean_average_precision` in units of ``spacing``)."""
     import jax.numpy as jp
 
-    from s2e_jax import losses
-
     ade, fde = losses.min_ade_fde(jp.asarray(waypoints), jp.asarray(weights), jp.asarray(path),
                                   k=top_k)
     best = np.argmax(weights, -1)
@@ -119,8 +122,6 @@ def path_metrics(waypoints: np.ndarray, weights: np.ndarray, path: np.ndarray, s
 
 def pooled_map(pooled: list[tuple[dict, dict, float]]) -> float:
     """mAP over the frames of several trajectories: ``(outputs, metrics, spacing)`` each."""
-    from s2e_jax import losses
-
     norm = [(o["waypoints"] / sp, o["mode_weights"], o["path"] / sp) for o, _, sp in pooled]
     return losses.mean_average_precision(*(np.concatenate(x) for x in zip(*norm, strict=True)))
 
@@ -197,8 +198,6 @@ def draw_frame(frame: np.ndarray, waypoints: np.ndarray, weights: np.ndarray,
 
 # ----------------------------------------------------------------------------- job
 def _trajectories(cfg: ReplayConfig):
-    from s2e_jax.data.gnm import is_traj_folder, iter_gnm, load_gnm
-
     src = pathlib.Path(cfg.src)
     if not src.exists():
         raise FileNotFoundError(f"src {src}: no such folder")
@@ -244,11 +243,6 @@ def write_video(path: pathlib.Path, out: dict, cfg: ReplayConfig) -> pathlib.Pat
 
 def run(cfg: ReplayConfig) -> dict:
     """``s2e replay``: metrics.json, per-trajectory replay.mp4 and predictions.npz."""
-    from s2e_jax.config import ConfigError
-    from s2e_jax.data.record import resample, validate
-    from s2e_jax.deploy import Policy
-    from s2e_jax.run import Run, progress
-
     if not cfg.policy or not cfg.src:
         raise ConfigError("replay needs --policy FILE and SRC (a GNM trajectory folder)")
     if not pathlib.Path(cfg.policy).exists():

@@ -10,8 +10,11 @@ from typing import Literal
 import jax
 import numpy as np
 
+from envs import expert, viz
 from envs.config import EnvConfig
 from envs.rollout import episodes, summarize
+from envs.sidewalk import SidewalkEnv
+from s2e_jax.run import Run
 
 
 @dataclasses.dataclass(frozen=True)
@@ -37,10 +40,6 @@ def presets() -> dict[str, RolloutConfig]:
 
 def run(cfg: RolloutConfig) -> dict[str, float]:
     """``s2e rollout``: episodes of a built-in controller, metrics, plots and a video."""
-    from envs import expert, viz
-    from envs.sidewalk import SidewalkEnv
-    from s2e_jax.run import Run
-
     env = SidewalkEnv(cfg.env)
     ctrl = expert.CONTROLLERS[cfg.controller]
     keys = jax.random.split(jax.random.PRNGKey(cfg.seed), cfg.worlds)

@@ -10,8 +10,10 @@ from __future__ import annotations
 import dataclasses
 import json
 
+from s2e_jax import parallel, pretrain
 from s2e_jax.pretrain import PretrainConfig
 from s2e_jax.pretrain import presets as pretrain_presets
+from s2e_jax.run import Run
 
 
 @dataclasses.dataclass(frozen=True)
@@ -29,9 +31,6 @@ def presets() -> dict[str, SweepConfig]:
 
 
 def run(cfg: SweepConfig) -> list[dict]:
-    from s2e_jax import parallel, pretrain
-    from s2e_jax.run import Run
-
     if cfg.base.distributed:   # before the sweep's folder is agreed on (needs the processes)
         parallel.initialize_distributed(cfg.base.coordinator, cfg.base.num_processes,
                                         cfg.base.process_id)

@@ -18,6 +18,7 @@ import pathlib
 
 import numpy as np
 
+from s2e_jax.data.shards import ShardReader
 from s2e_jax.losses import V_MIN
 
 SPACE = "shape"     # waypoints / spacing / velocity scale, as losses.target_shape
@@ -92,8 +93,6 @@ def kmeans(x: np.ndarray, k: int, iters: int, seed: int) -> tuple[np.ndarray, np
 
 
 def compute(cfg: AnchorConfig) -> dict[str, np.ndarray]:
-    from s2e_jax.data.shards import ShardReader
-
     wps = trajectory_shapes(np.concatenate(
         [normalised_waypoints(ShardReader(s).index, cfg.horizon) for s in cfg.sources]))
     rng = np.random.default_rng(cfg.seed)

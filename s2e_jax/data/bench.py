@@ -12,7 +12,10 @@ import os
 
 import numpy as np
 
-from s2e_jax.data.loader import LoaderConfig
+from s2e_jax.data import shards
+from s2e_jax.data.loader import LoaderConfig, benchmark
+from s2e_jax.data.record import Trajectory
+from s2e_jax.run import Run
 
 
 @dataclasses.dataclass(frozen=True)
@@ -36,9 +39,6 @@ def presets() -> dict[str, BenchDataConfig]:
 
 
 def synthetic(dst: str, n: int, steps: int, size: int, seed: int = 0) -> str:
-    from s2e_jax.data import shards
-    from s2e_jax.data.record import Trajectory
-
     rng = np.random.default_rng(seed)
     base = rng.integers(0, 255, (size, size, 3), dtype=np.uint8)
 
@@ -55,9 +55,6 @@ def synthetic(dst: str, n: int, steps: int, size: int, seed: int = 0) -> str:
 
 
 def run(cfg: BenchDataConfig) -> list[dict]:
-    from s2e_jax.data.loader import benchmark
-    from s2e_jax.run import Run
-
     rows = []
     with Run(cfg.out_dir, cfg.name, cfg) as run_:
         loader = cfg.loader

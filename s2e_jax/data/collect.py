@@ -13,7 +13,14 @@ from typing import Literal
 
 import numpy as np
 
+from envs import expert, rollout
 from envs.config import CameraConfig, EnvConfig, SceneConfig
+from envs.sidewalk import SidewalkEnv
+from s2e_jax import closed_loop
+from s2e_jax.data import shards
+from s2e_jax.data.record import Trajectory, wrap
+from s2e_jax.restore import load_any
+from s2e_jax.run import progress
 
 
 @dataclasses.dataclass(frozen=True)
@@ -52,10 +59,6 @@ def presets() -> dict[str, CollectConfig]:
 def trajectories(cfg: CollectConfig, progress=None):
     """Yield ``Trajectory`` objects (or ``(name, reason)`` for dropped episodes)."""
     import jax
-
-    from envs import expert, rollout
-    from envs.sidewalk import SidewalkEnv
-    from s2e_jax.data.record import Trajectory, wrap
 
     driver = None if not cfg.policy else _policy_driver(cfg)
     for task_id, task in enumerate(cfg.tasks):
@@ -98,9 +101,6 @@ def trajectories(cfg: CollectConfig, progress=None):
 
 def _policy_driver(cfg: CollectConfig):
     """``task -> (env config, controller)`` of an exported policy (most likely trajectory)."""
-    from s2e_jax import closed_loop
-    from s2e_jax.restore import load_any
-
     params, anchors, model, header = load_any(cfg.policy)
 
     def driver(task):
@@ -115,9 +115,6 @@ def _policy_driver(cfg: CollectConfig):
 
 
 def run(cfg: CollectConfig) -> dict:
-    from s2e_jax.data import shards
-    from s2e_jax.run import progress
-
     manifest = shards.convert(trajectories(cfg, progress), cfg.out, max_reject_fraction=1.0,
                               overwrite=cfg.overwrite, frames_per_shard=cfg.frames_per_shard,
                               extra={"source": "s2e collect", "tasks": list(cfg.tasks),

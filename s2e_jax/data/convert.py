@@ -4,6 +4,12 @@ from __future__ import annotations
 
 import dataclasses
 
+from s2e_jax.config import ConfigError
+from s2e_jax.data import shards
+from s2e_jax.data.gnm import iter_gnm
+from s2e_jax.data.recon import iter_recon
+from s2e_jax.run import progress
+
 
 @dataclasses.dataclass(frozen=True)
 class ConvertConfig:
@@ -23,8 +29,6 @@ def presets() -> dict[str, ConvertConfig]:
 
 
 def _check(cfg: ConvertConfig) -> None:
-    from s2e_jax.config import ConfigError
-
     if not cfg.src or not cfg.out:
         raise ConfigError("convert needs SRC and --out DST")
     if cfg.image_size and len(cfg.image_size) != 2:
@@ -32,9 +36,6 @@ def _check(cfg: ConvertConfig) -> None:
 
 
 def _finish(cfg: ConvertConfig, it, kind: str) -> dict:
-    from s2e_jax.data import shards
-    from s2e_jax.run import progress
-
     manifest = shards.convert(it, cfg.out, max_reject_fraction=cfg.max_reject_fraction,
                               overwrite=cfg.overwrite, frames_per_shard=cfg.frames_per_shard,
                               progress=lambda x: progress(x, desc=f"convert {kind}"),
@@ -45,8 +46,6 @@ def _finish(cfg: ConvertConfig, it, kind: str) -> dict:
 
 
 def run_gnm(cfg: ConvertConfig) -> dict:
-    from s2e_jax.data.gnm import iter_gnm
-
     _check(cfg)
     it = iter_gnm(cfg.src, cfg.dataset, rate_hz=cfg.rate_hz, table_path=cfg.table or None,
                   image_size=tuple(cfg.image_size) or None)
@@ -54,9 +53,6 @@ def run_gnm(cfg: ConvertConfig) -> dict:
 
 
 def run_recon(cfg: ConvertConfig) -> dict:
-    from s2e_jax.config import ConfigError
-    from s2e_jax.data.recon import iter_recon
-
     _check(cfg)
     if cfg.rate_hz is None:
         raise ConfigError("rate_hz: RECON stores no timestamps; give its rate (e.g. rate_hz=4)")

@@ -9,6 +9,9 @@ import pathlib
 
 import numpy as np
 
+from s2e_jax.config import ConfigError
+from s2e_jax.data.shards import ShardReader
+
 
 @dataclasses.dataclass(frozen=True)
 class InspectConfig:
@@ -21,8 +24,6 @@ def presets() -> dict[str, InspectConfig]:
 
 
 def stats(src: str, verify: bool = True) -> dict:
-    from s2e_jax.data.shards import ShardReader
-
     r = ShardReader(src, verify=verify)
     idx = r.index
     per: dict[str, dict] = {}
@@ -48,8 +49,6 @@ def stats(src: str, verify: bool = True) -> dict:
 
 
 def run(cfg: InspectConfig) -> dict:
-    from s2e_jax.config import ConfigError
-
     if not cfg.src:
         raise ConfigError("data inspect needs SRC (a shard folder)")
     s = stats(cfg.src, cfg.verify)

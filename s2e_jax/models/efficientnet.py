@@ -32,6 +32,7 @@ import numpy as np
 from flax import linen as nn
 
 from s2e_jax.config import ConfigError
+from s2e_jax.models.torch_legacy import TorchFileError, load_state_dict
 
 MEAN_RGB = 127.0
 STDDEV_RGB = 128.0
@@ -226,8 +227,6 @@ def _to_torch_shape(names, shape):
 
 def load_params(path: str | pathlib.Path, features: str = "logits") -> dict:
     """:func:`params_from_state_dict` of a weights file (``.pth`` or the wheel holding it)."""
-    from s2e_jax.models.torch_legacy import TorchFileError, load_state_dict
-
     try:
         sd = load_state_dict(path)
     except TorchFileError as e:

@@ -17,6 +17,7 @@ from s2e_jax import distributions as dist
 from s2e_jax import losses
 from s2e_jax.models.config import GoalMode, ModelConfig
 from s2e_jax.models.policy import S2EPolicy
+from s2e_jax.models.rl import RLPolicy
 
 
 def model_obs(obs: dict, spacing: float) -> dict:
@@ -72,8 +73,6 @@ def make_cached_policy(cfg: ModelConfig, params, anchors: jax.Array, *, kind: st
     episode: the CNN sees the current frame only; the past frames' pooled features
     ``[B, k, C]`` and the goal image's feature map come from the cache. Same actions as the
     stateless policy while the env shifts its frame history by one per step."""
-    from s2e_jax.models.rl import RLPolicy
-
     goal_mode = int(GoalMode.parse(goal))
     model = RLPolicy(cfg) if kind == "rl" else S2EPolicy(cfg)
     variables = {"params": params}
@@ -114,8 +113,6 @@ def make_mixture(cfg: ModelConfig, params, anchors: jax.Array, *, kind: str = "b
     """``mixture(obs) -> (GMM [B], scale [B, M])``: the last decoder layer's mixture over
     normalised trajectory shapes of a BC (``kind="bc"``, GMM variants) or RL policy (its
     finetuned std, rho = 0), for analysis; waypoints = shape x scale x spacing."""
-    from s2e_jax.models.rl import RLPolicy
-
     goal_mode = int(GoalMode.parse(goal))
     anchors = jp.asarray(anchors)
 
@@ -136,6 +133,7 @@ def env_controller(policy, env_cfg, model_cfg: ModelConfig):
     """An ``envs.expert.Controller`` running a policy on one world's observation: a
     stateless ``policy(obs, rng)``, or ``(start, step)`` of ``make_cached_policy`` (the cache
     is the controller's carry, started at the episode's first observation)."""
+    # lazy: the deploy runtime loads policies through this module without the simulator
     from envs.expert import Controller
 
     cam = env_cfg.camera
@@ -195,8 +193,6 @@ def make_export_fn(cfg: ModelConfig, params, anchors, *, kind: str = "bc",
     normalised velocity scale. The deterministic action of ``make_policy`` /
     ``make_rl_policy`` is ``waypoints[b, argmax(mode_weights[b])]``. ``params`` may hold
     float16 leaves (an fp16 export): they are cast to float32 inside the program."""
-    from s2e_jax.models.rl import RLPolicy
-
     anchors = jp.asarray(anchors, jp.float32)
 
     def up(x):

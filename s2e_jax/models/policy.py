@@ -25,7 +25,9 @@ import jax
 import jax.numpy as jp
 from flax import linen as nn
 
-from s2e_jax.models.config import GoalMode, ModelConfig
+from s2e_jax.config import ConfigError
+from s2e_jax.models.config import GoalMode, ModelConfig, _packaged_hint
+from s2e_jax.models.efficientnet import EfficientNetLite0, load_params
 
 NEG = -1e9
 
@@ -79,7 +81,6 @@ def visual_encoder(cfg: ModelConfig) -> nn.Module:
         return CNNEncoder(cfg)
     if cfg.encoder == "vit":
         return ViTEncoder(cfg)
-    from s2e_jax.models.efficientnet import EfficientNetLite0
 
     return EfficientNetLite0(cfg.effnet_features, _dtype(cfg), frozen=not cfg.encoder_trainable)
 
@@ -91,10 +92,6 @@ def pretrained_encoder(cfg: ModelConfig) -> dict | None:
     nothing is compiled."""
     if cfg.encoder != "efficientnet_lite0":
         return None
-    from s2e_jax.config import ConfigError
-    from s2e_jax.models.config import _packaged_hint
-    from s2e_jax.models.efficientnet import load_params
-
     if not cfg.encoder_weights:
         raise ConfigError("model.encoder=efficientnet_lite0 needs model.encoder_weights=PATH"
                           + _packaged_hint())
