@@ -388,7 +388,7 @@ def _push(data: mjx.Data, info, key: jax.Array, cfg: LocomotionConfig) -> mjx.Da
     return data.replace(qvel=data.qvel.at[:2].add(kick)), info
 
 
-def _body_velocity(env: JoystickEnv, data: mjx.Data) -> tuple[jax.Array, jax.Array]:
+def body_velocity(env: JoystickEnv, data: mjx.Data) -> tuple[jax.Array, jax.Array]:
     """Root linear velocity in the root frame ``[3]`` and its angular velocity ``[3]``."""
     lin = data.sensordata[env._linvel:env._linvel + 3]
     ang = data.sensordata[env._gyro:env._gyro + 3]
@@ -396,18 +396,18 @@ def _body_velocity(env: JoystickEnv, data: mjx.Data) -> tuple[jax.Array, jax.Arr
 
 
 def _tracking_errors(env: JoystickEnv, data: mjx.Data, cmd: jax.Array):
-    lin, ang = _body_velocity(env, data)
+    lin, ang = body_velocity(env, data)
     return jp.linalg.norm(cmd[:2] - lin[:2]), jp.abs(cmd[2] - ang[2])
 
 
 # -- reward terms: each (env, data, action, info, feet, done) -> [] --------------------------
 def r_tracking_lin_vel(env, d, a, info, feet, done):
-    lin, _ = _body_velocity(env, d)
+    lin, _ = body_velocity(env, d)
     return jp.exp(-jp.sum((info["command"][:2] - lin[:2]) ** 2) / env.cfg.tracking_sigma)
 
 
 def r_tracking_ang_vel(env, d, a, info, feet, done):
-    _, ang = _body_velocity(env, d)
+    _, ang = body_velocity(env, d)
     return jp.exp(-((info["command"][2] - ang[2]) ** 2) / env.cfg.tracking_sigma)
 
 
@@ -416,7 +416,7 @@ def r_lin_vel_z(env, d, a, info, feet, done):
 
 
 def r_ang_vel_xy(env, d, a, info, feet, done):
-    return jp.sum(_body_velocity(env, d)[1][:2] ** 2)
+    return jp.sum(body_velocity(env, d)[1][:2] ** 2)
 
 
 def r_orientation(env, d, a, info, feet, done):

@@ -61,6 +61,34 @@ def pd_control(waypoints: jax.Array, index: int, dt: float, v_max: float, w_max:
     return jp.clip(v, 0.0, v_max), jp.clip(w, -w_max, w_max)
 
 
+def reward_terms(cfg: EnvConfig, layout, xy, xy0, ped_pos, ex: dict, hit, off, turn) -> dict:
+    """The unscaled reward terms of one navigation step (paper appendix, "Details of Reward
+    function designs"); ``SidewalkEnv.reward_names`` lists them, ``cfg.reward`` scales them.
+    ``ex``: ``metrics.update``'s extras (``d_goal``, ``arrived``, ``new_contact``,
+    ``deviation``)."""
+    rcfg = cfg.reward
+    d_goal = ex["d_goal"]
+    vel = (xy - xy0) / cfg.control_dt
+    to_goal = layout.goal - xy
+    # nearest obstacle / pedestrian centre
+    centres = jp.concatenate([layout.box_pos, layout.round_pos, ped_pos])
+    on = jp.concatenate([layout.box_on, layout.round_on, layout.ped_on])
+    d_obs = jp.where(on, jp.linalg.norm(centres - xy, axis=-1), 1e6).min()
+    speed = jp.linalg.norm(vel)
+    cos = (vel * to_goal).sum() / jp.maximum(speed * d_goal, 1e-6)
+    return {
+        "goal_coarse": 1.0 - jp.tanh(d_goal / rcfg.sigma_coarse),
+        "goal_fine": 1.0 - jp.tanh(d_goal / rcfg.sigma_fine),
+        "vel_align": 1.0 - cos / jp.maximum(d_goal, cfg.goal_radius),
+        "arrival": ex["arrived"].astype(jp.float32),
+        "obstacle_proximity": jp.minimum(1.0 / (d_obs + 1e-5), rcfg.proximity_clip),
+        "collision": (ex["new_contact"] if cfg.mode == "eval" else hit).astype(jp.float32),
+        "offwalk": off.astype(jp.float32),
+        "trajectory": ex["deviation"],
+        "heading": turn,
+    }
+
+
 class SidewalkEnv:
     """``reset(rng) -> State``; ``step(state, action [horizon, 2]) -> State``."""
 
@@ -229,14 +257,51 @@ class SidewalkEnv:
                     task=layout.task.astype(jp.float32))
 
     def step(self, state: State, action: jax.Array) -> State:
-        cfg, rcfg = self.cfg, self.cfg.reward
-        info = state.info
+        """One navigation step: waypoints ``action [T, 2]`` (robot frame, metres) -> the PD
+        command, physics (``_simulate``), reward terms (``reward_terms``), termination and the
+        next observation."""
+        cfg, info = self.cfg, state.info
         layout = info["layout"]
         action = jp.nan_to_num(jp.asarray(action, jp.float32).reshape(cfg.horizon, 2))
         v_cmd, w_cmd = pd_control(action, cfg.pd_index, cfg.control_dt, self.robot.v_max,
                                   self.robot.w_max)
+        xy0, _ = self.robot.pose(state.data.qpos)
+        data, ped_pos, ped_vel, ped_extra, turn, hit_o, hit_p, rstate = self._simulate(
+            state, v_cmd, w_cmd)
+
+        xy, yaw = self.robot.pose(data.qpos)
+        hit = hit_o | hit_p
+        acc, ex = metrics_lib.update({k: info[k] for k in metrics_lib.init()}, xy, xy0, hit,
+                                     layout.path, layout.goal, cfg.goal_radius,
+                                     cfg.max_collisions)
+        off = ~scene_lib.walkable(layout, xy)
+        terms = reward_terms(cfg, layout, xy, xy0, ped_pos, ex, hit, off, turn)
+        scaled = {k: v * getattr(cfg.reward, k) for k, v in terms.items()}
+        reward = sum(scaled.values())
+
+        arrived = ex["arrived"]
+        train = cfg.mode == "train"
+        fell = self.robot.fell(data)
+        terminated = arrived | off | (hit & train) | fell
+        reason = jp.select([arrived, off, hit & train, fell], [1, 2, 3, 4], 0)
+
+        obs = self._observe(state, layout, data, ped_pos, xy, yaw)
+        info = dict(info, **acc, ped_pos=ped_pos, ped_vel=ped_vel, steps=info["steps"] + 1,
+                    terminal_reason=reason, last_action=action, robot=rstate, **ped_extra)
+        metrics = {f"reward/{k}": v for k, v in scaled.items()}
+        metrics.update(self._episode_metrics(info, layout))
+        metrics["cmd/v"], metrics["cmd/w"] = v_cmd, w_cmd
+        return state.replace(data=data, obs=obs, reward=reward,
+                             done=terminated.astype(jp.float32), metrics=metrics, info=info)
+
+    def _simulate(self, state: State, v_cmd, w_cmd):
+        """The physics of one navigation step: the robot's control decisions, each held for
+        ``n_hold`` MJX substeps, with the pedestrians moving -> (data, ped_pos, ped_vel,
+        extra pedestrian info, summed |d yaw|, obstacle hit, pedestrian hit, robot state)."""
+        cfg, info = self.cfg, state.info
+        layout = info["layout"]
         m = self.mjx_model.replace(geom_size=self._geom_size(layout))
-        xy0, yaw0 = self.robot.pose(state.data.qpos)
+        _, yaw0 = self.robot.pose(state.data.qpos)
         reactive = cfg.scene.pedestrians == "reactive"
 
         def substep(carry, _):
@@ -277,55 +342,25 @@ class SidewalkEnv:
         ped_extra = {}
         if reactive:
             ped_vel, ped_extra = ped_vel[0], {"ped_des": ped_vel[1]}
+        return data, ped_pos, ped_vel, ped_extra, turn, hit_o, hit_p, rstate
 
-        xy, yaw = self.robot.pose(data.qpos)
-        vel = (xy - xy0) / cfg.control_dt
-        to_goal = layout.goal - xy
-        hit = hit_o | hit_p
-        acc, ex = metrics_lib.update({k: info[k] for k in metrics_lib.init()}, xy, xy0, hit,
-                                     layout.path, layout.goal, cfg.goal_radius,
-                                     cfg.max_collisions)
-        d_goal, arrived, new_contact = ex["d_goal"], ex["arrived"], ex["new_contact"]
-        deviation = ex["deviation"]
-        off = ~scene_lib.walkable(layout, xy)
-
-        # nearest obstacle / pedestrian centre
-        centres = jp.concatenate([layout.box_pos, layout.round_pos, ped_pos])
-        on = jp.concatenate([layout.box_on, layout.round_on, layout.ped_on])
-        d_obs = jp.where(on, jp.linalg.norm(centres - xy, axis=-1), 1e6).min()
-        speed = jp.linalg.norm(vel)
-        cos = (vel * to_goal).sum() / jp.maximum(speed * d_goal, 1e-6)
-        terms = {
-            "goal_coarse": 1.0 - jp.tanh(d_goal / rcfg.sigma_coarse),
-            "goal_fine": 1.0 - jp.tanh(d_goal / rcfg.sigma_fine),
-            "vel_align": 1.0 - cos / jp.maximum(d_goal, cfg.goal_radius),
-            "arrival": arrived.astype(jp.float32),
-            "obstacle_proximity": jp.minimum(1.0 / (d_obs + 1e-5), rcfg.proximity_clip),
-            "collision": (new_contact if cfg.mode == "eval" else hit).astype(jp.float32),
-            "offwalk": off.astype(jp.float32),
-            "trajectory": deviation,
-            "heading": turn,
-        }
-        scaled = {k: v * getattr(rcfg, k) for k, v in terms.items()}
-        reward = sum(scaled.values())
-
-        train = cfg.mode == "train"
-        fell = self.robot.fell(data)
-        terminated = arrived | off | (hit & train) | fell
-        reason = jp.select([arrived, off, hit & train, fell], [1, 2, 3, 4], 0)
-
+    def _observe(self, state: State, layout, data, ped_pos, xy, yaw) -> dict:
+        """The next observation: the camera frame pushed onto the history, the goal point
+        in the robot frame, the episode's goal image."""
         rgb, depth = self.render(layout, ped_pos, data.cam_xpos[self._cam],
                                  data.cam_xmat[self._cam].reshape(3, 3))
         frames = jp.concatenate([state.obs["frames"][1:], rgb[None]])
-        obs = dict(frames=frames, depth=depth, goal_point=self._goal_point(layout, xy, yaw),
-                   goal_image=state.obs["goal_image"])
-        info = dict(info, **acc, ped_pos=ped_pos, ped_vel=ped_vel, steps=info["steps"] + 1,
-                    terminal_reason=reason, last_action=action, robot=rstate, **ped_extra)
-        metrics = {f"reward/{k}": v for k, v in scaled.items()}
-        metrics.update(self._episode_metrics(info, layout))
-        metrics["cmd/v"], metrics["cmd/w"] = v_cmd, w_cmd
-        return state.replace(data=data, obs=obs, reward=reward,
-                             done=terminated.astype(jp.float32), metrics=metrics, info=info)
+        return dict(frames=frames, depth=depth, goal_point=self._goal_point(layout, xy, yaw),
+                    goal_image=state.obs["goal_image"])
+
+    @property
+    def camera_id(self) -> int:
+        """The robot camera's MuJoCo id (``data.cam_xpos[camera_id]``)."""
+        return self._cam
+
+    @property
+    def unwrapped(self) -> SidewalkEnv:
+        return self
 
     def observation_shapes(self) -> dict[str, tuple[int, ...]]:
         c = self.cfg.camera

@@ -13,8 +13,15 @@ from envs.sidewalk import State
 
 
 class Wrapper:
+    """Forwards what it does not override (``cfg``, ``observation_shapes``, ...) to ``env``;
+    ``unwrapped`` is the pure env inside every wrapper."""
+
     def __init__(self, env):
         self.env = env
+
+    @property
+    def unwrapped(self):
+        return self.env.unwrapped
 
     def __getattr__(self, name):
         return getattr(self.env, name)

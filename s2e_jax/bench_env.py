@@ -96,9 +96,9 @@ def measure(env, n: int, steps: int, repeats: int, split: bool) -> dict:
         @jax.jit
         def scan_r(s):
             def body(c, _):
-                cam_mat = s.data.cam_xmat[:, env._cam].reshape(-1, 3, 3)
+                cam_mat = s.data.cam_xmat[:, env.camera_id].reshape(-1, 3, 3)
                 rgb, _ = cam(s.info["layout"], s.info["ped_pos"] + c,
-                             s.data.cam_xpos[:, env._cam], cam_mat)
+                             s.data.cam_xpos[:, env.camera_id], cam_mat)
                 return c + 1e-3, rgb
             return jax.lax.scan(body, 0.0, None, length=steps)[1]
 

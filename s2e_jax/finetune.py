@@ -130,8 +130,9 @@ class Setup:
         self.rl = RLPolicy(m)
         self.mode = cfg.mode
         obs = {k: jp.zeros((1,) + s, jp.uint8 if k in ("frames", "goal_image") else jp.float32)
-               for k, s in self.env.env.observation_shapes().items() if k != "depth"}
-        params = jax.jit(self.rl.init)(jax.random.PRNGKey(cfg.seed), obs, jp.array([3]),
+               for k, s in self.env.observation_shapes().items() if k != "depth"}
+        both = jp.array([int(GoalMode.BOTH)])
+        params = jax.jit(self.rl.init)(jax.random.PRNGKey(cfg.seed), obs, both,
                                        self.anchors)["params"]
         self.params = with_encoder(params, encoder) if pre is None else from_pretrained(params,
                                                                                           pre)

@@ -32,6 +32,7 @@ import envs
 from envs.locomotion import (
     JoystickEnv,
     LocomotionConfig,
+    body_velocity,
     init_params,
     load_params,
     load_policy,
@@ -305,8 +306,7 @@ def track(policy_fn, env_cfg: LocomotionConfig, commands: np.ndarray, *, worlds:
             a = policy_fn(s.obs)
             s = env.step(s, a)
             s = s.replace(info=dict(s.info, command=cmd, cmd_left=jp.asarray(1e9)))
-            lin = s.pipeline_state.sensordata[env._linvel:env._linvel + 3]
-            ang = s.pipeline_state.sensordata[env._gyro:env._gyro + 3]
+            lin, ang = body_velocity(env, s.pipeline_state)
             fell = jp.maximum(fell, s.done)
             return (s, fell), (lin[:2], ang[2])
 

@@ -247,6 +247,7 @@ def test_expert_succeeds_on_empty(eval_env):
 @pytest.mark.slow
 def test_wrappers_truncate_and_autoreset(eval_env):
     env = wrappers.wrap_for_training(eval_env, episode_steps=3)
+    assert env.unwrapped is eval_env and env.observation_shapes() == eval_env.observation_shapes()
     reset, step = jax.jit(env.reset), jax.jit(env.step)
     s = reset(jax.random.split(jax.random.PRNGKey(0), 2))
     start = np.asarray(s.data.qpos[:, :2])

@@ -348,7 +348,7 @@ def test_hierarchy_steps_deterministic_and_a_fall_terminates(untrained_go2_polic
     assert float(a.metrics["cmd/v"]) > 0 and a.info["robot"]["last_act"].shape == (12,)
     assert not np.allclose(a.info["robot"]["last_act"], 0.0)   # the policy acted
     # the camera rides on the trunk: its height moves with the body
-    assert abs(float(a.data.cam_xpos[env._cam][2] - s0.data.cam_xpos[env._cam][2])) > 1e-4
+    assert abs(float(a.data.cam_xpos[env.camera_id][2] - s0.data.cam_xpos[env.camera_id][2])) > 1e-4
     # upside down: a fall, the episode ends (terminal reason 4), in eval mode too
     flipped = s0.data.qpos.at[3:7].set(jp.array([0.0, 1.0, 0.0, 0.0]))
     f = step(s0.replace(data=s0.data.replace(qpos=flipped)), act)

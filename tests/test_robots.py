@@ -72,7 +72,7 @@ def test_registry_and_mjcf():
 def test_camera_height_and_goal_camera(robot_env):
     name, env, reset, _ = robot_env
     s = reset(jax.random.PRNGKey(1))
-    z = float(s.data.cam_xpos[env._cam][2])
+    z = float(s.data.cam_xpos[env.camera_id][2])
     assert z == pytest.approx(CAMERA_HEIGHT[name], abs=1e-4)
     # the goal image is taken from the same height
     assert float(env._goal_camera(s.info["layout"])[0][2]) == pytest.approx(z, abs=1e-4)
