@@ -37,8 +37,7 @@ import sys
 
 from envs.config import TASKS, EnvConfig
 from experiments import paired_success
-from s2e_jax import config as config_lib
-from s2e_jax import evaluate, export, finetune, ppo, pretrain
+from s2e_jax import cli, evaluate, export, finetune, ppo, pretrain
 from s2e_jax.config import ConfigError
 from s2e_jax.data import collect
 from s2e_jax.data.loader import LoaderConfig
@@ -224,32 +223,14 @@ def run(cfg: BCvsFullConfig) -> dict:
     return results
 
 
-def main(argv=None) -> dict | None:
-    """``python -m experiments.bc_vs_full [--preset P] [--show-config] key=value ...``"""
-    import argparse
-    import json
+COMMAND = cli.Command("experiments.bc_vs_full", __doc__.split("\n")[0],
+                      "experiments.bc_vs_full:presets", "experiments.bc_vs_full:run")
 
-    rows = config_lib.describe(BCvsFullConfig())
-    width = max(len(k) for k, _, _ in rows)
-    keys = "\n".join(f"  {k:<{width}}  {t:<10} {v!r}" for k, t, v in rows)
-    p = argparse.ArgumentParser(
-        prog="python -m experiments.bc_vs_full", description=__doc__.split("\n\n")[0],
-        formatter_class=argparse.RawDescriptionHelpFormatter,
-        epilog=f"presets: {', '.join(presets())}\n\nconfig keys (defaults):\n{keys}")
-    p.add_argument("overrides", nargs="*", help="key=value config overrides")
-    p.add_argument("--preset", default="default", choices=list(presets()))
-    p.add_argument("--show-config", action="store_true",
-                   help="print the resolved config as JSON and exit")
-    args = p.parse_args(sys.argv[1:] if argv is None else argv)
-    try:
-        cfg = config_lib.apply_overrides(presets()[args.preset], args.overrides)
-    except config_lib.ConfigError as e:
-        p.error(str(e))
-    if args.show_config:
-        print(json.dumps(config_lib.to_dict(cfg), indent=2))
-        return None
-    return run(cfg)
+
+def main(argv=None) -> int:
+    """``python -m experiments.bc_vs_full [--preset P] [--show-config] key=value ...``"""
+    return cli.run_experiment(COMMAND, argv)
 
 
 if __name__ == "__main__":
-    main()
+    sys.exit(main())

@@ -1,29 +1,32 @@
 """CPU latency of one decision (``Policy.act`` + ``controller``, batch 1) per export format.
 
-    JAX_PLATFORMS=cpu python -m experiments.deploy_latency [--models tiny small] [--calls 200]
-        [--formats msgpack stablehlo onnx] [--out experiments/results/deploy-latency.md]
+    JAX_PLATFORMS=cpu python -m experiments.deploy_latency [models=tiny,small] [calls=200]
+        [formats=msgpack,stablehlo,onnx] [out=results/deploy-latency.md]
 
 Per model (random weights; ``tiny`` with 4 anchors as in the tests, ``small`` as named) the
 policy is written as ``policy.msgpack`` and exported with ``s2e export`` to each format and
 precision (each export runs its parity check); then each artefact is loaded with
-``s2e_jax.deploy.Policy.load`` and timed over ``--calls`` decisions (a new random frame
+``s2e_jax.deploy.Policy.load`` and timed over ``calls`` decisions (a new random frame
 each, after 10 warm-up calls): p50 / p99 wall time of ``act`` + ``controller``.
 ``msgpack`` is the flax policy jitted in this process (what ``Policy.load`` does with it).
+The table goes to ``runs/deploy-latency-<stamp>/latency.md`` beside its config.json (and to
+``out``, if given).
 """
 
 from __future__ import annotations
 
-import argparse
 import dataclasses
 import datetime
 import os
 import pathlib
 import platform
+import sys
 import tempfile
 import time
 
 import numpy as np
 
+from s2e_jax import cli
 from s2e_jax.checkpoint import export_policy
 from s2e_jax.config import to_dict
 from s2e_jax.deploy import Policy, controller
@@ -31,6 +34,25 @@ from s2e_jax.export import ExportConfig
 from s2e_jax.export import run as export_run
 from s2e_jax.models.config import named
 from s2e_jax.models.policy import S2EPolicy
+from s2e_jax.run import Run
+
+
+@dataclasses.dataclass(frozen=True)
+class DeployLatencyConfig:
+    name: str = "deploy-latency"
+    out_dir: str = "runs"
+    models: tuple[str, ...] = ("tiny", "small")
+    formats: tuple[str, ...] = ("msgpack", "stablehlo", "onnx")
+    calls: int = 200                    # timed decisions per artefact
+    out: str = ""                       # also write the table to this file
+
+
+def presets() -> dict[str, DeployLatencyConfig]:
+    return {"default": DeployLatencyConfig()}
+
+
+COMMAND = cli.Command("experiments.deploy_latency", __doc__.split("\n")[0],
+                      "experiments.deploy_latency:presets", "experiments.deploy_latency:run")
 
 
 def make_policy_file(name: str, path: pathlib.Path) -> None:
@@ -67,23 +89,16 @@ def time_policy(path, calls: int) -> tuple[float, float]:
     return float(np.percentile(ms, 50)), float(np.percentile(ms, 99))
 
 
-def main() -> None:
-    ap = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
-    ap.add_argument("--models", nargs="+", default=["tiny", "small"])
-    ap.add_argument("--formats", nargs="+", default=["msgpack", "stablehlo", "onnx"])
-    ap.add_argument("--calls", type=int, default=200)
-    ap.add_argument("--out", default="")
-    args = ap.parse_args()
-
+def run(cfg: DeployLatencyConfig) -> str:
     rows = []
     with tempfile.TemporaryDirectory() as tmp:
-        for name in args.models:
+        for name in cfg.models:
             src = pathlib.Path(tmp) / name / "policy.msgpack"
             src.parent.mkdir()
             make_policy_file(name, src)
-            runs = [("msgpack", "fp32", src)] if "msgpack" in args.formats else []
+            runs = [("msgpack", "fp32", src)] if "msgpack" in cfg.formats else []
             for fmt in ("stablehlo", "onnx"):
-                if fmt not in args.formats:
+                if fmt not in cfg.formats:
                     continue
                 for prec in ("fp32", "fp16"):
                     t = time.perf_counter()
@@ -91,23 +106,31 @@ def main() -> None:
                     print(f"  export {name} {fmt} {prec}: {time.perf_counter() - t:.1f} s")
                     runs.append((fmt, prec, out))
             for fmt, prec, path in runs:
-                p50, p99 = time_policy(path, args.calls)
+                p50, p99 = time_policy(path, cfg.calls)
                 size = path.stat().st_size / 1e6
                 rows.append((name, fmt, prec, size, p50, p99))
                 print(f"{name:6s} {fmt:10s} {prec}  {size:7.2f} MB  p50 {p50:7.2f} ms  "
                       f"p99 {p99:7.2f} ms")
     date = datetime.date.today().isoformat()
     lines = [f"{os.cpu_count()}-core CPU ({platform.processor() or platform.machine()}), "
-             f"{date}, `python -m experiments.deploy_latency --calls {args.calls}`, "
+             f"{date}, `python -m experiments.deploy_latency calls={cfg.calls}`, "
              "batch 1, one decision = `Policy.act` + `controller`", "",
              "| model | format | precision | file MB | p50 ms | p99 ms |",
              "|---|---|---|---:|---:|---:|"]
     lines += [f"| {n} | {f} | {p} | {s:.2f} | {a:.2f} | {b:.2f} |" for n, f, p, s, a, b in rows]
     text = "\n".join(lines)
+    with Run(cfg.out_dir, cfg.name, cfg, tensorboard=False) as run_:
+        run_.path("latency.md").write_text(text + "\n")
     print(text)
-    if args.out:
-        pathlib.Path(args.out).write_text(text + "\n")
+    if cfg.out:
+        pathlib.Path(cfg.out).write_text(text + "\n")
+    return text
+
+
+def main(argv=None) -> int:
+    """``python -m experiments.deploy_latency [--preset P] [key=value ...]``"""
+    return cli.run_experiment(COMMAND, argv)
 
 
 if __name__ == "__main__":
-    main()
+    sys.exit(main())

@@ -1,14 +1,14 @@
 """Does `color_jitter` cover the held-out palettes? A model-free check on camera frames
 (CPU, about two minutes).
 
-    python -m experiments.jitter_coverage [--strengths 0,0.1,0.2,0.3,0.5] [--scenes 26] \\
-        [--out coverage.md]
+    python -m experiments.jitter_coverage [strengths=0,0.1,0.2,0.3,0.5] [scenes=26] \\
+        [out=coverage.md]
 
-Frames: the first camera frame of every NavBench-MJX episode (``--scenes`` streets x 4
+Frames: the first camera frame of every NavBench-MJX episode (``scenes`` streets x 4
 routes x 4 tasks) in the train styles (the reference), in the train styles of as many other
 streets (in-distribution queries) and in the held-out styles (the benchmark's episodes).
 Descriptor: the mean colour of each cell of a 4 x 4 grid (48 numbers in [0, 1]). For each
-strength the reference frames are jittered (``--draws`` transforms each, s2e_jax/augment.py);
+strength the reference frames are jittered (``draws`` transforms each, s2e_jax/augment.py);
 per query frame, the distance to its nearest jittered reference. Reported:
 
 - ``d_in`` / ``d_out``: median nearest distance of the in-distribution / held-out queries
@@ -17,18 +17,39 @@ per query frame, the distance to its nearest jittered reference. Reported:
   percentile of the in-distribution ones (0.95 would mean "as close as unseen train frames").
 
 Colour is all it can see: the held-out styles also change widths and obstacle sizes, which
-no photometric transform reaches.
+no photometric transform reaches. The table goes to ``runs/jitter-coverage-<stamp>/coverage.md``
+beside its config.json (and to ``out``, if given).
 """
 
 from __future__ import annotations
 
-import argparse
+import dataclasses
 import pathlib
+import sys
 
 import numpy as np
 
 from envs.sidewalk import SidewalkEnv
-from s2e_jax import augment, evaluate
+from s2e_jax import augment, cli, evaluate
+from s2e_jax.run import Run
+
+
+@dataclasses.dataclass(frozen=True)
+class JitterCoverageConfig:
+    name: str = "jitter-coverage"
+    out_dir: str = "runs"
+    strengths: tuple[float, ...] = (0.0, 0.1, 0.2, 0.3, 0.5)   # color_jitter strengths
+    scenes: int = 26                    # streets of the reference (and of each query set)
+    draws: int = 4                      # jitter transforms of each reference frame
+    out: str = ""                       # also write the table to this file
+
+
+def presets() -> dict[str, JitterCoverageConfig]:
+    return {"default": JitterCoverageConfig()}
+
+
+COMMAND = cli.Command("experiments.jitter_coverage", __doc__.split("\n")[0],
+                      "experiments.jitter_coverage:presets", "experiments.jitter_coverage:run")
 
 
 def frames(split: str, scenes: int) -> tuple[np.ndarray, np.ndarray]:
@@ -68,7 +89,8 @@ def jittered(images: np.ndarray, strength: float, draws: int, seed: int) -> np.n
     return np.concatenate(out)
 
 
-def run(strengths=(0.0, 0.1, 0.2, 0.3, 0.5), scenes: int = 26, draws: int = 4) -> str:
+def coverage(strengths=(0.0, 0.1, 0.2, 0.3, 0.5), scenes: int = 26, draws: int = 4) -> str:
+    """The Markdown table of d_in / d_out / covered per strength."""
     train, street = frames("train", 2 * scenes)       # one compile for both train sets
     ref, query_in = train[street < scenes], train[street >= scenes]
     query_out = descriptor(frames("heldout", scenes)[0])
@@ -86,19 +108,20 @@ def run(strengths=(0.0, 0.1, 0.2, 0.3, 0.5), scenes: int = 26, draws: int = 4) -
     return "\n".join(lines)
 
 
-def main(argv=None) -> str:
-    p = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
-    p.add_argument("--strengths", default="0,0.1,0.2,0.3,0.5")
-    p.add_argument("--scenes", type=int, default=26)
-    p.add_argument("--draws", type=int, default=4)
-    p.add_argument("--out", default=None, help="also write the table to this file")
-    a = p.parse_args(argv)
-    table = run(tuple(float(s) for s in a.strengths.split(",")), a.scenes, a.draws)
+def run(cfg: JitterCoverageConfig) -> str:
+    table = coverage(cfg.strengths, cfg.scenes, cfg.draws)
+    with Run(cfg.out_dir, cfg.name, cfg, tensorboard=False) as run_:
+        run_.path("coverage.md").write_text(table + "\n")
     print(table)
-    if a.out:
-        pathlib.Path(a.out).write_text(table + "\n")
+    if cfg.out:
+        pathlib.Path(cfg.out).write_text(table + "\n")
     return table
 
 
+def main(argv=None) -> int:
+    """``python -m experiments.jitter_coverage [--preset P] [key=value ...]``"""
+    return cli.run_experiment(COMMAND, argv)
+
+
 if __name__ == "__main__":
-    main()
+    sys.exit(main())

@@ -1,8 +1,8 @@
 """Why drawn actions fail where the most likely ones succeed: how peaked each policy's mixture
 is on NavBench-MJX observations (CPU or GPU, a few minutes).
 
-    python -m experiments.mixture_stats bc=BC.msgpack full=runs/finetune-<stamp> \\
-        [--steps 0,20,60] [--scenes 26] [--routes 1] [--split heldout|train] [--out stats.md]
+    python -m experiments.mixture_stats policy=bc=BC.msgpack,full=runs/finetune-<stamp> \\
+        [steps=0,20,60] [scenes=26] [routes=1] [split=heldout|train] [out=stats.md]
 
 Observations: the held-out suite's episodes driven by the first policy (its most likely
 trajectory) for each number of steps; episodes that ended before are left out. Per policy,
@@ -19,27 +19,56 @@ steps and task (means over the observations):
   apart the most likely last waypoints are (metres).
 
 A second table pools every step count and bins q_max and H_mode by the distance to the goal;
-``--data DIR`` adds the goal distances the pretraining loader draws from those shards (at
-``--goal-max`` steps ahead at most), to compare with the suite's.
+``data=DIR`` adds the goal distances the pretraining loader draws from those shards (at
+``goal_max`` steps ahead at most), to compare with the suite's. The tables go to
+``runs/mixture-stats-<stamp>/stats.md`` beside its config.json (and to ``out``, if given).
 """
 
 from __future__ import annotations
 
-import argparse
+import dataclasses
 import pathlib
+import sys
+from typing import Literal
 
 import numpy as np
 
 from envs import rollout
 from envs.config import TASKS
 from envs.sidewalk import SidewalkEnv
-from s2e_jax import evaluate
+from s2e_jax import cli, evaluate
+from s2e_jax.config import ConfigError
 from s2e_jax.data.loader import LoaderConfig, make_loader
 from s2e_jax.evaluate import policy_entries
 from s2e_jax.models.inference import make_mixture
+from s2e_jax.run import Run
 
 COLUMNS = ("q_max", "H_mode", "sigma", "length", "spread", "agree", "shift")
 BINS = (0, 2, 4, 6, 8, 12, 20, 40, 1e9)      # goal distance bins, metres
+
+
+@dataclasses.dataclass(frozen=True)
+class MixtureStatsConfig:
+    name: str = "mixture-stats"
+    out_dir: str = "runs"
+    policy: tuple[str, ...] = ()        # label=path (exported policy or run folder); 1st drives
+    steps: tuple[int, ...] = (0, 20, 60)
+    scenes: int = 26
+    routes: int = 1
+    # the suite's episodes in the held-out (benchmark) or the train styles
+    split: Literal["heldout", "train"] = "heldout"
+    out: str = ""                       # also write the table to this file
+    data: str = ""                      # a shard folder: its loader goal distances
+    goal_max: int = 250                 # loader goal offset limit (steps)
+
+
+def presets() -> dict[str, MixtureStatsConfig]:
+    return {"default": MixtureStatsConfig()}
+
+
+COMMAND = cli.Command("experiments.mixture_stats", __doc__.split("\n")[0],
+                      "experiments.mixture_stats:presets", "experiments.mixture_stats:run",
+                      ("policy",), variadic=True)
 
 
 def observations(driver, episodes: dict, steps: int):
@@ -82,8 +111,8 @@ def mixture_stats(gmm, scale, spacing: float, ref_mode=None, ref_last=None) -> d
     return out, h, last[rows, h]
 
 
-def run(policies: list[tuple[str, str]], steps=(0, 20, 60), scenes: int = 26, routes: int = 1,
-        split: str = "heldout"):
+def stats_table(policies: list[tuple[str, str]], steps=(0, 20, 60), scenes: int = 26,
+                routes: int = 1, split: str = "heldout") -> str:
     """Markdown table of the statistics of every policy (the first drives), on the suite's
     episodes in the held-out styles or (``split="train"``) the train styles."""
     import jax
@@ -133,29 +162,25 @@ def data_goal_distances(source: str, goal_max: int, batches: int = 4) -> str:
             f"p90 {np.percentile(d, 90):.1f} m, max {d.max():.1f} m ({len(d)} samples)")
 
 
-def main(argv=None) -> str:
-    p = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
-    p.add_argument("policy", nargs="+", help="label=path (exported policy or run folder)")
-    p.add_argument("--steps", default="0,20,60", help="comma-separated step counts")
-    p.add_argument("--scenes", type=int, default=26)
-    p.add_argument("--routes", type=int, default=1)
-    p.add_argument("--split", default="heldout", choices=("heldout", "train"),
-                   help="the suite's episodes in the held-out (benchmark) or the train styles")
-    p.add_argument("--out", default=None, help="also write the table to this file")
-    p.add_argument("--data", default=None, help="a shard folder: its loader goal distances")
-    p.add_argument("--goal-max", type=int, default=250, help="loader goal offset limit (steps)")
-    a = p.parse_args(argv)
-
-    entries = policy_entries(tuple(a.policy))     # checked before anything compiles
-    table = run(entries, tuple(int(s) for s in a.steps.split(",")), a.scenes, a.routes,
-                a.split)
-    if a.data:
-        table += "\n\n" + data_goal_distances(a.data, a.goal_max)
+def run(cfg: MixtureStatsConfig) -> str:
+    if not cfg.policy:
+        raise ConfigError("policy: give label=path policies (the first drives)")
+    entries = policy_entries(cfg.policy)     # checked before anything compiles
+    table = stats_table(entries, cfg.steps, cfg.scenes, cfg.routes, cfg.split)
+    if cfg.data:
+        table += "\n\n" + data_goal_distances(cfg.data, cfg.goal_max)
+    with Run(cfg.out_dir, cfg.name, cfg, tensorboard=False) as run_:
+        run_.path("stats.md").write_text(table + "\n")
     print(table)
-    if a.out:
-        pathlib.Path(a.out).write_text(table + "\n")
+    if cfg.out:
+        pathlib.Path(cfg.out).write_text(table + "\n")
     return table
 
 
+def main(argv=None) -> int:
+    """``python -m experiments.mixture_stats policy=LABEL=PATH,... [key=value ...]``"""
+    return cli.run_experiment(COMMAND, argv)
+
+
 if __name__ == "__main__":
-    main()
+    sys.exit(main())

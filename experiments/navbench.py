@@ -1,26 +1,47 @@
 """The paper's main table on NavBench-MJX: every method's SR / CT per task, one command.
 
-    python experiments/navbench.py bc=BC.msgpack full=runs/finetune-<stamp> \\
-        bc-single=S.msgpack discrete=D.msgpack sft=SFT.msgpack decft=runs/finetune-<stamp> \\
-        ppo-scratch=runs/finetune-<stamp> [--preset quick] [--results RESULTS.md] [key=value]
+    python -m experiments.navbench policy=bc=BC.msgpack,full=runs/finetune-<stamp> \\
+        policy=bc-single=S.msgpack,discrete=D.msgpack,sft=SFT.msgpack \\
+        policy=decft=runs/finetune-<stamp>,ppo-scratch=runs/finetune-<stamp> \\
+        [--preset quick] [results=RESULTS.md] [key=value ...]
 
-Each ``label=path`` is an exported policy or a run folder (pretraining or finetuning); the
-expert, straight-to-goal and random references are always added. Rows follow the paper's
-order (expert, BC, BC-Single, Discrete, SFT, DecFT-RL, PPO from scratch, Full); methods not
-given are listed as not run. ``--results`` appends the table, with the command and card, to
-a Markdown file. Extra ``key=value`` arguments are ``s2e eval`` overrides.
+Each ``label=path`` of ``policy`` (also bare arguments) is an exported policy or a run folder
+(pretraining or finetuning); the expert, straight-to-goal and random references are always
+added. Rows follow the paper's order (expert, BC, BC-Single, Discrete, SFT, DecFT-RL, PPO from
+scratch, Full); methods not given are listed as not run. The config is ``s2e eval``'s (every
+key, presets default / quick / tiny) plus ``results``, which appends the table, with the
+command and card, to a Markdown file. Outputs: ``s2e eval``'s, in ``runs/navbench-<stamp>/``.
 """
 
 from __future__ import annotations
 
-import argparse
 import dataclasses
 import datetime
 import pathlib
 import sys
 
+from s2e_jax import cli, evaluate
 from s2e_jax import config as config_lib
-from s2e_jax import evaluate
+
+
+@dataclasses.dataclass(frozen=True)
+class NavbenchConfig(evaluate.EvalConfig):
+    """``s2e eval``'s config and where to append the table."""
+
+    name: str = "navbench"
+    results: str = ""           # append the table, with the command and card, to this file
+
+
+def presets() -> dict[str, NavbenchConfig]:
+    return {k: NavbenchConfig(**{f.name: getattr(v, f.name) for f in dataclasses.fields(v)
+                                 if f.name != "name"})
+            for k, v in evaluate.presets().items()}
+
+
+COMMAND = cli.Command("experiments.navbench", __doc__.split("\n")[0],
+                      "experiments.navbench:presets", "experiments.navbench:run",
+                      ("policy",), variadic=True)
+
 
 ROWS = (("expert", "Expert (privileged)"), ("bc", "S2E-BC"), ("bc-single", "S2E-BC-Single"),
         ("discrete", "S2E-Discrete"), ("sft", "S2E-SFT"), ("decft", "DecFT-RL"),
@@ -48,40 +69,36 @@ def table(results: dict, tasks: tuple[str, ...], only_given: bool = False) -> st
     return "\n".join(lines) + "\n"
 
 
-def main(argv=None) -> dict:
+def _command(cfg: NavbenchConfig) -> str:
+    """The command line of ``cfg``: its keys that differ from the default preset."""
+    default = dict((k, v) for k, _, v in config_lib.describe(NavbenchConfig()))
+    args = [f"{k}={','.join(map(str, v)) if isinstance(v, tuple) else v}"
+            for k, _, v in config_lib.describe(cfg) if default[k] != v and k != "results"]
+    return " ".join(["python -m experiments.navbench", *args])
+
+
+def run(cfg: NavbenchConfig) -> dict:
     import jax
 
-    p = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
-    p.add_argument("entries", nargs="*", help="label=path policies, then key=value overrides")
-    p.add_argument("--preset", default="default", choices=list(evaluate.presets()))
-    p.add_argument("--results", default="", help="append the table to this Markdown file")
-    p.add_argument("--name", default="navbench")
-    args, rest = p.parse_known_args(argv)
-    entries = list(args.entries) + rest
-    bad = [e for e in entries if "=" not in e]
-    if bad:
-        p.error(f"expected label=path or key=value, got {bad}")
-    keys = {f.name for f in dataclasses.fields(evaluate.EvalConfig)}
-    head = lambda e: e.split("=", 1)[0].split(".")[0]
-    policies = [e for e in entries if head(e) not in keys]
-    overrides = [e for e in entries if head(e) in keys]
-    cfg = config_lib.apply_overrides(evaluate.presets()[args.preset], overrides)
-    cfg = dataclasses.replace(cfg, name=args.name, policy=tuple(policies))
     results = evaluate.run(cfg)
     md = table(results, cfg.tasks)
     print(md)
-    if args.results:
+    if cfg.results:
         when = datetime.date.today().isoformat()
         card = jax.devices()[0].device_kind
-        cmd = "python experiments/navbench.py " + " ".join(argv or sys.argv[1:])
-        with open(args.results, "a") as f:
+        with open(cfg.results, "a") as f:
             f.write(f"\n## NavBench-MJX main table ({when}, {card})\n\n"
-                    f"`{cmd}`\n\n{evaluate.VERSION}: {cfg.bench.scenes} scenes x "
+                    f"`{_command(cfg)}`\n\n{evaluate.VERSION}: {cfg.bench.scenes} scenes x "
                     f"{cfg.bench.routes} routes per task, {cfg.bench.steps}-step episodes.\n\n"
                     f"{md}")
-        print(f"appended to {pathlib.Path(args.results).resolve()}")
+        print(f"appended to {pathlib.Path(cfg.results).resolve()}")
     return results
 
 
+def main(argv=None) -> int:
+    """``python -m experiments.navbench policy=LABEL=PATH,... [--preset P] [key=value ...]``"""
+    return cli.run_experiment(COMMAND, argv)
+
+
 if __name__ == "__main__":
-    main()
+    sys.exit(main())

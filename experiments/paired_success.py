@@ -1,24 +1,48 @@
 """Paired success of two controllers on the same NavBench-MJX episodes (exact McNemar test).
 
     python -m experiments.paired_success runs/navbench-<stamp>/episodes.jsonl \\
-        [more episodes.jsonl ...] --a bc --b full [--out paired.md]
+        [more episodes.jsonl ...] a=bc b=full [out=paired.md]
 
 Every ``s2e eval`` run writes one line per episode; runs of the same suite (and split) share
 the episodes (scene, route, task), so two controllers can come from one run or two. Per task
 and pooled: ``b_only`` (episodes only B succeeds in), ``a_only``, and the two-sided exact
 binomial p-value of b_only against a_only (McNemar's exact test; the episodes both or
-neither succeed in carry no information about the difference).
+neither succeed in carry no information about the difference). The table is written to
+``runs/paired-success-<stamp>/paired.md`` beside its config.json (and to ``out``, if given).
 """
 
 from __future__ import annotations
 
-import argparse
+import dataclasses
 import json
 import math
 import pathlib
+import sys
 from collections import defaultdict
 
 from envs.config import TASKS
+from s2e_jax import cli
+from s2e_jax.config import ConfigError
+from s2e_jax.run import Run
+
+
+@dataclasses.dataclass(frozen=True)
+class PairedConfig:
+    name: str = "paired-success"
+    out_dir: str = "runs"
+    episodes: tuple[str, ...] = ()      # episodes.jsonl files of s2e eval runs (positional)
+    a: str = ""                         # the baseline controller's label
+    b: str = ""                         # the compared controller's label
+    out: str = ""                       # also write the table to this file
+
+
+def presets() -> dict[str, PairedConfig]:
+    return {"default": PairedConfig()}
+
+
+COMMAND = cli.Command("experiments.paired_success", __doc__.split("\n")[0],
+                      "experiments.paired_success:presets", "experiments.paired_success:run",
+                      ("episodes",), variadic=True)
 
 
 def mcnemar_exact(b: int, c: int) -> float:
@@ -78,19 +102,25 @@ def table(rows: list[dict]) -> str:
     return "\n".join(out) + "\n"
 
 
-def main(argv=None) -> str:
-    ap = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
-    ap.add_argument("episodes", nargs="+", help="episodes.jsonl files of s2e eval runs")
-    ap.add_argument("--a", required=True, help="the baseline controller's label")
-    ap.add_argument("--b", required=True, help="the compared controller's label")
-    ap.add_argument("--out", default="", help="also write the table to this file")
-    args = ap.parse_args(argv)
-    text = table(compare(load(args.episodes), args.a, args.b))
+def run(cfg: PairedConfig) -> str:
+    """The paired table of ``cfg.b`` against ``cfg.a``, printed and written to the run folder."""
+    if not cfg.episodes:
+        raise ConfigError("episodes: give the episodes.jsonl files of s2e eval runs")
+    if not cfg.a or not cfg.b:
+        raise ConfigError("a, b: give the two controllers' labels (a=bc b=full)")
+    text = table(compare(load(cfg.episodes), cfg.a, cfg.b))
+    with Run(cfg.out_dir, cfg.name, cfg, tensorboard=False) as run_:
+        run_.path("paired.md").write_text(text)
     print(text)
-    if args.out:
-        pathlib.Path(args.out).write_text(text)
+    if cfg.out:
+        pathlib.Path(cfg.out).write_text(text)
     return text
 
 
+def main(argv=None) -> int:
+    """``python -m experiments.paired_success EPISODES... a=A b=B [key=value ...]``"""
+    return cli.run_experiment(COMMAND, argv)
+
+
 if __name__ == "__main__":
-    main()
+    sys.exit(main())

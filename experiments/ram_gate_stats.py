@@ -1,11 +1,11 @@
 """What a RAM-PPO run's residual branches add to the frozen decoder (CPU or GPU, a minute).
 
-    python -m experiments.ram_gate_stats runs/finetune-<stamp> [--envs 16] [--out stats.md]
-    python -m experiments.ram_gate_stats rl.msgpack --bc bc.msgpack [--task mixed]
+    python -m experiments.ram_gate_stats runs/finetune-<stamp> [envs=16] [out=stats.md]
+    python -m experiments.ram_gate_stats rl.msgpack bc=bc.msgpack [task=mixed]
 
-Observations: one rollout (``ppo.horizon`` steps in ``--envs`` worlds of the run's own train
-scenes and task, or for an exported RL policy the default finetune scenes of ``--task``
-from its BC policy ``--bc``) of the run's latest checkpoint. Per decoder layer (means over the
+Observations: one rollout (``ppo.horizon`` steps in ``envs`` worlds of the run's own train
+scenes and task, or for an exported RL policy the default finetune scenes of ``task``
+from its BC policy ``bc``) of the run's latest checkpoint. Per decoder layer (means over the
 rollout's samples):
 
 - ``|W_in|``, ``|W_out|``: Frobenius norms of the zero-initialised gates (and their biases);
@@ -23,20 +23,44 @@ changes the mode weights; a shift shared by all modes does not), the mean absolu
 change, the KL between the two mode distributions, how often their argmax agrees, the RMS
 change of the modes' mean waypoints (metres, x velocity scale x spacing) and the mean ratio
 of the velocity scales; the std head's log sigma (it starts at ``init_log_std``
-everywhere).
+everywhere). The tables go to ``runs/ram-gate-stats-<stamp>/stats.md`` beside its
+config.json (and to ``out``, if given).
 """
 
 from __future__ import annotations
 
-import argparse
+import dataclasses
 import pathlib
+import sys
 
 import numpy as np
 
+from s2e_jax import cli, finetune
 from s2e_jax import config as config_lib
-from s2e_jax import finetune
 from s2e_jax.models.rl import RLPolicy
 from s2e_jax.restore import load_any
+from s2e_jax.run import Run
+
+
+@dataclasses.dataclass(frozen=True)
+class RamGateStatsConfig:
+    name: str = "ram-gate-stats"
+    out_dir: str = "runs"
+    run: str = ""           # a RAM-PPO run folder (s2e finetune mode=ram) or its export
+    bc: str = ""            # with an exported policy: the BC it started from
+    task: str = "mixed"     # with an exported policy: env.task
+    envs: int = 16          # worlds of the one rollout
+    seed: int = 0
+    out: str = ""           # also write the tables to this Markdown file
+
+
+def presets() -> dict[str, RamGateStatsConfig]:
+    return {"default": RamGateStatsConfig()}
+
+
+COMMAND = cli.Command("experiments.ram_gate_stats", __doc__.split("\n")[0],
+                      "experiments.ram_gate_stats:presets", "experiments.ram_gate_stats:run",
+                      ("run",))
 
 
 def _ram_off(params):
@@ -56,8 +80,6 @@ def stats(run: str, envs: int = 16, seed: int = 0, bc: str = "",
           task: str = "mixed") -> tuple[list[dict], dict]:
     """(per-layer rows, head row) of ``run`` (a finetune run folder with checkpoints/, or an
     exported RL policy with the BC export ``bc`` it started from)."""
-    import dataclasses
-
     import jax
     from scipy.special import log_softmax
 
@@ -66,7 +88,7 @@ def stats(run: str, envs: int = 16, seed: int = 0, bc: str = "",
     if (run_dir / "config.json").is_file():
         cfg = config_lib.load_json(finetune.FinetuneConfig, run_dir / "config.json")
     elif not bc:
-        raise SystemExit(f"{run}: an exported policy; give the BC policy it started from, --bc")
+        raise SystemExit(f"{run}: an exported policy; give the BC policy it started from, bc=")
     else:
         cfg = config_lib.apply_overrides(finetune.FinetuneConfig(), [
             f"policy={bc}", f"mode={header.get('mode', '')}", f"env.task={task}"])
@@ -183,22 +205,23 @@ def table(rows: list[dict], head: dict) -> str:
     return "\n".join(out) + "\n"
 
 
-def main(argv=None) -> None:
-    ap = argparse.ArgumentParser(description=__doc__.split("\n\n")[0],
-                                 formatter_class=argparse.RawDescriptionHelpFormatter)
-    ap.add_argument("run", help="a RAM-PPO run folder (s2e finetune mode=ram) or its export")
-    ap.add_argument("--bc", default="", help="with an exported policy: the BC it started from")
-    ap.add_argument("--task", default="mixed", help="with an exported policy: env.task")
-    ap.add_argument("--envs", type=int, default=16, help="worlds of the one rollout")
-    ap.add_argument("--seed", type=int, default=0)
-    ap.add_argument("--out", default="", help="also write the tables to this Markdown file")
-    a = ap.parse_args(argv)
-    rows, head = stats(a.run, a.envs, a.seed, a.bc, a.task)
+def run(cfg: RamGateStatsConfig) -> str:
+    if not cfg.run:
+        raise config_lib.ConfigError("run: give a RAM-PPO run folder or its exported policy")
+    rows, head = stats(cfg.run, cfg.envs, cfg.seed, cfg.bc, cfg.task)
     text = table(rows, head)
+    with Run(cfg.out_dir, cfg.name, cfg, tensorboard=False) as run_:
+        run_.path("stats.md").write_text(text)
     print(text)
-    if a.out:
-        pathlib.Path(a.out).write_text(text)
+    if cfg.out:
+        pathlib.Path(cfg.out).write_text(text)
+    return text
+
+
+def main(argv=None) -> int:
+    """``python -m experiments.ram_gate_stats RUN [bc=BC.msgpack] [key=value ...]``"""
+    return cli.run_experiment(COMMAND, argv)
 
 
 if __name__ == "__main__":
-    main()
+    sys.exit(main())

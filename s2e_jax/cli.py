@@ -9,7 +9,8 @@ are checked (unknown key or wrong type: an error naming the key) before anything
 ``resume=RUN`` without ``--preset`` / ``--config`` starts from ``RUN/config.json``.
 Errors are one line, ``s2e <command>: error: ...``, exit code 2 for bad input (1 for an
 internal error); ``S2E_DEBUG=1`` shows the traceback. The logic lives in the modules named
-below; this file only wires them.
+below; this file only wires them. :func:`run_experiment` gives a script (``python -m
+experiments.NAME``) the same parsing, help and errors for a :class:`Command` it builds itself.
 """
 
 from __future__ import annotations
@@ -38,6 +39,8 @@ class Command:
     # without --preset / --config, an override of this key picks the preset of its value
     # (`s2e locomotion train robot=humanoid` starts from the humanoid preset)
     preset_key: str = ""
+    # the last positional key (a tuple) takes every further bare argument
+    variadic: bool = False
 
 
 COMMANDS: tuple[Command, ...] = (
@@ -114,15 +117,19 @@ def split_positional(cmd: Command, args: Sequence[str]) -> list[str]:
         else:
             bare.append(a)
         i += 1
-    if len(bare) > len(cmd.positional):
+    keys = list(cmd.positional)
+    if cmd.variadic and keys and len(bare) > len(keys):
+        keys += [keys[-1]] * (len(bare) - len(keys))    # repeated tuple keys collect
+    if len(bare) > len(keys):
         raise config_lib.ConfigError(
             f"unexpected argument {bare[len(cmd.positional)]!r}: use key=value or --key value")
-    return [f"{k}={v}" for k, v in zip(cmd.positional, bare, strict=False)] + out
+    return [f"{k}={v}" for k, v in zip(keys, bare, strict=False)] + out
 
 
 def resolve_config(cmd: Command, preset: str | None, config_path: str | None,
-                   overrides: Sequence[str]) -> Any:
-    """The config a command runs with: preset or JSON file, then overrides."""
+                   overrides: Sequence[str], *, prog: str = "") -> Any:
+    """The config a command runs with: preset or JSON file, then overrides (``prog``: the
+    command's name in errors, default ``s2e <name>``)."""
     overrides = split_positional(cmd, overrides)
     presets = _load(cmd.presets)()
     resume = [o.split("=", 1)[1] for o in overrides if o.startswith("resume=")]
@@ -139,8 +146,9 @@ def resolve_config(cmd: Command, preset: str | None, config_path: str | None,
         name = preset or (picked[-1] if picked and picked[-1] in presets else None) \
             or next(iter(presets))
         if name not in presets:
+            known = ", ".join(presets)
             raise config_lib.ConfigError(
-                f"unknown preset {name!r} for `s2e {cmd.name}` (known: {', '.join(presets)})")
+                f"unknown preset {name!r} for `{prog or 's2e ' + cmd.name}` (known: {known})")
         cfg = presets[name]
     return config_lib.apply_overrides(cfg, overrides)
 
@@ -172,12 +180,16 @@ def build_parser() -> argparse.ArgumentParser:
             target = groups[words[0]]
         p = target.add_parser(words[-1], help=cmd.help, description=cmd.help, allow_abbrev=False,
                               formatter_class=argparse.RawDescriptionHelpFormatter)
-        p.add_argument("--preset", default=None, help="named config to start from")
-        p.add_argument("--config", default=None, help="a config.json to restart from")
-        p.add_argument("--show-config", action="store_true",
-                       help="print the resolved config as JSON and exit")
-        p.set_defaults(_cmd=cmd)
+        _add_options(p, cmd)
     return parser
+
+
+def _add_options(p: argparse.ArgumentParser, cmd: Command) -> None:
+    p.add_argument("--preset", default=None, help="named config to start from")
+    p.add_argument("--config", default=None, help="a config.json to restart from")
+    p.add_argument("--show-config", action="store_true",
+                   help="print the resolved config as JSON and exit")
+    p.set_defaults(_cmd=cmd)
 
 
 def main(argv: Sequence[str] | None = None) -> int:
@@ -187,10 +199,27 @@ def main(argv: Sequence[str] | None = None) -> int:
     if cmd is None:
         parser.print_help()
         return 2
+    return _execute(cmd, args, rest, f"s2e {cmd.name}")
+
+
+def run_experiment(cmd: Command, argv: Sequence[str] | None = None) -> int:
+    """``python -m experiments.NAME [--preset P] [--config F] [--show-config] [key=value]...``:
+    ``cmd`` (built by the script, ``cmd.name`` its module) parsed, checked and run exactly as
+    an ``s2e`` subcommand; returns the exit code."""
+    prog = f"python -m {cmd.name}"
+    parser = _CommandParser(prog=prog, description=cmd.help, allow_abbrev=False,
+                            formatter_class=argparse.RawDescriptionHelpFormatter)
+    _add_options(parser, cmd)
+    args, rest = parser.parse_known_args(sys.argv[1:] if argv is None else argv)
+    return _execute(cmd, args, rest, prog)
+
+
+def _execute(cmd: Command, args: argparse.Namespace, rest: Sequence[str], prog: str) -> int:
+    """Resolve the config (exit 2 on a bad key or value), show it or run the job."""
     try:
-        cfg = resolve_config(cmd, args.preset, args.config, rest)
+        cfg = resolve_config(cmd, args.preset, args.config, rest, prog=prog)
     except config_lib.ConfigError as e:
-        print(f"s2e {cmd.name}: error: {e}", file=sys.stderr)
+        print(f"{prog}: error: {e}", file=sys.stderr)
         return 2
     if args.show_config:
         print(config_lib.to_json(cfg))
@@ -198,16 +227,16 @@ def main(argv: Sequence[str] | None = None) -> int:
     try:
         _load(cmd.run)(cfg)
     except KeyboardInterrupt:
-        print(f"s2e {cmd.name}: interrupted", file=sys.stderr)
+        print(f"{prog}: interrupted", file=sys.stderr)
         return 130
     except Exception as e:  # noqa: BLE001 - one line per error; S2E_DEBUG=1 shows the traceback
         if os.environ.get("S2E_DEBUG", "") not in ("", "0"):
             raise
         if isinstance(getattr(e, "exit_code", None), int):   # a reported failure
-            print(f"s2e {cmd.name}: {e}", file=sys.stderr)
+            print(f"{prog}: {e}", file=sys.stderr)
             return e.exit_code
         user = is_user_error(e)
-        print(f"s2e {cmd.name}: error: {e}" + ("" if user else
+        print(f"{prog}: error: {e}" + ("" if user else
               f" ({type(e).__name__}: an internal error; S2E_DEBUG=1 shows the traceback)"),
               file=sys.stderr)
         return 2 if user else 1

@@ -110,10 +110,10 @@ def test_mixture_stats_by_hand():
 def test_mixture_stats_runs_on_the_suite(exported):
     """The script end to end at a tiny size: a row per policy, step count and task, the
     second policy compared with the first, and the goal-distance table."""
-    from experiments.mixture_stats import COLUMNS, run
+    from experiments.mixture_stats import COLUMNS, stats_table
 
     path = exported[0]
-    table = run([("a", path), ("b", path)], steps=(0, 2), scenes=1, routes=1)
+    table = stats_table([("a", path), ("b", path)], steps=(0, 2), scenes=1, routes=1)
     rows = [r for r in table.splitlines() if r.startswith("| a |") or r.startswith("| b |")]
     per_task = [r for r in rows if r.count("|") == 5 + len(COLUMNS)]
     assert len(per_task) == 2 * 2 * 4

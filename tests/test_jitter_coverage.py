@@ -3,6 +3,8 @@ one tiny run end to end."""
 
 from __future__ import annotations
 
+import json
+
 import numpy as np
 import pytest
 
@@ -27,8 +29,14 @@ def test_nearest_distances_by_hand():
     np.testing.assert_allclose(jc.nearest(q, refs), [1.0, 0.0, 5.0], atol=1e-7)
 
 
-def test_one_street_end_to_end():
-    table = jc.run(strengths=(0.0, 0.3), scenes=1, draws=1)
+def test_one_street_end_to_end(tmp_path):
+    assert jc.main([f"out_dir={tmp_path}", "strengths=0,0.3", "scenes=1", "draws=1",
+                    f"out={tmp_path / 'table.md'}"]) == 0
+    (run,) = tmp_path.glob("jitter-coverage-*")
+    cfg = json.loads((run / "config.json").read_text())
+    assert cfg["strengths"] == [0.0, 0.3] and cfg["scenes"] == 1
+    table = (run / "coverage.md").read_text()
+    assert (tmp_path / "table.md").read_text() == table
     rows = [r for r in table.splitlines() if r.startswith("| 0")]
     assert len(rows) == 2 and "16 train-style reference frames" in table
     for r in rows:

@@ -41,3 +41,19 @@ def test_compare_counts_discordant_episodes(tmp_path):
     bad.write_text('{"controller": "a"}\n')
     with pytest.raises(SystemExit, match="bad.jsonl:1"):
         ps.load([bad])
+
+
+def test_main_writes_the_table_into_a_run_folder(tmp_path, capsys):
+    rows = [{"controller": c, "task": "empty", "scene": 0, "route": 0, "success": s,
+             "suite": "navbench-mjx-v1"} for c, s in (("bc", 0.0), ("full", 1.0))]
+    f = tmp_path / "episodes.jsonl"
+    f.write_text("".join(json.dumps(r) + "\n" for r in rows))
+    runs = tmp_path / "runs"
+    assert ps.main([str(f), "a=bc", "--b", "full", f"out_dir={runs}",
+                    f"out={tmp_path / 'paired.md'}"]) == 0
+    (run,) = runs.iterdir()
+    assert json.loads((run / "config.json").read_text())["episodes"] == [str(f)]
+    text = (run / "paired.md").read_text()
+    assert "| all | 1 |" in text and (tmp_path / "paired.md").read_text() == text
+    assert ps.main([str(f), "a=bc"]) == 2
+    assert "a, b: give" in capsys.readouterr().err
