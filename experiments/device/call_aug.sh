@@ -23,6 +23,6 @@ for S in heldout train; do
   E=$(ls -d /tmp/rl/aug-$S-* | tail -1); cp $E/results.md $OUT/navbench_aug_$S.md; cp $E/episodes.jsonl $OUT/episodes_aug_$S.jsonl 2>/dev/null
 done
 if [ -n "${STATS:-}" ]; then for S in heldout train; do
-  timeout $(left 60) python3 -m experiments.mixture_stats bc=$POL bc_jitter=/tmp/bc_jitter.msgpack --split $S --steps 0,20 --out $OUT/mixture_stats_$S.md 2>&1 | tail -6 | tee -a $L; t stats_$S; done; fi
+  timeout $(left 60) python3 -m experiments.mixture_stats policy=bc=$POL,bc_jitter=/tmp/bc_jitter.msgpack split=$S steps=0,20 out_dir=/tmp/rl out=$OUT/mixture_stats_$S.md 2>&1 | tail -6 | tee -a $L; t stats_$S; done; fi
 [ -n "${EXPORT:-}" ] && split -b 15M /tmp/bc_jitter.msgpack $OUT/bc_jitter.part-
 ls -la $OUT

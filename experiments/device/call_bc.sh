@@ -18,7 +18,7 @@ timeout $(left $PT) $S2E pretrain --preset small out_dir=/tmp/runs data.sources=
 P=$(ls -d /tmp/runs/pretrain-* | head -1); cp $P/metrics.jsonl $OUT/pretrain_metrics.jsonl
 $S2E export $P out=/tmp/bc_small.msgpack 2>&1 | tail -1 | tee -a $L; t export
 split -b 15M /tmp/bc_small.msgpack $OUT/bc_small.part-
-[ -n "${STATS:-}" ] && timeout $(left 120) python3 -m experiments.mixture_stats bc=/tmp/bc_small.msgpack --steps 0,20 --out $OUT/mixture_stats.md 2>&1 | tail -10 | tee -a $L && t stats
+[ -n "${STATS:-}" ] && timeout $(left 120) python3 -m experiments.mixture_stats policy=bc=/tmp/bc_small.msgpack steps=0,20 out_dir=/tmp/rl out=$OUT/mixture_stats.md 2>&1 | tail -10 | tee -a $L && t stats
 [ -n "${EVAL:-}" ] && timeout $(left 150) $S2E eval out_dir=/tmp/rl name=navbench --policy bc=/tmp/bc_small.msgpack references= plots_per_task=0 2>&1 | grep -v -i warp | grep -v "it/s" | tail -8 | tee -a $L && cp $(ls -d /tmp/rl/navbench-* | tail -1)/results.md $OUT/navbench_bc.md && t eval
 R=$(left 200); [ -n "${BENCH-1}" ] && [ $R -gt 70 ] && timeout $R $S2E bench ppo out_dir=/tmp/runs worlds=4096 iterations=2 split_timing=false finetune.ppo.minibatches=4 2>&1 | grep '^{' | tee -a $L; t bench_ppo
 ls -la $OUT

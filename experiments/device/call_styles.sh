@@ -26,7 +26,7 @@ else
   for S in heldout train; do
     timeout $(left 170) $S2E eval out_dir=/tmp/rl name=styles-$S bench.split=$S --policy bc_narrow=/tmp/bc_narrow.msgpack --policy bc_wide=/tmp/bc_wide.msgpack references= plots_per_task=0 2>&1 | grep -v -i warp | grep -v "it/s" | tail -8 | tee -a $L; t eval_$S
     E=$(ls -d /tmp/rl/styles-$S-* | tail -1); cp $E/results.md $OUT/navbench_styles_$S.md
-    python3 -m experiments.paired_success $E/episodes.jsonl --a bc_narrow --b bc_wide --out $OUT/paired_styles_$S.md 2>&1 | tail -8 | tee -a $L
+    python3 -m experiments.paired_success $E/episodes.jsonl a=bc_narrow b=bc_wide out_dir=/tmp/rl out=$OUT/paired_styles_$S.md 2>&1 | tail -8 | tee -a $L
   done
 fi
 ls -la $OUT

@@ -12,7 +12,7 @@ P=$(ls -d /tmp/runs/bc-narrow2-* | tail -1); grep eval/ $P/metrics.jsonl | tail 
 $S2E export $P out=/tmp/bc_narrow2.msgpack 2>&1 | tail -1 | tee -a $L
 ev() {  # ev NAME A=PATH B=PATH
   timeout $(left 100) $S2E eval out_dir=/tmp/rl name=$1 --policy $2 --policy $3 references= plots_per_task=0 2>&1 | grep -v -i warp | grep -v "it/s" | grep "^|" | tee -a $L
-  E=$(ls -d /tmp/rl/$1-* | tail -1); python3 -m experiments.paired_success $E/episodes.jsonl --a ${2%%=*} --b ${3%%=*} --out $OUT/paired_$1.md 2>&1 | tail -7 | tee -a $L; t $1; }
+  E=$(ls -d /tmp/rl/$1-* | tail -1); python3 -m experiments.paired_success $E/episodes.jsonl a=${2%%=*} b=${3%%=*} out_dir=/tmp/rl out=$OUT/paired_$1.md 2>&1 | tail -7 | tee -a $L; t $1; }
 ev styles2 bc_narrow2=/tmp/bc_narrow2.msgpack bc_wide=/tmp/bc_wide.msgpack
 timeout $(left 260) $S2E finetune policy=/tmp/bc_narrow2.msgpack out_dir=/tmp/rl name=full mode=ram envs=2048 iterations=100000 max_minutes=${RL_MIN:-3.3} checkpoint_every=1000 keep=1 ppo.minibatches=4 ppo.reward_scale=0.01 init_log_std=-2 env.task=mixed 2>&1 | grep -v -i warp | grep -v "it/s" | tail -2 | tee -a $L; t finetune
 R=$(ls -d /tmp/rl/full-* | tail -1); cp $R/metrics.jsonl $OUT/rl_metrics.jsonl
