@@ -107,13 +107,18 @@ def test_mixture_stats_by_hand():
     assert stats["agree"][0] == 0.0 and stats["shift"][0] == pytest.approx(1.5)
 
 
-def test_mixture_stats_runs_on_the_suite(exported):
+def test_mixture_stats_runs_on_the_suite(exported, tmp_path):
     """The script end to end at a tiny size: a row per policy, step count and task, the
-    second policy compared with the first, and the goal-distance table."""
-    from experiments.mixture_stats import COLUMNS, stats_table
+    second policy compared with the first, and the goal-distance table, in a run folder."""
+    from experiments import mixture_stats
+    from experiments.mixture_stats import COLUMNS
 
     path = exported[0]
-    table = stats_table([("a", path), ("b", path)], steps=(0, 2), scenes=1, routes=1)
+    assert mixture_stats.main([f"policy=a={path},b={path}", "steps=0,2", "scenes=1",
+                               "routes=1", f"out_dir={tmp_path}"]) == 0
+    (run,) = tmp_path.glob("mixture-stats-*")
+    assert json.loads((run / "config.json").read_text())["steps"] == [0, 2]
+    table = (run / "stats.md").read_text()
     rows = [r for r in table.splitlines() if r.startswith("| a |") or r.startswith("| b |")]
     per_task = [r for r in rows if r.count("|") == 5 + len(COLUMNS)]
     assert len(per_task) == 2 * 2 * 4
