@@ -55,18 +55,12 @@ class BCvsFullConfig:
     policy: str = ""                         # the exported BC policy every method starts from
     methods: tuple[str, ...] = ("full", "decft", "ppo-scratch")
     minutes: float = 5.0                     # wall clock per RL method (compile included)
-    # measured on the GPU (RESULTS.md, 2026-12-13): with the paper's sigma = 1 at init the
-    # sampled trajectories almost never arrive and RAM-PPO learns to stand still; sigma 0.14
-    # keeps them near BC's and training success rises. Rewards x 0.01 keep the critic's
-    # targets near 1; 4 minibatches per epoch as the paper's 64 envs x 32 / 512.
-    # 2026-12-14 (H100, 4 min of RAM-PPO in the `both` task only): SR on `both` 0.12 -> 0.16
-    # and collisions 3.52 -> 2.34 per episode, but `empty` 0.68 -> 0.47 and `pedestrian`
-    # 0.60 -> 0.38: the tasks it never saw degraded, so every method trains on all four
-    # (task=mixed: one task drawn per episode). A 6-minute mixed run lost as much on the
-    # open tasks (RESULTS.md): mixing is kept. The cause (2026-12-14, third session): RL
-    # improves the policy it acts with (drawn actions: held-out SR empty 0.16 -> 0.43,
-    # pedestrian 0.10 -> 0.42 in 5 min), not yet the most likely trajectory, because BC's
-    # mode weights are nearly flat; so the summary reports both ways (eval_sampled).
+    # why these defaults (measurements in RESULTS.md): with the paper's sigma = 1 at init the
+    # sampled trajectories almost never arrive and RAM-PPO learns to stand still, sigma 0.14
+    # keeps them near BC's; rewards x 0.01 keep the critic's targets near 1; 4 minibatches
+    # per epoch as the paper's 64 envs x 32 / 512; one task drawn per episode (task=mixed),
+    # since training on `both` alone degraded the tasks it never saw. RL improves the policy
+    # it acts with before the most likely trajectory, so the summary reports both ways.
     finetune: FinetuneConfig = FinetuneConfig(
         envs=2048, iterations=100_000, checkpoint_every=50, init_log_std=-2.0,
         env=EnvConfig(task="mixed", mode="train"),
@@ -77,8 +71,8 @@ class BCvsFullConfig:
     eval: evaluate.EvalConfig = evaluate.EvalConfig()
     eval_sampled: bool = True                # also evaluate the policies with drawn actions
     # also the suite's episode keys in the train styles (bench.split=train; not the
-    # benchmark): 2026-12-14, fifth session, the 5-min RAM-PPO policy beat BC there (17 vs 4
-    # episodes, p = 0.007) and not in the held-out styles (5 vs 5), so both are reported
+    # benchmark): RL can win there and not in the held-out styles (RESULTS.md), so both are
+    # reported
     eval_train_styles: bool = True
 
 

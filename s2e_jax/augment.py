@@ -1,8 +1,8 @@
 """Photometric augmentation of BC batches: one random colour transform per sample.
 
 The paper pretrains on real videos of many cities; our sim data come from a few train
-palettes, and a CNN trained on them does not carry to the held-out palettes (RESULTS.md,
-2026-12-14: BC's mode weights peak in the train styles, flat in the held-out ones). The
+palettes, and a CNN trained on them does not carry to the held-out palettes (RESULTS.md:
+BC's mode weights peak in the train styles, flat in the held-out ones). The
 transform here is the cheap stand-in for that variety: per sample, a hue rotation about the
 grey axis, a saturation and a contrast change, per-channel gains and a brightness shift,
 the same for the sample's history frames and its goal image (one scene, one camera).

@@ -97,7 +97,7 @@ def presets() -> dict[str, PretrainConfig]:
     # step that takes 12.6k/s; 8 workers 31k/s (BENCHMARKS.md)
     # goals up to 250 steps ahead (clipped to the trajectory's end, the collected episode's
     # goal): NavBench-MJX routes put the goal 10-30 m away, while offsets of 5-40 steps gave
-    # goals at 4.7 m median, 8.8 m p90 (2026-12-14, CPU expert data; RESULTS.md)
+    # goals at 4.7 m median, 8.8 m p90 (CPU expert data; RESULTS.md)
     sim = dataclasses.replace(base, data=dataclasses.replace(base.data, frames="index",
                                                              workers=8, goal_max=250))
     single = dataclasses.replace(base.model, variant="single", num_anchors=1)
