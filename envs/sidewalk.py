@@ -202,7 +202,14 @@ class SidewalkEnv:
     # -- api ------------------------------------------------------------------------------
     def reset(self, rng: jax.Array) -> State:
         """A new episode of the configured task in a freshly sampled scene (``mixed``: each
-        episode draws one of the four tasks uniformly)."""
+        episode draws one of the four tasks uniformly).
+
+        Args:
+            rng: a PRNG key ``[2]`` (unbatched).
+
+        Returns:
+            the first ``State``; its frame history holds the first frame ``k + 1`` times.
+        """
         k_layout, k_next = jax.random.split(rng)
         task = self.cfg.task
         if task == "mixed":     # a stream apart from the layout's own draws
@@ -257,9 +264,19 @@ class SidewalkEnv:
                     task=layout.task.astype(jp.float32))
 
     def step(self, state: State, action: jax.Array) -> State:
-        """One navigation step: waypoints ``action [T, 2]`` (robot frame, metres) -> the PD
-        command, physics (``_simulate``), reward terms (``reward_terms``), termination and the
-        next observation."""
+        """One 5 Hz navigation step: the PD command, physics (``_simulate``), reward terms
+        (``reward_terms``), termination and the next observation (``_observe``).
+
+        Args:
+            state: this world's state (unbatched; ``VmapWrapper`` batches it).
+            action: waypoints ``[T, 2]`` in the robot frame, metres.
+
+        Returns:
+            the next ``State``: ``obs`` (``frames [k+1, H, W, 3]`` uint8, ``depth [H, W]``,
+            ``goal_point [2]``, ``goal_image [H, W, 3]``), ``reward []``, ``done []`` (1 on
+            arrival, leaving the walkable area, a fall, or in training a collision; reason in
+            ``info["terminal_reason"]``), ``metrics`` (``reward/*``, ``episode/*``, ``cmd/*``).
+        """
         cfg, info = self.cfg, state.info
         layout = info["layout"]
         action = jp.nan_to_num(jp.asarray(action, jp.float32).reshape(cfg.horizon, 2))

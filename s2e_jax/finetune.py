@@ -348,8 +348,16 @@ def refresh_layouts(cfg: FinetuneConfig, s: Setup, ts: ppo.TrainState, env_state
 
 
 def iteration(cfg: FinetuneConfig, s: Setup, ts: ppo.TrainState, env_state):
-    """One PPO iteration (layout refresh, ``rollout``, ``update``) -> (train state, env state,
-    metrics)."""
+    """One PPO iteration: layout refresh, ``rollout``, GAE, ``update``.
+
+    Args:
+        cfg: the run's config; s: its ``Setup`` (env, model, frozen mask, anchors).
+        ts: the train state (parameters, optimiser, lr, rng, iteration).
+        env_state: every world's state, batched ``[envs, ...]``.
+
+    Returns:
+        ``(train state, env state, metrics)``: ``ppo/*``, ``reward/*``, ``episode/*`` means.
+    """
     env_state = refresh_layouts(cfg, s, ts, env_state)
     env_state, flat, infos, (key, k_perm) = rollout(cfg, s, ts, env_state)
     params, opt_state, lr, metrics = update(cfg, s, ts, flat, k_perm)

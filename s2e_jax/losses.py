@@ -41,7 +41,22 @@ def layer_gmm(out: dict, layer: int) -> dist.GMM:
 
 
 def agdm_loss(out: dict, batch: dict, anchors: jax.Array, variant: str = "gmm"):
-    """Mean AGDM loss over decoder layers -> ``(loss, metrics)``."""
+    """Anchor-guided distribution matching, averaged over the decoder layers.
+
+    Each sample is assigned the anchor nearest its end point (in trajectory-shape space); the
+    loss is the NLL of the shape under that mode's Gaussian (none for ``discrete``), the
+    cross-entropy of the mode weights on it, and the L2 error of its velocity scale.
+
+    Args:
+        out: the policy's per-layer heads, ``logits / scale [L, B, M]``, ``mean / log_std
+            [L, B, M, T, 2]``, ``rho [L, B, M, T]``.
+        batch: ``waypoints [B, T, 2]`` (normalised by the spacing), ``velocity_scale [B]``.
+        anchors: ``[M, 2]`` K-means end points of the trajectory shapes.
+        variant: ``gmm`` | ``single`` | ``discrete``.
+
+    Returns:
+        ``(loss [], metrics)``; metrics ``loss/{total,nll,cls,reg}``.
+    """
     shape = target_shape(batch["waypoints"], batch["velocity_scale"])
     h = assign_modes(anchors, shape)
     n_layers = out["logits"].shape[0]

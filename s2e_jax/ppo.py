@@ -108,7 +108,20 @@ def _k3(log_ratio: jax.Array) -> jax.Array:
 
 def ppo_loss(gmm: dist.GMM, value: jax.Array, batch: Transition, adv: jax.Array,
              returns: jax.Array, cfg: PPOConfig):
-    """Clipped surrogate + value_coef * value loss - entropy_coef * entropy estimate."""
+    """Clipped surrogate + value_coef * value loss - entropy_coef * entropy estimate.
+
+    Args:
+        gmm: the current policy's mixture over trajectory shapes, ``[N]`` batch.
+        value: the critic ``[N]``.
+        batch: the rollout's ``Transition`` flattened to ``[N, ...]`` (sampled ``mode``,
+            ``shape``, behaviour ``logp``, ``log_q``).
+        adv: GAE advantages ``[N]`` (normalised here); returns: value targets ``[N]``.
+        cfg: ``clip``, ``value_coef``, ``entropy_coef``, ``ratio`` (``joint`` | ``factored``:
+            the mode and shape ratios clipped apart).
+
+    Returns:
+        ``(loss [], metrics)``; metrics ``ppo/*`` (losses, entropy, approx KL, clip fraction).
+    """
     logp = joint_log_prob(gmm, batch.mode, batch.shape)
     log_ratio = logp - batch.logp
     ratio = jp.exp(log_ratio)

@@ -85,7 +85,19 @@ def restore_run(run: str | pathlib.Path, step: int | None = None) -> tuple[dict,
 
 
 def load_any(path: str | pathlib.Path):
-    """``(params, anchors, ModelConfig, header)`` from an exported file or a run folder."""
+    """A trained policy from an exported file or a run folder.
+
+    Args:
+        path: a ``policy.msgpack`` (or a folder holding one), or a pretraining / finetuning
+            run folder with ``checkpoints/`` (its latest step).
+
+    Returns:
+        ``(params, anchors [M, 2], ModelConfig, header)``; the header's ``kind`` is ``bc`` or
+        ``rl``, ``spacing`` the waypoint spacing in metres the policy acts with.
+
+    Raises:
+        CheckpointError: naming the file when it is missing, corrupt or of another format.
+    """
     p = pathlib.Path(path)
     if p.is_dir() and (p / "checkpoints").is_dir():
         tree, header = restore_run(p)

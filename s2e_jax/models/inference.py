@@ -52,7 +52,18 @@ def _bc_action(cfg: ModelConfig, out: dict, anchors, rng, sample: bool):
 
 def make_policy(cfg: ModelConfig, params, anchors: jax.Array, *, spacing: float = 0.25,
                 goal: str = "both", sample: bool = False) -> Callable:
-    """``policy(obs, rng) -> [B, T, 2]`` metric waypoints; deterministic unless ``sample``."""
+    """A BC policy as a function of the env's observation.
+
+    Args:
+        cfg, params, anchors: the model config, its parameters and anchors ``[M, 2]``.
+        spacing: the training data's waypoint spacing in metres.
+        goal: which goal the policy sees, ``GoalMode`` by name.
+        sample: draw from the mixture instead of the most likely trajectory.
+
+    Returns:
+        ``policy(obs, rng) -> waypoints [B, T, 2]`` in metres, robot frame; ``obs`` holds
+        ``frames [B, k+1, H, W, 3]`` uint8, ``goal_point [B, 2]`` metres, ``goal_image``.
+    """
     goal_mode = int(GoalMode.parse(goal))
     model = S2EPolicy(cfg)
     anchors = jp.asarray(anchors)
