@@ -27,11 +27,11 @@ import time
 import numpy as np
 
 from s2e_jax import cli
+from s2e_jax.artifact import export_run
 from s2e_jax.checkpoint import export_policy
 from s2e_jax.config import to_dict
 from s2e_jax.deploy import Policy, controller
 from s2e_jax.export import ExportConfig
-from s2e_jax.export import run as export_run
 from s2e_jax.models.config import named
 from s2e_jax.models.policy import S2EPolicy
 from s2e_jax.run import Run
