@@ -14,7 +14,6 @@ from __future__ import annotations
 import contextlib
 import dataclasses
 import math
-import pathlib
 import time
 from typing import Any, Literal, NamedTuple
 
@@ -28,15 +27,15 @@ from envs.config import TASKS, EnvConfig
 from envs.sidewalk import SidewalkEnv
 from s2e_jax import distributions as dist
 from s2e_jax import ppo
-from s2e_jax.checkpoint import Checkpointer
-from s2e_jax.config import ConfigError, to_dict
+from s2e_jax.config import ConfigError
+from s2e_jax.loop import HostLoop, due
 from s2e_jax.models.config import GoalMode, ModelConfig, named
 from s2e_jax.models.inference import model_obs
 from s2e_jax.models.policy import pretrained_encoder, with_encoder
 from s2e_jax.models.rl import RLPolicy, from_pretrained, trainable_mask
-from s2e_jax.parallel import agreed, data_mesh, initialize_distributed, shardings, synced
+from s2e_jax.parallel import data_mesh, initialize_distributed, shardings, synced
 from s2e_jax.restore import default_anchors, load_any
-from s2e_jax.run import Run, RunResult, StopSignal, progress
+from s2e_jax.run import RunResult
 
 
 @dataclasses.dataclass(frozen=True)
@@ -393,36 +392,31 @@ def run(cfg: FinetuneConfig) -> RunResult:
         s = Setup(cfg)
         ts, env_state = init_state(cfg, s)
     ts, env_state = place(cfg, ts, env_state)
-    run_dir = pathlib.Path(cfg.resume) if cfg.resume else None
     last: dict[str, float] = {}
-    with Run(cfg.out_dir, cfg.name, cfg, directory=run_dir) as run_, Checkpointer(
-            run_.checkpoint_dir, max_to_keep=cfg.keep) as ckpt, StopSignal(cfg.max_minutes) as stop:
-        if ckpt.latest_step() is not None:
-            r = ckpt.restore({"train": ts, "env": env_state})
+    with HostLoop(cfg, "finetune", "iteration") as loop:
+        r = loop.restore({"train": ts, "env": env_state})
+        if r is not None:
             ts, env_state = r.state["train"], r.state["env"]
-            print(f"resumed {run_.dir} at iteration {r.step}")
-        run_.confirm()
+        loop.confirm()
         it_fn = synced(jit_iteration(cfg, s, ts, env_state), "finetune/iteration")
         start = int(ts.iteration)
-        for _ in progress(range(start, cfg.iterations), total=cfg.iterations, initial=start,
-                          desc="finetune"):
+        for _ in loop.steps(start, cfg.iterations):
             ts, env_state, metrics = it_fn(ts, env_state)
             i = int(ts.iteration)
             metrics = jax.device_get(metrics)
             metrics["env_steps"] = i * cfg.envs * cfg.ppo.horizon
             metrics["wall_s"] = time.monotonic() - t0
-            last = run_.log(i, metrics)
+            last = loop.log(i, metrics)
             updates = cfg.ppo.epochs * (cfg.envs * cfg.ppo.horizon
                                         // ppo.minibatch_size(cfg.ppo, cfg.envs))
             if last["ppo/skipped_updates"] >= updates or not math.isfinite(last["ppo/loss"]):
                 raise FloatingPointError(f"every PPO update of iteration {i} had a non-finite "
                                          f"loss or gradient; last checkpoint: "
-                                         f"{ckpt.latest_step()}")
-            why = agreed(stop.reason(metrics["wall_s"]))   # all processes stop together
-            if i % cfg.checkpoint_every == 0 or i == cfg.iterations or why:
-                ckpt.save(i, {"train": ts, "env": env_state}, config=to_dict(cfg))
+                                         f"{loop.ckpt.latest_step()}")
+            why = loop.stop_reason(metrics["wall_s"])   # all processes stop together
+            if due(i, cfg.checkpoint_every, i == cfg.iterations or bool(why)):
+                loop.save(i, {"train": ts, "env": env_state})
             if why:
                 print(f"finetune: {why} at iteration {i}; checkpoint saved")
                 break
-        print(f"finetune done: {run_.dir}")
-    return RunResult(run_.dir, last)
+        return loop.result(last)

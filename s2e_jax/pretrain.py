@@ -24,10 +24,11 @@ from flax import struct
 from jax.experimental import multihost_utils
 
 from s2e_jax import augment, losses
-from s2e_jax.checkpoint import Checkpointer, load_policy
-from s2e_jax.config import ConfigError, to_dict
+from s2e_jax.checkpoint import load_policy
+from s2e_jax.config import ConfigError
 from s2e_jax.data import anchors as anchors_lib
 from s2e_jax.data.loader import LoaderConfig, make_loader
+from s2e_jax.loop import HostLoop, due
 from s2e_jax.models.config import GoalMode, ModelConfig, check, named
 from s2e_jax.models.policy import (
     S2EPolicy,
@@ -37,7 +38,6 @@ from s2e_jax.models.policy import (
     with_encoder,
 )
 from s2e_jax.parallel import (
-    agreed,
     data_mesh,
     device_batch,
     gathered,
@@ -47,7 +47,7 @@ from s2e_jax.parallel import (
     synced,
 )
 from s2e_jax.restore import ANCHORS_FILE, load_any
-from s2e_jax.run import Run, RunResult, StopSignal, progress
+from s2e_jax.run import RunResult
 
 
 @dataclasses.dataclass(frozen=True)
@@ -331,10 +331,7 @@ def run(cfg: PretrainConfig) -> RunResult:
     eval_loader = make_loader(_loader_cfg(cfg, cfg.eval_sources or cfg.data.sources,
                                           cfg.data.seed + 1))
     anchors = jp.asarray(load_anchors(cfg))
-    run_dir = pathlib.Path(cfg.resume) if cfg.resume else None
-    with Run(cfg.out_dir, cfg.name, cfg, directory=run_dir) as run_, Checkpointer(
-            run_.checkpoint_dir, max_to_keep=cfg.keep,
-            keep_every=cfg.keep_every or None) as ckpt, StopSignal(cfg.max_minutes) as stop:
+    with HostLoop(cfg, "pretrain", "step", keep_every=cfg.keep_every or None) as loop:
         batch_sh, repl = shardings(data_mesh())
         state = init_state(cfg, anchors, encoder)
         if cfg.init:
@@ -342,15 +339,14 @@ def run(cfg: PretrainConfig) -> RunResult:
             state = state.replace(params=tree["params"])
         state = jax.device_put(state, repl)
         anchors = jax.device_put(anchors, repl)
-        if ckpt.latest_step() is not None:
-            restored = ckpt.restore(state)
+        restored = loop.restore(state)
+        if restored is not None:
             state = restored.state
             if restored.data_state:
                 loader.set_state(own_loader_state(restored.data_state, restored.step))
-            print(f"resumed {run_.dir} at step {restored.step}")
-        run_.confirm()
-        if run_.primary:   # restore.restore_run reads a run's anchors from here
-            np.save(run_.path(ANCHORS_FILE), np.asarray(jax.device_get(anchors)))
+        loop.confirm()
+        if loop.run.primary:   # restore.restore_run reads a run's anchors from here
+            np.save(loop.run.path(ANCHORS_FILE), np.asarray(jax.device_get(anchors)))
         table = eval_table = None
         if cfg.data.frames == "index":      # every frame on the device once, gathered per batch
             _check_table_fits(loader)
@@ -364,38 +360,36 @@ def run(cfg: PretrainConfig) -> RunResult:
         last: dict[str, float] = {}
         t_log = time.monotonic()
         last_logged = start
-        for step in progress(range(start + 1, cfg.steps + 1), total=cfg.steps, initial=start,
-                             desc="pretrain"):
+        for step in loop.steps(start, cfg.steps):
             # the step counter stays on the host: no per-step sync, the loader runs ahead
             state, metrics = step_fn(state, device_batch(next(loader), batch_sh, table), anchors)
-            why = stop.reason(time.monotonic() - t0)
-            if jax.process_count() > 1:    # every process stops at the same step
-                why = agreed(why) if step % cfg.log_every == 0 else ""
+            # several processes: every one stops at the same step, agreed at log steps
+            why = loop.stop_reason(time.monotonic() - t0, agree=due(step, cfg.log_every))
             final = step == cfg.steps or bool(why)
-            if step % cfg.log_every == 0 or final:
+            if due(step, cfg.log_every, final):
                 metrics = jax.device_get(metrics)
                 now = time.monotonic()
                 metrics["wall_s"] = now - t0
                 metrics["samples_per_s"] = ((step - last_logged) * cfg.data.batch_size
                                             / max(now - t_log, 1e-9))
                 t_log, last_logged = now, step
-                last = run_.log(step, metrics)
+                last = loop.log(step, metrics)
                 if last["train/bad_in_a_row"] >= cfg.max_bad_steps:
                     raise FloatingPointError(
                         f"{int(last['train/bad_in_a_row'])} steps in a row with non-finite "
                         f"gradients at step {step} (max_bad_steps={cfg.max_bad_steps}); last "
-                        f"checkpoint: step {ckpt.latest_step()} in {run_.checkpoint_dir}")
-            if step % cfg.eval_every == 0 or final:
-                last.update(run_.log(step, evaluate(cfg, state.params, eval_loader, anchors,
+                        f"checkpoint: step {loop.ckpt.latest_step()} in "
+                        f"{loop.run.checkpoint_dir}")
+            if due(step, cfg.eval_every, final):
+                last.update(loop.log(step, evaluate(cfg, state.params, eval_loader, anchors,
                                                     eval_fn, cfg.eval_batches, batch_sh,
                                                     eval_table)))
-            if step % cfg.checkpoint_every == 0 or final:
-                ckpt.save(step, state, config=to_dict(cfg), data_state=loader_states(loader))
+            if due(step, cfg.checkpoint_every, final):
+                loop.save(step, state, data_state=loader_states(loader))
             if why:
                 lr = float(schedule(cfg)(step)) / cfg.lr
                 print(f"pretrain: {why} at step {step} of {cfg.steps}; checkpoint saved"
                       + (f" (the cosine schedule stopped at lr = {lr:.2f} x peak: set steps= to"
                          f" what the time box fits for an annealed policy)" if lr > 0.1 else ""))
                 break
-        print(f"pretrain done: {run_.dir}")
-        return RunResult(run_.dir, last)
+        return loop.result(last)
