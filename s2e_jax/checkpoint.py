@@ -242,18 +242,22 @@ class Checkpointer:
             )
         return step
 
-    def restore(self, target, step: int | None = None) -> Restored:
-        """Restore ``step`` (default: latest) into the shapes/dtypes/shardings of ``target``."""
-        step = self._check_step(step)
-        default_sharding = jax.sharding.SingleDeviceSharding(jax.devices()[0])
-        abstract = jax.tree.map(lambda x: _abstract(x, default_sharding), _strip_empty(target))
+    def _state_metadata(self, step: int):
+        """The saved state's tree of orbax leaf metadata (shape, dtype) at ``step``."""
         try:
             meta = self._mngr.item_metadata(step)["state"]
         except Exception as e:  # orbax raises many types
             raise CheckpointError(
                 f"cannot read state metadata of step {step} in {self.directory}: {e}"
             ) from e
-        meta_tree = getattr(meta, "tree", meta)
+        return getattr(meta, "tree", meta)
+
+    def restore(self, target, step: int | None = None) -> Restored:
+        """Restore ``step`` (default: latest) into the shapes/dtypes/shardings of ``target``."""
+        step = self._check_step(step)
+        default_sharding = jax.sharding.SingleDeviceSharding(jax.devices()[0])
+        abstract = jax.tree.map(lambda x: _abstract(x, default_sharding), _strip_empty(target))
+        meta_tree = self._state_metadata(step)
         saved = {
             _path_str(p): (m.shape, m.dtype, isinstance(m, ocp.metadata.ScalarMetadata))
             for p, m in jax.tree_util.tree_flatten_with_path(meta_tree)[0]
@@ -290,16 +294,10 @@ class Checkpointer:
         fields, a PRNG key as its uint32 data, a zero-size leaf as None): reading a run
         without the job code that wrote it."""
         step = self._check_step(step)
-        try:
-            meta = self._mngr.item_metadata(step)["state"]
-        except Exception as e:  # orbax raises many types
-            raise CheckpointError(
-                f"cannot read state metadata of step {step} in {self.directory}: {e}"
-            ) from e
         sharding = jax.sharding.SingleDeviceSharding(jax.devices()[0])
         abstract = jax.tree.map(
             lambda m: jax.ShapeDtypeStruct(tuple(m.shape), m.dtype, sharding=sharding),
-            getattr(meta, "tree", meta))
+            self._state_metadata(step))
         out = self._mngr.restore(step, args=ocp.args.Composite(
             state=ocp.args.StandardRestore(abstract), config=ocp.args.JsonRestore()))
         return Restored(step=step, state=jax.device_get(out["state"]),
