@@ -226,10 +226,11 @@ def _check_table_fits(loader) -> None:
 
 
 def load_anchors(cfg: PretrainConfig) -> np.ndarray:
-    if cfg.init and not cfg.anchors:
-        return np.asarray(load_any(cfg.init)[1])
     m = cfg.model.num_anchors
-    path = pathlib.Path(cfg.anchors or anchors_lib.default_path(cfg.data.sources[0], m))
+    where, path = anchors_lib.resolve(cfg.anchors, cfg.init, cfg.data.sources, m)
+    if where == "init":
+        return np.asarray(load_any(path)[1])
+    path = pathlib.Path(path)
     if cfg.anchors and not path.is_file():
         raise ConfigError(f"anchors: file not found: {path}")
     # several processes: process 0 runs K-means and writes the file, the others wait for it

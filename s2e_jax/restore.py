@@ -48,10 +48,10 @@ def _pretrain_anchors(run: pathlib.Path, raw: dict, model: ModelConfig) -> np.nd
     (``anchors``), its ``init`` policy's, or the K-means file beside its first data source."""
     if (run / ANCHORS_FILE).is_file():
         return np.load(run / ANCHORS_FILE)
-    if raw.get("init") and not raw.get("anchors"):
-        return np.asarray(load_any(raw["init"])[1])
-    path = raw.get("anchors") or anchors_lib.default_path(
-        _field(raw, "data", run)["sources"][0], model.num_anchors)
+    where, path = anchors_lib.resolve(raw.get("anchors"), raw.get("init"),
+                                      _field(raw, "data", run)["sources"], model.num_anchors)
+    if where == "init":
+        return np.asarray(load_any(path)[1])
     try:
         return anchors_lib.load(path)["end"]
     except (FileNotFoundError, ValueError) as e:

@@ -136,6 +136,15 @@ def default_path(source: str | pathlib.Path, num_anchors: int) -> pathlib.Path:
     return pathlib.Path(source) / f"anchors-{num_anchors}.npz"
 
 
+def resolve(anchors: str, init: str, sources, num_anchors: int) -> tuple[str, str]:
+    """Where a pretraining run's anchors come from: ``("init", policy)`` (a run that starts
+    from a policy and names no anchors file keeps the policy's), else ``("file", path)``: the
+    file named by ``anchors`` or the K-means file beside the first data source."""
+    if init and not anchors:
+        return "init", str(init)
+    return "file", str(anchors or default_path(sources[0], num_anchors))
+
+
 def load(path: str | pathlib.Path) -> dict[str, np.ndarray]:
     path = pathlib.Path(path)
     if not path.is_file():
