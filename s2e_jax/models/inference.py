@@ -192,6 +192,28 @@ def make_rl_policy(cfg: ModelConfig, rl_params, anchors: jax.Array, *, spacing: 
 
 EXPORT_INPUTS = ("frames", "goal_point", "goal_image", "goal_mode")
 EXPORT_OUTPUTS = ("waypoints", "mode_weights", "velocity_scale")
+CACHED_INPUTS = ("frame", "past_features", "goal_point", "goal_image", "goal_mode")
+CACHED_OUTPUTS = EXPORT_OUTPUTS + ("frame_feature",)
+
+
+def _f32(x):
+    return x.astype(jp.float32) if x.dtype == jp.float16 else x
+
+
+def _export_outputs(cfg: ModelConfig, model, variables, memory, mask, anchors, kind: str,
+                    spacing: float):
+    """Encoder ``memory [B, N, d]`` + ``mask [B, N]`` -> the exported outputs
+    ``(waypoints [B, M, T, 2] metres, mode_weights [B, M], velocity_scale [B, M])``."""
+    if kind == "rl":
+        gmm, scale, _ = model.apply(variables, memory, mask, anchors, method=RLPolicy.heads)
+        traj = gmm.mean * scale[..., None, None]
+        probs = jax.nn.softmax(gmm.logits, -1)
+    else:
+        out, _ = model.apply(variables, memory, mask, anchors, method=S2EPolicy.decode)
+        traj, probs = losses.predicted_trajectories(out, anchors, cfg.variant)
+        scale = out["scale"][-1]
+    return (traj * spacing).astype(jp.float32), probs.astype(jp.float32), \
+        scale.astype(jp.float32)
 
 
 def make_export_fn(cfg: ModelConfig, params, anchors, *, kind: str = "bc",
@@ -205,28 +227,70 @@ def make_export_fn(cfg: ModelConfig, params, anchors, *, kind: str = "bc",
     ``make_rl_policy`` is ``waypoints[b, argmax(mode_weights[b])]``. ``params`` may hold
     float16 leaves (an fp16 export): they are cast to float32 inside the program."""
     anchors = jp.asarray(anchors, jp.float32)
-
-    def up(x):
-        return x.astype(jp.float32) if x.dtype == jp.float16 else x
+    model = RLPolicy(cfg) if kind == "rl" else S2EPolicy(cfg)
 
     @jax.jit
     def apply(p, frames, goal_point, goal_image, goal_mode):
-        p = jax.tree.map(up, p)               # staged: an fp16 export keeps fp16 constants
+        v = {"params": jax.tree.map(_f32, p)}   # staged: an fp16 export keeps fp16 constants
         obs = model_obs(dict(frames=frames, goal_image=goal_image,
                              goal_point=goal_point.astype(jp.float32)), spacing)
-        mode = goal_mode.astype(jp.int32)
-        if kind == "rl":
-            gmm, scale, _ = RLPolicy(cfg).apply({"params": p}, obs, mode, anchors)
-            traj = gmm.mean * scale[..., None, None]
-            probs = jax.nn.softmax(gmm.logits, -1)
-        else:
-            out = S2EPolicy(cfg).apply({"params": p}, obs, anchors, mode)
-            traj, probs = losses.predicted_trajectories(out, anchors, cfg.variant)
-            scale = out["scale"][-1]
-        return (traj * spacing).astype(jp.float32), probs.astype(jp.float32), \
-            scale.astype(jp.float32)
+        memory, mask = model.apply(v, obs, goal_mode.astype(jp.int32),
+                                   method=type(model).encode)
+        return _export_outputs(cfg, model, v, memory, mask, anchors, kind, spacing)
 
     def fn(frames, goal_point, goal_image, goal_mode):
         return apply(params, frames, goal_point, goal_image, goal_mode)
 
     return fn
+
+
+def make_cached_export_fn(cfg: ModelConfig, params, anchors, *, kind: str = "bc",
+                          spacing: float = 0.25) -> Callable:
+    """The feature-cached exported program (``s2e export ... cache=features``): the CNN sees
+    the current frame and the goal image only; the past frames come as pooled features.
+
+    ``(frame [B, H, W, 3] uint8, past_features [B, k, C] float32 (the last k frames' pooled
+    ``frame_feature``, oldest first), goal_point [B, 2] metres, goal_image [B, H, W, 3] uint8,
+    goal_mode [B] int32) -> (waypoints [B, M, T, 2] metres, mode_weights [B, M],
+    velocity_scale [B, M], frame_feature [B, C] float32)``: the outputs of ``make_export_fn``
+    for ``frames`` = those k frames + ``frame``, and ``frame``'s pooled feature
+    (``frame_features(.).mean((1, 2))``) to push into the history. ``frame_feature`` does not
+    depend on ``past_features``. fp16 ``params`` as in ``make_export_fn``."""
+    anchors = jp.asarray(anchors, jp.float32)
+    model = RLPolicy(cfg) if kind == "rl" else S2EPolicy(cfg)
+
+    @jax.jit
+    def apply(p, frame, past_features, goal_point, goal_image, goal_mode):
+        v = {"params": jax.tree.map(_f32, p)}   # staged: an fp16 export keeps fp16 constants
+        b = frame.shape[0]
+        seq = jp.stack([frame, goal_image], 1)                              # [B, 2, H, W, 3]
+        fmap = model.apply(v, seq.reshape((-1,) + seq.shape[2:]),
+                           method=type(model).frame_features)
+        fmap = fmap.reshape((b, 2) + fmap.shape[1:])                        # [B, 2, h, w, C]
+        memory, mask = model.apply(v, past_features.astype(jp.float32), fmap[:, 0], fmap[:, 1],
+                                   goal_point.astype(jp.float32) / spacing,
+                                   goal_mode.astype(jp.int32),
+                                   method=type(model).encode_features)
+        return _export_outputs(cfg, model, v, memory, mask, anchors, kind, spacing) + (
+            fmap[:, 0].mean((1, 2)),)
+
+    def fn(frame, past_features, goal_point, goal_image, goal_mode):
+        return apply(params, frame, past_features, goal_point, goal_image, goal_mode)
+
+    return fn
+
+
+def make_frame_features(cfg: ModelConfig, params, *, kind: str = "bc") -> Callable:
+    """``features(images [..., H, W, 3] uint8) -> [..., C]`` float32: each image's pooled
+    feature map (``frame_features(.).mean((1, 2))``), the history ``make_cached_export_fn``
+    takes as ``past_features``."""
+    model = RLPolicy(cfg) if kind == "rl" else S2EPolicy(cfg)
+
+    @jax.jit
+    def features(images):
+        lead = images.shape[:-3]
+        f = model.apply({"params": params}, images.reshape((-1,) + images.shape[-3:]),
+                        method=type(model).frame_features)
+        return f.mean((1, 2)).reshape(lead + f.shape[-1:])
+
+    return features
