@@ -14,16 +14,35 @@ out mode_weights    f32     [B, M]                  mixture weights (sum to 1)
 out velocity_scale  f32     [B, M]                  per-mode velocity scale (normalised units)
 ==================  ======  ======================  ==========================================
 
+``cache=features`` (default name ``policy-cached[-fp16].FORMAT``) writes the program of
+``make_cached_export_fn`` instead: the CNN runs on the current frame (and the goal image)
+only, the past frames come as their pooled features, and the current frame's feature comes
+back to be pushed into that history (``deploy.Policy`` keeps it):
+
+==================  ======  ======================  ==========================================
+in  frame           uint8   [B, H, W, 3]            RGB frame now
+in  past_features   f32     [B, k, C]               the last k frames' frame_feature, oldest 1st
+in  goal_point      f32     [B, 2]                  as above
+in  goal_image      uint8   [B, H, W, 3]            as above
+in  goal_mode       int32   [B]                     as above
+out waypoints, mode_weights, velocity_scale         as above
+out frame_feature   f32     [B, C]                  frame's pooled CNN feature map
+==================  ======  ======================  ==========================================
+
+The metadata then records ``cache: "features"`` and ``feature_width`` (C).
+
 The batch dimension ``B`` is symbolic in both formats (any batch size runs). ``precision=fp16``
 stores the weights in float16 (cast to float32 inside the program); inputs and outputs are
 float32 / uint8 / int32 as above either way.
 
 At export the artefact is run on random inputs (and the recorded ones of ``inputs=FILE.npz``,
-keys ``frames, goal_point, goal_image[, goal_mode]``) against the flax policy in float32; an
+keys ``frames, goal_point, goal_image[, goal_mode]``; a cached export takes their last frame
+and the flax features of the k before it) against the flax policy in float32; an
 element off by more than ``atol + rtol * |reference|`` (fp32: 2e-3 / 2e-4, fp16: 1e-2 / 1e-2)
 fails the export and removes the artefact. Beside the artefact ``ARTEFACT.json`` holds the io
 table, precision, parity errors, model config and the sha256 of the source policy and of the
-artefact; ``ARTEFACT.inputs.npz`` holds the traced inputs and the reference outputs.
+artefact; ``ARTEFACT.inputs.npz`` holds the traced inputs and the reference outputs (keys
+``SET.input.NAME`` / ``SET.reference.NAME``, SET random | recorded, NAME of the io table).
 ``s2e check-export ARTEFACT`` replays that check from those two files.
 """
 
@@ -43,7 +62,7 @@ from s2e_jax import config as config_lib
 from s2e_jax import deploy, export
 from s2e_jax.config import ConfigError
 from s2e_jax.models.config import GoalMode, ModelConfig
-from s2e_jax.models.inference import make_export_fn
+from s2e_jax.models.inference import make_cached_export_fn, make_export_fn, make_frame_features
 from s2e_jax.restore import load_any, restore_run
 
 TOLERANCES = {"fp32": (2e-3, 2e-4), "fp16": (1e-2, 1e-2)}        # (rtol, atol)
@@ -63,31 +82,57 @@ def sha256_file(path) -> str:
     return h.hexdigest()
 
 
-def io_table(model: dict, anchors: int) -> dict:
-    """Names, dtypes, shapes (``B`` symbolic) and meaning of the artefact's inputs / outputs."""
-    k1, s, t = model["context"] + 1, model["image_size"], model["horizon"]
+def io_table(model: dict, anchors: int, cache: str = "none", width: int = 0) -> dict:
+    """Names, dtypes, shapes (``B`` symbolic) and meaning of the artefact's inputs / outputs
+    (``cache=features``: ``width`` is the feature width C)."""
+    k, s, t = model["context"], model["image_size"], model["horizon"]
     row = lambda n, d, sh, doc: dict(name=n, dtype=d, shape=sh, doc=doc)
+    if cache == "features":
+        seen = [row("frame", "uint8", ["B", s, s, 3], "RGB frame now, NHWC"),
+                row("past_features", "float32", ["B", k, width],
+                    "the last k frames' frame_feature, oldest first, 0.2 s apart")]
+    else:
+        seen = [row("frames", "uint8", ["B", k + 1, s, s, 3],
+                    "RGB frame history NHWC, oldest first, last = now, 0.2 s apart")]
+    feature = [row("frame_feature", "float32", ["B", width],
+                   "the frame's pooled CNN feature map (push into past_features)")]
     return dict(
-        inputs=[row("frames", "uint8", ["B", k1, s, s, 3],
-                    "RGB frame history NHWC, oldest first, last = now, 0.2 s apart"),
-                row("goal_point", "float32", ["B", 2], "goal in the robot frame, metres"),
-                row("goal_image", "uint8", ["B", s, s, 3], "RGB image taken at the goal"),
-                row("goal_mode", "int32", ["B"],
-                    ", ".join(f"{int(m)} {m.name.lower()}" for m in GoalMode))],
+        inputs=seen + [
+            row("goal_point", "float32", ["B", 2], "goal in the robot frame, metres"),
+            row("goal_image", "uint8", ["B", s, s, 3], "RGB image taken at the goal"),
+            row("goal_mode", "int32", ["B"],
+                ", ".join(f"{int(m)} {m.name.lower()}" for m in GoalMode))],
         outputs=[row("waypoints", "float32", ["B", anchors, t, 2],
                      "every mode's trajectory, metres, robot frame (x forward, y left)"),
                  row("mode_weights", "float32", ["B", anchors], "mixture weights"),
                  row("velocity_scale", "float32", ["B", anchors],
-                     "per-mode velocity scale (normalised by the waypoint spacing)")])
+                     "per-mode velocity scale (normalised by the waypoint spacing)")]
+        + (feature if cache == "features" else []))
 
 
-def random_inputs(model: dict, n: int = 4, seed: int = 0) -> dict:
+def random_inputs(model: dict, n: int = 4, seed: int = 0, cache: str = "none",
+                  width: int = 0) -> dict:
+    """Random inputs of batch ``n`` (``cache=features``: standard normal past features
+    ``[n, k, width]``)."""
     rng = np.random.default_rng(seed)
     k1, s = model["context"] + 1, model["image_size"]
-    return dict(frames=rng.integers(0, 256, (n, k1, s, s, 3), dtype=np.uint8),
-                goal_point=(rng.normal(size=(n, 2)) * 3.0).astype(np.float32),
-                goal_image=rng.integers(0, 256, (n, s, s, 3), dtype=np.uint8),
-                goal_mode=(np.arange(n) % 4).astype(np.int32))
+    x = dict(frames=rng.integers(0, 256, (n, k1, s, s, 3), dtype=np.uint8),
+             goal_point=(rng.normal(size=(n, 2)) * 3.0).astype(np.float32),
+             goal_image=rng.integers(0, 256, (n, s, s, 3), dtype=np.uint8),
+             goal_mode=(np.arange(n) % 4).astype(np.int32))
+    if cache != "features":
+        return x
+    past = rng.normal(size=(n, k1 - 1, width)).astype(np.float32)
+    return dict(frame=x.pop("frames")[:, -1], past_features=past, **x)
+
+
+def cached_inputs(x: dict, features) -> dict:
+    """Frame-history inputs -> those of a ``cache=features`` artefact: the last frame and the
+    pooled features ``features(frames[:, :k]) [N, k, C]`` of the ones before it."""
+    frames = x["frames"]
+    past = np.asarray(features(frames[:, :-1]), np.float32)
+    return dict(frame=frames[:, -1], past_features=past,
+                **{k: v for k, v in x.items() if k != "frames"})
 
 
 def recorded_inputs(path: str) -> dict:
@@ -107,7 +152,7 @@ def parity(out: dict, ref: dict, rtol: float, atol: float) -> dict:
     """Per output: ``max_abs``, ``max_rel`` (error / max(|ref|, atol)) and ``pass``
     (every element within ``atol + rtol * |ref|``)."""
     res = {}
-    for name in deploy.OUTPUTS:
+    for name in ref:
         a, r = np.asarray(out[name], np.float64), np.asarray(ref[name], np.float64)
         if a.shape != r.shape:
             res[name] = dict(max_abs=float("inf"), max_rel=float("inf"), ok=False,
@@ -156,44 +201,53 @@ def _fp16(params):
     return jax.tree.map(cast, params)
 
 
-def _specs(model: dict, batch):
+def _specs(model: dict, batch, cache: str = "none", width: int = 0):
     import jax
     import jax.numpy as jp
 
-    k1, s = model["context"] + 1, model["image_size"]
-    return [jax.ShapeDtypeStruct((batch, k1, s, s, 3), jp.uint8),
-            jax.ShapeDtypeStruct((batch, 2), jp.float32),
-            jax.ShapeDtypeStruct((batch, s, s, 3), jp.uint8),
-            jax.ShapeDtypeStruct((batch,), jp.int32)]
+    k, s = model["context"], model["image_size"]
+    seen = [jax.ShapeDtypeStruct((batch, k + 1, s, s, 3), jp.uint8)] if cache == "none" else [
+        jax.ShapeDtypeStruct((batch, s, s, 3), jp.uint8),
+        jax.ShapeDtypeStruct((batch, k, width), jp.float32)]
+    return seen + [jax.ShapeDtypeStruct((batch, 2), jp.float32),
+                   jax.ShapeDtypeStruct((batch, s, s, 3), jp.uint8),
+                   jax.ShapeDtypeStruct((batch,), jp.int32)]
 
 
-def build_stablehlo(fn, model: dict, platforms: tuple[str, ...]) -> bytes:
+def build_stablehlo(fn, model: dict, platforms: tuple[str, ...], cache: str = "none",
+                    width: int = 0) -> bytes:
     import jax
 
     (b,) = jax.export.symbolic_shape("B")
-    exp = jax.export.export(jax.jit(fn), platforms=tuple(platforms))(*_specs(model, b))
+    exp = jax.export.export(jax.jit(fn), platforms=tuple(platforms))(
+        *_specs(model, b, cache, width))
     return bytes(exp.serialize())
 
 
-def build_onnx(fn, model: dict) -> bytes:
+def build_onnx(fn, model: dict, cache: str = "none", width: int = 0) -> bytes:
     try:
         from jax2onnx import to_onnx
     except ImportError as e:
         raise ExportError(f"format=onnx needs jax2onnx and onnxruntime "
                           f"(pip install jax2onnx onnxruntime): {e}") from e
     logging.getLogger("onnx_ir").setLevel(logging.ERROR)     # one warning per constant
-    m = to_onnx(fn, inputs=_specs(model, "B"), input_names=list(deploy.INPUTS),
-                output_names=list(deploy.OUTPUTS), model_name="s2e_policy")
+    names_in, names_out = deploy.io_names(cache)
+    m = to_onnx(fn, inputs=_specs(model, "B", cache, width), input_names=list(names_in),
+                output_names=list(names_out), model_name="s2e_policy")
     return m.SerializeToString()
 
 
 def export_artefact(cfg) -> pathlib.Path:
-    """``s2e export RUN format=stablehlo|onnx``: build, check parity, write artefact + json +
-    npz (all or nothing). ``cfg``: an ``export.ExportConfig``."""
+    """``s2e export RUN format=stablehlo|onnx [cache=features]``: build, check parity, write
+    artefact + json + npz (all or nothing). ``cfg``: an ``export.ExportConfig``."""
     import jax
+    import jax.numpy as jp
 
     if cfg.precision not in TOLERANCES:
         raise config_lib.ConfigError(f"precision must be fp32 or fp16, got {cfg.precision!r}")
+    if cfg.cache not in deploy.CACHES:
+        raise config_lib.ConfigError(f"cache must be none or features, got {cfg.cache!r}")
+    cached = cfg.cache == "features"
     params, anchors, model_cfg, header, src = _source(cfg.run, cfg.step)
     model = config_lib.to_dict(model_cfg)
     kind, spacing = header.get("kind", "bc"), float(header["spacing"])
@@ -202,28 +256,36 @@ def export_artefact(cfg) -> pathlib.Path:
     else:
         base = pathlib.Path(cfg.run)
         base = base.parent if base.is_file() else base
-        out = base / f"policy{'-fp16' if cfg.precision == 'fp16' else ''}.{cfg.format}"
+        out = base / (f"policy{'-cached' if cached else ''}"
+                      f"{'-fp16' if cfg.precision == 'fp16' else ''}.{cfg.format}")
+    features = make_frame_features(model_cfg, params, kind=kind)
+    s = model_cfg.image_size
+    width = int(jax.eval_shape(features, jax.ShapeDtypeStruct((1, s, s, 3), jp.uint8))
+                .shape[-1]) if cached else 0
+    make = make_cached_export_fn if cached else make_export_fn
     weights = _fp16(params) if cfg.precision == "fp16" else params
-    fn = make_export_fn(model_cfg, weights, anchors, kind=kind, spacing=spacing)
+    fn = make(model_cfg, weights, anchors, kind=kind, spacing=spacing)
     t0 = time.perf_counter()
     if cfg.format == "stablehlo":
-        blob = build_stablehlo(fn, model, cfg.platforms)
+        blob = build_stablehlo(fn, model, cfg.platforms, cfg.cache, width)
     else:
-        blob = build_onnx(fn, model)
+        blob = build_onnx(fn, model, cfg.cache, width)
     build_s = time.perf_counter() - t0
 
-    sets = {"random": random_inputs(model, seed=cfg.seed)}
+    sets = {"random": random_inputs(model, seed=cfg.seed, cache=cfg.cache, width=width)}
     if cfg.inputs:
-        sets["recorded"] = recorded_inputs(cfg.inputs)
-    ref_fn = jax.jit(make_export_fn(model_cfg, params, anchors, kind=kind, spacing=spacing))
-    runner = deploy.StableHLORunner(blob) if cfg.format == "stablehlo" else \
-        deploy.OnnxRunner(blob)
+        rec = recorded_inputs(cfg.inputs)
+        sets["recorded"] = cached_inputs(rec, features) if cached else rec
+    ref_fn = jax.jit(make(model_cfg, params, anchors, kind=kind, spacing=spacing))
+    runner = deploy.StableHLORunner(blob, cfg.cache) if cfg.format == "stablehlo" else \
+        deploy.OnnxRunner(blob, cache=cfg.cache)
+    names_in, names_out = deploy.io_names(cfg.cache)
     rtol, atol = TOLERANCES[cfg.precision]
     results, npz = {}, {}
     for name, x in sets.items():
-        ref = dict(zip(deploy.OUTPUTS, map(np.asarray, ref_fn(*(x[k] for k in deploy.INPUTS))),
+        ref = dict(zip(names_out, map(np.asarray, ref_fn(*(x[k] for k in names_in))),
                        strict=True))
-        got = runner(*(x[k] for k in deploy.INPUTS))
+        got = runner(*(x[k] for k in names_in))
         results[name] = parity(got, ref, rtol, atol)
         npz.update({f"{name}.input.{k}": v for k, v in x.items()})
         npz.update({f"{name}.reference.{k}": v for k, v in ref.items()})
@@ -244,9 +306,10 @@ def export_artefact(cfg) -> pathlib.Path:
             format=META_FORMAT, version=META_VERSION, artefact_format=cfg.format,
             artefact=out.name, artefact_sha256=hashlib.sha256(blob).hexdigest(),
             inputs_file=npz_file.name, inputs_sha256=sha256_file(tmp[2]),
-            precision=cfg.precision, batch="symbolic (B: any size)",
+            precision=cfg.precision, cache=cfg.cache,
+            **(dict(feature_width=width) if cached else {}), batch="symbolic (B: any size)",
             platforms=list(cfg.platforms) if cfg.format == "stablehlo" else ["onnxruntime"],
-            **io_table(model, int(np.asarray(anchors).shape[0])),
+            **io_table(model, int(np.asarray(anchors).shape[0]), cfg.cache, width),
             tolerance=dict(rtol=rtol, atol=atol, rule="|artefact - ref| <= atol + rtol*|ref|"),
             parity=results, passed=True, model=model, kind=kind, spacing=spacing,
             step=header.get("step"), source=src, build_s=round(build_s, 2),
@@ -258,8 +321,9 @@ def export_artefact(cfg) -> pathlib.Path:
     finally:
         for t in tmp:
             t.unlink(missing_ok=True)
-    worst = {o: max(results[s][o]["max_abs"] for s in results) for o in deploy.OUTPUTS}
-    print(f"exported {kind} policy ({cfg.format}, {cfg.precision}) -> {out}; parity PASS, "
+    worst = {o: max(results[s][o]["max_abs"] for s in results) for o in names_out}
+    print(f"exported {kind} policy ({cfg.format}, {cfg.precision}, cache {cfg.cache}) -> "
+          f"{out}; parity PASS, "
           "max abs " + ", ".join(f"{o} {v:.2e}" for o, v in worst.items()))
     return out
 
@@ -318,9 +382,12 @@ def check_export(path, repeats: int = 50) -> dict:
     report["errors"] += [f"sha256 of the {k} differs from the metadata"
                          for k, ok in hashes.items() if not ok]
     rtol, atol = meta["tolerance"]["rtol"], meta["tolerance"]["atol"]
+    cache = meta.get("cache", "none")
+    names_in, names_out = deploy.io_names(cache)
     try:
-        runner = (deploy.StableHLORunner if meta["artefact_format"] == "stablehlo"
-                  else deploy.OnnxRunner)(path.read_bytes())
+        blob = path.read_bytes()
+        runner = deploy.StableHLORunner(blob, cache) if meta["artefact_format"] == "stablehlo" \
+            else deploy.OnnxRunner(blob, cache=cache)
     except Exception as e:  # noqa: BLE001 - a corrupt artefact raises anything
         report["errors"].append(f"the artefact does not load: {type(e).__name__}: {e}"[:300])
         return report
@@ -328,15 +395,15 @@ def check_export(path, repeats: int = 50) -> dict:
         data = {k: z[k] for k in z.files}
     report["parity"] = {}
     for s in SETS:
-        if f"{s}.input.frames" not in data:
+        if f"{s}.input.{names_in[0]}" not in data:
             continue
-        x = [data[f"{s}.input.{k}"] for k in deploy.INPUTS]
-        ref = {k: data[f"{s}.reference.{k}"] for k in deploy.OUTPUTS}
+        x = [data[f"{s}.input.{k}"] for k in names_in]
+        ref = {k: data[f"{s}.reference.{k}"] for k in names_out}
         try:
             report["parity"][s] = parity(runner(*x), ref, rtol, atol)
         except Exception as e:  # noqa: BLE001
             report["errors"].append(f"the artefact fails on the {s} inputs: {e}"[:300])
-    x1 = [data[f"random.input.{k}"][:1] for k in deploy.INPUTS]
+    x1 = [data[f"random.input.{k}"][:1] for k in names_in]
     for _ in range(3):
         runner(*x1)
     times = []

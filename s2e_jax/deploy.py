@@ -6,7 +6,12 @@ needs jax only) or ``*.onnx`` (needs onnxruntime only). ``policy.act(frame, goal
 goal_image=None) -> waypoints [T, 2]`` (metres, robot frame: x forward, y left) keeps the
 policy's k-frame history itself: call it once per decision at the policy's rate (5 Hz, the
 frames the model was trained on are 0.2 s apart); the first call (or the first after
-``reset()``) fills the history with that frame, as the simulator's reset does.
+``reset()``) fills the history with that frame, as the simulator's reset does. A
+feature-cached artefact (``s2e export ... cache=features``, ``policy-cached.*``) runs the CNN
+on the current frame only: ``Policy`` then keeps the last k frames' pooled features
+``[k, C]`` (the artefact's ``frame_feature`` output) instead of the frames, and its first
+call after a reset runs the program twice (once for the frame's feature, which fills the
+history; once for the action), so it acts exactly as the frame history does.
 ``controller(waypoints, robot)`` turns waypoints into a (v, w) command with the simulator's
 rule (``envs.sidewalk.pd_control``) and the robot's limits (``envs/robots``). This module
 imports neither mujoco nor ``envs``.
@@ -24,6 +29,17 @@ from s2e_jax.models.config import GoalMode  # no jax: a plain enum
 
 INPUTS = ("frames", "goal_point", "goal_image", "goal_mode")
 OUTPUTS = ("waypoints", "mode_weights", "velocity_scale")
+# cache=features (models.inference.make_cached_export_fn; same names, without jax)
+CACHED_INPUTS = ("frame", "past_features", "goal_point", "goal_image", "goal_mode")
+CACHED_OUTPUTS = OUTPUTS + ("frame_feature",)
+CACHES = ("none", "features")
+
+
+def io_names(cache: str = "none") -> tuple[tuple[str, ...], tuple[str, ...]]:
+    """``(inputs, outputs)`` of an artefact with ``cache`` none | features."""
+    if cache not in CACHES:
+        raise ValueError(f"cache must be none or features, got {cache!r}")
+    return (INPUTS, OUTPUTS) if cache == "none" else (CACHED_INPUTS, CACHED_OUTPUTS)
 
 # (v_max m/s, w_max rad/s) of envs/robots (WheeledRobot, QuadrupedRobot, HumanoidRobot);
 # tests/test_deploy.py checks them against the robot classes
@@ -54,34 +70,37 @@ def inputs_path(artefact: str | pathlib.Path) -> pathlib.Path:
 
 # ----------------------------------------------------------------------------- runners
 class StableHLORunner:
-    """A serialised ``jax.export.Exported`` (jax only)."""
+    """A serialised ``jax.export.Exported`` (jax only): ``runner(*inputs) -> {output: array}``
+    in the order of ``io_names(cache)``."""
 
-    def __init__(self, blob: bytes):
+    def __init__(self, blob: bytes, cache: str = "none"):
         import jax
 
+        self.inputs, self.outputs = io_names(cache)
         self.exported = jax.export.deserialize(bytearray(blob))
         self._call = jax.jit(self.exported.call)
 
-    def __call__(self, frames, goal_point, goal_image, goal_mode) -> dict:
-        out = self._call(frames, goal_point, goal_image, goal_mode)
-        return {k: np.asarray(v) for k, v in zip(OUTPUTS, out, strict=True)}
+    def __call__(self, *args) -> dict:
+        out = self._call(*args)
+        return {k: np.asarray(v) for k, v in zip(self.outputs, out, strict=True)}
 
 
 class OnnxRunner:
-    """An ONNX model (onnxruntime, CPU)."""
+    """An ONNX model (onnxruntime, CPU): ``runner(*inputs) -> {output: array}``."""
 
-    def __init__(self, blob: bytes, threads: int = 0):
+    def __init__(self, blob: bytes, threads: int = 0, cache: str = "none"):
         import onnxruntime as ort
 
+        self.inputs, self.outputs = io_names(cache)
         opts = ort.SessionOptions()
         if threads:
             opts.intra_op_num_threads = threads
         self.session = ort.InferenceSession(blob, opts, providers=["CPUExecutionProvider"])
 
-    def __call__(self, frames, goal_point, goal_image, goal_mode) -> dict:
-        feed = dict(zip(INPUTS, (frames, goal_point, goal_image, goal_mode), strict=True))
-        out = self.session.run(list(OUTPUTS), feed)
-        return {k: np.asarray(v) for k, v in zip(OUTPUTS, out, strict=True)}
+    def __call__(self, *args) -> dict:
+        feed = dict(zip(self.inputs, args, strict=True))
+        out = self.session.run(list(self.outputs), feed)
+        return {k: np.asarray(v) for k, v in zip(self.outputs, out, strict=True)}
 
 
 class FlaxRunner:
@@ -120,7 +139,8 @@ def load_runner(path: str | pathlib.Path):
         raise FileNotFoundError(f"policy {path}: its metadata {meta_file.name} is missing")
     meta = json.loads(meta_file.read_text())
     blob = pathlib.Path(path).read_bytes()
-    runner = StableHLORunner(blob) if fmt == "stablehlo" else OnnxRunner(blob)
+    cache = meta.get("cache", "none")
+    runner = StableHLORunner(blob, cache) if fmt == "stablehlo" else OnnxRunner(blob, cache=cache)
     return runner, meta
 
 
@@ -135,7 +155,9 @@ class Policy:
         self.image_size = int(model["image_size"])
         self.horizon = int(model["horizon"])
         self.spacing = float(info.get("spacing", 0.25))
+        self.cache = info.get("cache", "none")       # features: the artefact takes past features
         self.frames: np.ndarray | None = None        # [k+1, H, W, 3], oldest first
+        self.features: np.ndarray | None = None      # cache=features: [k, C], oldest first
         self.last: dict | None = None                # the last call's outputs (batch 1)
 
     @classmethod
@@ -144,8 +166,8 @@ class Policy:
         return cls(*load_runner(path))
 
     def reset(self) -> None:
-        """Forget the frame history (a new episode): the next frame fills it."""
-        self.frames = None
+        """Forget the frame (or feature) history (a new episode): the next frame fills it."""
+        self.frames = self.features = None
 
     def _check_image(self, image, what: str) -> np.ndarray:
         image = np.asarray(image)
@@ -169,7 +191,6 @@ class Policy:
         ``frame`` (uint8 ``[H, W, 3]``), the goal point ``[2]`` in metres in the robot frame
         and / or the goal image (uint8 ``[H, W, 3]``); the goal mode follows from which of the
         two are given (both: 3, point only: 2, image only: 1, neither: 0)."""
-        frames = self.push(frame)
         point, image = goal_point_m is not None, goal_image is not None
         mode = (GoalMode.BOTH if point and image else GoalMode.POINT if point
                 else GoalMode.IMAGE if image else GoalMode.NONE)
@@ -178,10 +199,27 @@ class Policy:
               else self._check_image(goal_image, "goal_image"))
         gp = np.zeros(2, np.float32) if goal_point_m is None else \
             np.asarray(goal_point_m, np.float32).reshape(2)
-        out = self.runner(frames[None], gp[None], gi[None], np.array([int(mode)], np.int32))
+        goal = (gp[None], gi[None], np.array([int(mode)], np.int32))
+        if self.cache == "features":
+            out = self._act_cached(self._check_image(frame, "frame"), goal)
+        else:
+            out = self.runner(self.push(frame)[None], *goal)
         self.last = out
         best = int(np.argmax(out["mode_weights"][0]))
         return np.asarray(out["waypoints"][0, best], np.float32)
+
+    def _act_cached(self, frame: np.ndarray, goal: tuple) -> dict:
+        """One call of a ``cache=features`` artefact; pushes ``frame``'s feature. The first
+        call after a reset first runs on zero past features for the frame's feature alone
+        (it does not depend on them), fills the history with it and runs again."""
+        if self.features is None:
+            c = int(self.info["feature_width"])
+            zeros = np.zeros((1, self.context, c), np.float32)
+            first = self.runner(frame[None], zeros, *goal)
+            self.features = np.repeat(first["frame_feature"], self.context, 0)
+        out = self.runner(frame[None], self.features[None], *goal)
+        self.features = np.concatenate([self.features[1:], out["frame_feature"]], 0)
+        return out
 
 
 def controller(waypoints, robot: str = "wheeled", *, pd_index: int = PD_INDEX,

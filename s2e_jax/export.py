@@ -1,6 +1,7 @@
 """``s2e export RUN --out policy.msgpack``: a single-file policy from a training checkpoint.
 
-``format=stablehlo|onnx`` (``precision=fp32|fp16``) writes a deployable program instead:
+``format=stablehlo|onnx`` (``precision=fp32|fp16``, ``cache=none|features``) writes a
+deployable program instead:
 ``s2e_jax.artifact`` (RUN may then also be an exported ``policy.msgpack``).
 
 ``RUN`` is a pretraining run (a BC policy, ``S2EPolicy`` parameters) or a finetuning run (a
@@ -31,6 +32,9 @@ class ExportConfig:
     inputs: str = ""               # stablehlo / onnx: recorded obs (.npz) for the parity check
     seed: int = 0                  # the parity check's random inputs
     platforms: tuple[str, ...] = ("cpu",)   # stablehlo: lowering platforms (cpu, cuda, ...)
+    # stablehlo / onnx: none (the program takes the k+1 frames) | features (the current frame
+    # and the past frames' pooled features [B, k, C]; the CNN runs on one frame a decision)
+    cache: str = "none"
 
 
 def presets() -> dict[str, ExportConfig]:
@@ -46,6 +50,8 @@ def run(cfg: ExportConfig) -> pathlib.Path:
     if cfg.format != "msgpack":
         raise config_lib.ConfigError(f"format={cfg.format}: s2e_jax.artifact.export_run writes "
                                      f"deployable programs (`s2e export` calls it)")
+    if cfg.cache != "none":
+        raise config_lib.ConfigError(f"cache={cfg.cache}: applies to format=stablehlo|onnx")
     if cfg.precision != "fp32":
         raise config_lib.ConfigError("precision=fp16 applies to format=stablehlo|onnx; the "
                                      "msgpack export keeps the trained float32 weights")

@@ -36,17 +36,18 @@ def _params(fmt):
 
 @pytest.fixture(scope="module")
 def artefacts(exported, tmp_path_factory):
-    """``{(format, precision): path}`` exported from the conftest policy (each built once)."""
+    """``{(format, precision[, cache]): path}`` exported from the conftest policy (each built
+    once)."""
     root = tmp_path_factory.mktemp("artefacts")
     src = root / "policy.msgpack"
     shutil.copy(exported[0], src)
     built = {}
 
-    def get(fmt, precision):
-        if (fmt, precision) not in built:
-            built[fmt, precision] = export_run(ExportConfig(run=str(src), format=fmt,
-                                                            precision=precision))
-        return built[fmt, precision]
+    def get(fmt, precision, cache="none"):
+        if (fmt, precision, cache) not in built:
+            built[fmt, precision, cache] = export_run(ExportConfig(
+                run=str(src), format=fmt, precision=precision, cache=cache))
+        return built[fmt, precision, cache]
 
     return get
 
@@ -167,7 +168,7 @@ def test_export_rejects_bad_format_and_fp16_msgpack(exported):
 def test_deploy_loop_runs_without_mujoco(artefacts, exported):
     """A robot-side loop (load, act on camera frames, controller) in a fresh process imports
     neither mujoco nor the simulator (only the config leaf of ``envs``); the StableHLO path
-    not even flax."""
+    not even flax, the ONNX path not even jax (cached artefacts too)."""
     code = textwrap.dedent("""
         import sys
         import numpy as np
@@ -182,10 +183,16 @@ def test_deploy_loop_runs_without_mujoco(artefacts, exported):
         assert not bad, bad
         if sys.argv[1].endswith(".stablehlo"):
             assert "flax" not in sys.modules
+        if sys.argv[1].endswith(".onnx"):
+            assert "jax" not in sys.modules
         print("ok")
     """)
     env = dict(os.environ, JAX_PLATFORMS="cpu")
-    for path in (artefacts("stablehlo", "fp32"), exported[0]):
+    paths = [artefacts("stablehlo", "fp32"), exported[0], artefacts("stablehlo", "fp32",
+                                                                    "features")]
+    if _have_onnx():
+        paths.append(artefacts("onnx", "fp32", "features"))
+    for path in paths:
         r = subprocess.run([sys.executable, "-c", code, str(path)], capture_output=True,
                            text=True, env=env, timeout=300)
         assert r.returncode == 0 and r.stdout.strip() == "ok", r.stderr[-2000:]
@@ -309,3 +316,118 @@ def test_export_checks_recorded_inputs_too(exported, tmp_path, capsys):
         assert z["recorded.input.goal_mode"].tolist() == [3]
     assert main(["check-export", str(out), "repeats=1"]) == 0
     assert "recorded" in capsys.readouterr().out
+
+
+# ----------------------------------------------------------------------------- cache=features
+C = 8                                           # tiny: cnn_widths (8,)
+
+
+def test_cached_export_passes_parity_and_lists_the_cached_io(artefacts, capsys):
+    from s2e_jax.models import inference
+
+    assert (deploy.CACHED_INPUTS, deploy.CACHED_OUTPUTS) == (inference.CACHED_INPUTS,
+                                                             inference.CACHED_OUTPUTS)
+    path = artefacts("stablehlo", "fp32", "features")
+    assert path.name == "policy-cached.stablehlo"
+    meta = json.loads(deploy.metadata_path(path).read_text())
+    assert meta["passed"] and meta["cache"] == "features" and meta["feature_width"] == C
+    io = {r["name"]: r["shape"] for r in meta["inputs"] + meta["outputs"]}
+    assert [r["name"] for r in meta["inputs"]] == list(deploy.CACHED_INPUTS)
+    assert [r["name"] for r in meta["outputs"]] == list(deploy.CACHED_OUTPUTS)
+    assert io["frame"] == ["B", 16, 16, 3] and io["past_features"] == ["B", 2, C]
+    assert io["frame_feature"] == ["B", C] and io["waypoints"] == ["B", 4, 4, 2]
+    assert set(meta["parity"]["random"]) == set(deploy.CACHED_OUTPUTS)
+    assert all(r["ok"] for r in meta["parity"]["random"].values())
+    with np.load(deploy.inputs_path(path)) as z:
+        assert z["random.input.frame"].shape == (4, 16, 16, 3)
+        assert z["random.input.past_features"].shape == (4, 2, C)
+        assert z["random.reference.frame_feature"].shape == (4, C)
+        assert "random.input.frames" not in z.files
+    assert main(["check-export", str(path), "repeats=1"]) == 0
+    out = capsys.readouterr().out
+    assert "frame_feature" in out and out.strip().endswith("PASS")
+    uncached = json.loads(deploy.metadata_path(artefacts("stablehlo", "fp32")).read_text())
+    assert uncached["cache"] == "none" and "feature_width" not in uncached
+
+
+def _episode(policies, steps=5, seed=7):
+    """Each policy's waypoints over one episode of changing frames and goals, a reset, and
+    two more decisions (the first after the reset included)."""
+    rng = np.random.default_rng(seed)
+    frames = rng.integers(0, 256, (steps + 2, 16, 16, 3), dtype=np.uint8)
+    goal_img = rng.integers(0, 256, (16, 16, 3), dtype=np.uint8)
+    goals = [([3.0, -1.0], goal_img), ([2.5, 0.5], goal_img), ([2.0, 1.0], None),
+             (None, goal_img), ([1.0, 0.2], goal_img), (None, None), ([0.5, 0.5], goal_img)]
+    out = [[] for _ in policies]
+    for t in range(steps + 2):
+        if t == steps:
+            for p in policies:
+                p.reset()
+        gp, gi = goals[t % len(goals)]
+        for o, p in zip(out, policies, strict=True):
+            o.append((p.act(frames[t], gp, gi), p.last["mode_weights"][0]))
+    return out
+
+
+def test_cached_policy_acts_like_the_uncached_artefact(artefacts):
+    """The feature history of a cached artefact gives the uncached program's actions (an
+    independent path: the CNN on all k+1 frames) over an episode, from the first call on."""
+    ref = deploy.Policy.load(artefacts("stablehlo", "fp32"))
+    cached = deploy.Policy.load(artefacts("stablehlo", "fp32", "features"))
+    assert cached.cache == "features" and ref.cache == "none"
+    for (a, wa), (b, wb) in zip(*_episode([ref, cached]), strict=True):
+        np.testing.assert_allclose(b, a, atol=1e-4, rtol=0)
+        np.testing.assert_allclose(wb, wa, atol=1e-5, rtol=0)
+    assert cached.frames is None and cached.features.shape == (2, C)
+    assert (cached.features[0] != cached.features[1]).any()        # two different frames
+
+
+def test_cached_export_checks_recorded_inputs_with_flax_features(exported, tmp_path, capsys):
+    from s2e_jax.models import inference
+    from s2e_jax.restore import load_any
+
+    rng = np.random.default_rng(6)
+    rec = tmp_path / "obs.npz"
+    frames = rng.integers(0, 256, (2, 3, 16, 16, 3), dtype=np.uint8)
+    np.savez(rec, frames=frames, goal_point=np.array([[4.0, -0.5], [1.0, 2.0]], np.float32),
+             goal_image=rng.integers(0, 256, (2, 16, 16, 3), dtype=np.uint8))
+    out = export_run(ExportConfig(run=exported[0], out=str(tmp_path / "p.stablehlo"),
+                                  format="stablehlo", precision="fp16", cache="features",
+                                  inputs=str(rec)))
+    meta = json.loads(deploy.metadata_path(out).read_text())
+    assert set(meta["parity"]) == {"random", "recorded"} and meta["precision"] == "fp16"
+    params, _, model, _ = load_any(exported[0])
+    feats = np.asarray(inference.make_frame_features(model, params)(frames))   # [2, 3, C]
+    with np.load(deploy.inputs_path(out)) as z:
+        np.testing.assert_array_equal(z["recorded.input.frame"], frames[:, -1])
+        np.testing.assert_allclose(z["recorded.input.past_features"], feats[:, :2], atol=1e-6)
+        np.testing.assert_allclose(z["recorded.reference.frame_feature"], feats[:, 2],
+                                   atol=1e-5)
+    assert main(["check-export", str(out), "repeats=1"]) == 0
+    assert "recorded" in capsys.readouterr().out
+
+
+@pytest.mark.skipif(not _have_onnx(), reason="jax2onnx / onnxruntime not installed")
+def test_cached_onnx_export_acts_like_the_uncached_artefact(artefacts, capsys):
+    path = artefacts("onnx", "fp32", "features")
+    assert path.name == "policy-cached.onnx"
+    meta = json.loads(deploy.metadata_path(path).read_text())
+    assert meta["passed"] and meta["cache"] == "features"
+    policy = deploy.Policy.load(path)
+    assert [i.name for i in policy.runner.session.get_inputs()] == list(deploy.CACHED_INPUTS)
+    assert [o.name for o in policy.runner.session.get_outputs()] == list(deploy.CACHED_OUTPUTS)
+    ref = deploy.Policy.load(artefacts("stablehlo", "fp32"))
+    for (a, _), (b, _) in zip(*_episode([ref, policy], steps=3), strict=True):
+        np.testing.assert_allclose(b, a, atol=1e-4, rtol=0)
+    assert main(["check-export", str(path), "repeats=1"]) == 0
+    assert capsys.readouterr().out.strip().endswith("PASS")
+
+
+def test_export_rejects_a_bad_cache(exported):
+    from s2e_jax.config import ConfigError
+
+    for fmt in ("stablehlo", "onnx", "msgpack"):
+        with pytest.raises(ConfigError, match="cache"):
+            export_run(ExportConfig(run=exported[0], format=fmt, cache="frames"))
+    with pytest.raises(ConfigError, match="cache"):
+        export_run(ExportConfig(run=exported[0], cache="features"))          # msgpack
