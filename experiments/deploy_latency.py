@@ -1,11 +1,13 @@
 """CPU latency of one decision (``Policy.act`` + ``controller``, batch 1) per export format.
 
     JAX_PLATFORMS=cpu python -m experiments.deploy_latency [models=tiny,small] [calls=200]
-        [formats=msgpack,stablehlo,onnx] [out=results/deploy-latency.md]
+        [formats=msgpack,stablehlo,onnx] [caches=none,features] [out=results/deploy-latency.md]
 
 Per model (random weights; ``tiny`` with 4 anchors as in the tests, ``small`` as named) the
-policy is written as ``policy.msgpack`` and exported with ``s2e export`` to each format and
-precision (each export runs its parity check); then each artefact is loaded with
+policy is written as ``policy.msgpack`` and exported with ``s2e export`` to each format,
+precision and cache (``none``: the program runs the CNN on all k+1 frames; ``features``: on
+the current frame only, ``Policy`` keeps the past frames' features) (each export runs its
+parity check); then each artefact is loaded with
 ``s2e_jax.deploy.Policy.load`` and timed over ``calls`` decisions (a new random frame
 each, after 10 warm-up calls): p50 / p99 wall time of ``act`` + ``controller``.
 ``msgpack`` is the flax policy jitted in this process (what ``Policy.load`` does with it).
@@ -43,6 +45,7 @@ class DeployLatencyConfig:
     out_dir: str = "runs"
     models: tuple[str, ...] = ("tiny", "small")
     formats: tuple[str, ...] = ("msgpack", "stablehlo", "onnx")
+    caches: tuple[str, ...] = ("none", "features")   # stablehlo / onnx: export cache=
     calls: int = 200                    # timed decisions per artefact
     out: str = ""                       # also write the table to this file
 
@@ -96,28 +99,34 @@ def run(cfg: DeployLatencyConfig) -> str:
             src = pathlib.Path(tmp) / name / "policy.msgpack"
             src.parent.mkdir()
             make_policy_file(name, src)
-            runs = [("msgpack", "fp32", src)] if "msgpack" in cfg.formats else []
+            runs = [("msgpack", "fp32", "none", src)] if "msgpack" in cfg.formats else []
             for fmt in ("stablehlo", "onnx"):
                 if fmt not in cfg.formats:
                     continue
                 for prec in ("fp32", "fp16"):
-                    t = time.perf_counter()
-                    out = export_run(ExportConfig(run=str(src), format=fmt, precision=prec))
-                    print(f"  export {name} {fmt} {prec}: {time.perf_counter() - t:.1f} s")
-                    runs.append((fmt, prec, out))
-            for fmt, prec, path in runs:
+                    for cache in cfg.caches:
+                        t = time.perf_counter()
+                        out = export_run(ExportConfig(run=str(src), format=fmt,
+                                                      precision=prec, cache=cache))
+                        print(f"  export {name} {fmt} {prec} cache {cache}: "
+                              f"{time.perf_counter() - t:.1f} s")
+                        runs.append((fmt, prec, cache, out))
+            for fmt, prec, cache, path in runs:
                 p50, p99 = time_policy(path, cfg.calls)
                 size = path.stat().st_size / 1e6
-                rows.append((name, fmt, prec, size, p50, p99))
-                print(f"{name:6s} {fmt:10s} {prec}  {size:7.2f} MB  p50 {p50:7.2f} ms  "
-                      f"p99 {p99:7.2f} ms")
+                rows.append((name, fmt, prec, cache, size, p50, p99))
+                print(f"{name:6s} {fmt:10s} {prec} {cache:8s} {size:7.2f} MB  p50 {p50:7.2f} ms"
+                      f"  p99 {p99:7.2f} ms")
     date = datetime.date.today().isoformat()
     lines = [f"{os.cpu_count()}-core CPU ({platform.processor() or platform.machine()}), "
-             f"{date}, `python -m experiments.deploy_latency calls={cfg.calls}`, "
+             f"{date}, `python -m experiments.deploy_latency models={','.join(cfg.models)} "
+             f"formats={','.join(cfg.formats)} caches={','.join(cfg.caches)} "
+             f"calls={cfg.calls}`, "
              "batch 1, one decision = `Policy.act` + `controller`", "",
-             "| model | format | precision | file MB | p50 ms | p99 ms |",
-             "|---|---|---|---:|---:|---:|"]
-    lines += [f"| {n} | {f} | {p} | {s:.2f} | {a:.2f} | {b:.2f} |" for n, f, p, s, a, b in rows]
+             "| model | format | precision | cache | file MB | p50 ms | p99 ms |",
+             "|---|---|---|---|---:|---:|---:|"]
+    lines += [f"| {n} | {f} | {p} | {c} | {s:.2f} | {a:.2f} | {b:.2f} |"
+              for n, f, p, c, s, a, b in rows]
     text = "\n".join(lines)
     with Run(cfg.out_dir, cfg.name, cfg, tensorboard=False) as run_:
         run_.path("latency.md").write_text(text + "\n")
