@@ -30,7 +30,7 @@ from s2e_jax import ppo
 from s2e_jax.config import ConfigError
 from s2e_jax.loop import HostLoop, due
 from s2e_jax.models.config import GoalMode, ModelConfig, named
-from s2e_jax.models.inference import model_obs
+from s2e_jax.models.inference import encode_cached, frame_maps, model_obs
 from s2e_jax.models.policy import pretrained_encoder, with_encoder
 from s2e_jax.models.rl import RLPolicy, from_pretrained, trainable_mask
 from s2e_jax.parallel import data_mesh, initialize_distributed, shardings, synced
@@ -206,32 +206,23 @@ def _policy(s: Setup, params, obs, key, cfg: FinetuneConfig):
     return _act(s, params, o, memory, kmask, key, cfg)
 
 
-def _features(s: Setup, params, images):
-    """``[B, n, H, W, 3]`` -> feature maps ``[B, n, h, w, C]``."""
-    f = s.rl.apply({"params": params}, images.reshape((-1,) + images.shape[2:]),
-                   method=RLPolicy.frame_features)
-    return f.reshape(images.shape[:2] + f.shape[1:])
-
-
 def past_features(s: Setup, params, obs):
     """Pooled features of the past frames of ``obs`` ``[B, k, C]`` (the rollout's cache)."""
     k = s.model_cfg.context
-    return _features(s, params, obs["frames"][:, :k]).mean((2, 3))
+    return frame_maps(s.rl, {"params": params}, obs["frames"][:, :k]).mean((2, 3))
 
 
 def _policy_cached(s: Setup, params, obs, past, fresh, key, cfg: FinetuneConfig):
     """``_policy`` with the past frames' pooled features ``past [B, k, C]`` carried from the
-    previous steps: the CNN runs on the current frame and the goal image only. A world that
-    just restarted (``fresh``) holds its first frame k + 1 times (the env's reset), so its
-    past is that frame's features. Returns ``_act``'s outputs and the next step's past."""
+    previous steps (``inference.encode_cached``): the CNN runs on the current frame and the
+    goal image only (re-encoded each step: a world that restarts gets a new goal); ``fresh``
+    marks the worlds that just restarted. Returns ``_act``'s outputs and the next past."""
     b = obs["frames"].shape[0]
-    f = _features(s, params, jp.stack([obs["frames"][:, -1], obs["goal_image"]], 1))
-    now = f[:, 0].mean((1, 2))                                              # [B, C]
-    past = jp.where(fresh[:, None, None], jp.broadcast_to(now[:, None], past.shape), past)
+    v = {"params": params}
+    f = frame_maps(s.rl, v, jp.stack([obs["frames"][:, -1], obs["goal_image"]], 1))
     o = model_obs(obs, cfg.spacing)
-    memory, kmask = s.rl.apply({"params": params}, past, f[:, 0], f[:, 1], o["goal_point"],
-                               jp.full((b,), s.goal_mode), method=RLPolicy.encode_features)
-    nxt_past = jp.concatenate([past[:, 1:], now[:, None]], 1)    # the env's history shift
+    memory, kmask, nxt_past = encode_cached(s.rl, v, past, f[:, 0], f[:, 1], o["goal_point"],
+                                            jp.full((b,), s.goal_mode), fresh)
     return _act(s, params, o, memory, kmask, key, cfg), nxt_past
 
 

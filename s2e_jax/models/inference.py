@@ -50,6 +50,38 @@ def _bc_action(cfg: ModelConfig, out: dict, anchors, rng, sample: bool):
     return gmm_action(losses.layer_gmm(out, -1), out["scale"][-1], rng, sample)[0]
 
 
+def frame_maps(model, variables, images: jax.Array) -> jax.Array:
+    """``images [B, n, H, W, 3]`` uint8 -> CNN feature maps ``[B, n, h, w, C]`` float32."""
+    f = model.apply(variables, images.reshape((-1,) + images.shape[2:]),
+                    method=type(model).frame_features)
+    return f.reshape(images.shape[:2] + f.shape[1:])
+
+
+def encode_cached(model, variables, past, now_map, goal_map, goal_point, goal_mode,
+                  fresh=None):
+    """One step of the feature cache shared by the RL rollout, closed-loop evaluation and
+    the ``cache=features`` export: the encoder from the past frames' pooled features.
+
+    Args:
+        model, variables: an ``S2EPolicy`` or ``RLPolicy`` and its variables.
+        past: ``[B, k, C]`` the last k frames' pooled features, oldest first.
+        now_map, goal_map: feature maps ``[B, h, w, C]`` of the current frame and goal image.
+        goal_point: ``[B, 2]`` normalised by the spacing; goal_mode: ``[B]`` int.
+        fresh: optional ``[B]`` bool, worlds whose episode just began: their history is the
+            first frame k + 1 times (the env's reset), so their past is the frame's feature.
+
+    Returns:
+        ``(memory [B, L, d], mask [B, L], next past [B, k, C])``; the next past drops the
+        oldest feature and appends the current frame's (the env's history shift).
+    """
+    now = now_map.mean((1, 2))                                              # [B, C]
+    if fresh is not None:
+        past = jp.where(fresh[:, None, None], jp.broadcast_to(now[:, None], past.shape), past)
+    memory, mask = model.apply(variables, past, now_map, goal_map, goal_point, goal_mode,
+                               method=type(model).encode_features)
+    return memory, mask, jp.concatenate([past[:, 1:], now[:, None]], 1)
+
+
 def make_policy(cfg: ModelConfig, params, anchors: jax.Array, *, spacing: float = 0.25,
                 goal: str = "both", sample: bool = False) -> Callable:
     """A BC policy as a function of the env's observation.
@@ -90,30 +122,23 @@ def make_cached_policy(cfg: ModelConfig, params, anchors: jax.Array, *, kind: st
     anchors = jp.asarray(anchors)
     k = cfg.context
 
-    def features(images):
-        n = images.shape[:2]
-        f = model.apply(variables, images.reshape((-1,) + images.shape[2:]),
-                        method=type(model).frame_features)
-        return f.reshape(n + f.shape[1:])
-
     def start(obs):
-        f = features(jp.concatenate([obs["frames"][:, :k], obs["goal_image"][:, None]], 1))
+        f = frame_maps(model, variables,
+                       jp.concatenate([obs["frames"][:, :k], obs["goal_image"][:, None]], 1))
         return dict(past=f[:, :k].mean((2, 3)), goal=f[:, k])
 
     def step(obs, cache, rng):
-        now = features(obs["frames"][:, -1:])[:, 0]                         # [B, h, w, C]
+        now = frame_maps(model, variables, obs["frames"][:, -1:])[:, 0]     # [B, h, w, C]
         o = model_obs(obs, spacing)
         b = now.shape[0]
-        memory, mask = model.apply(variables, cache["past"], now, cache["goal"],
-                                   o["goal_point"], jp.full((b,), goal_mode),
-                                   method=type(model).encode_features)
+        memory, mask, past = encode_cached(model, variables, cache["past"], now, cache["goal"],
+                                           o["goal_point"], jp.full((b,), goal_mode))
         if kind == "rl":
             gmm, scale, _ = model.apply(variables, memory, mask, anchors, method=RLPolicy.heads)
             wp = gmm_action(gmm, scale, rng, sample)[0]
         else:
             out, _ = model.apply(variables, memory, mask, anchors, method=S2EPolicy.decode)
             wp = _bc_action(cfg, out, anchors, rng, sample)
-        past = jp.concatenate([cache["past"][:, 1:], now.mean((1, 2))[:, None]], 1)
         return wp * spacing, dict(cache, past=past)
 
     return start, step
@@ -262,17 +287,13 @@ def make_cached_export_fn(cfg: ModelConfig, params, anchors, *, kind: str = "bc"
     @jax.jit
     def apply(p, frame, past_features, goal_point, goal_image, goal_mode):
         v = {"params": jax.tree.map(_f32, p)}   # staged: an fp16 export keeps fp16 constants
-        b = frame.shape[0]
-        seq = jp.stack([frame, goal_image], 1)                              # [B, 2, H, W, 3]
-        fmap = model.apply(v, seq.reshape((-1,) + seq.shape[2:]),
-                           method=type(model).frame_features)
-        fmap = fmap.reshape((b, 2) + fmap.shape[1:])                        # [B, 2, h, w, C]
-        memory, mask = model.apply(v, past_features.astype(jp.float32), fmap[:, 0], fmap[:, 1],
-                                   goal_point.astype(jp.float32) / spacing,
-                                   goal_mode.astype(jp.int32),
-                                   method=type(model).encode_features)
+        fmap = frame_maps(model, v, jp.stack([frame, goal_image], 1))       # [B, 2, h, w, C]
+        memory, mask, past = encode_cached(model, v, past_features.astype(jp.float32),
+                                           fmap[:, 0], fmap[:, 1],
+                                           goal_point.astype(jp.float32) / spacing,
+                                           goal_mode.astype(jp.int32))
         return _export_outputs(cfg, model, v, memory, mask, anchors, kind, spacing) + (
-            fmap[:, 0].mean((1, 2)),)
+            past[:, -1],)
 
     def fn(frame, past_features, goal_point, goal_image, goal_mode):
         return apply(params, frame, past_features, goal_point, goal_image, goal_mode)
