@@ -3,7 +3,7 @@
 from __future__ import annotations
 
 import dataclasses
-from typing import Literal
+from typing import ClassVar, Literal
 
 Task = Literal["empty", "obstacle", "pedestrian", "both", "mixed"]   # mixed: one per episode
 Split = Literal["train", "heldout"]
@@ -11,22 +11,35 @@ TASKS: tuple[str, ...] = ("empty", "obstacle", "pedestrian", "both")
 
 
 @dataclasses.dataclass(frozen=True)
-class RewardConfig:
-    """Scales of the named reward terms (paper appendix, "Details of Reward function designs")."""
+class RewardScales:
+    """Scales of the named reward terms (``envs.sidewalk.reward_terms``; paper appendix,
+    "Details of Reward function designs"); 0 turns a term off."""
 
-    goal_coarse: float = 1.0        # 1 - tanh(d_g / 10)
-    goal_fine: float = 1.0          # 1 - tanh(d_g / 2)
-    sigma_coarse: float = 10.0
-    sigma_fine: float = 2.0
+    goal_coarse: float = 1.0        # 1 - tanh(d_g / sigma_coarse)
+    goal_fine: float = 1.0          # 1 - tanh(d_g / sigma_fine)
     # R_vel = 1 - cos(v, p_rel) / |p_rel|; as a penalty (negative scale) it favours alignment.
     vel_align: float = -0.1
     arrival: float = 2000.0         # sparse, terminates
-    obstacle_proximity: float = -0.001   # x clip(1 / (d_o + 1e-5), 20)
-    proximity_clip: float = 20.0
+    obstacle_proximity: float = -0.001   # x clip(1 / (d_o + 1e-5), proximity_clip)
     collision: float = -200.0       # sparse, terminates in training mode
     offwalk: float = -10.0          # leaving the walkable area, terminates
     trajectory: float = -0.00005    # x distance to the reference path
     heading: float = -0.005         # x sum_t |d theta_t| over the step's physics substeps
+
+
+@dataclasses.dataclass(frozen=True)
+class RewardConfig:
+    """The reward: term ``scales`` and the terms' shape parameters."""
+
+    # a config saved before the scales had their own section (config.json of older runs)
+    # names them at this level: typed_config moves them under ``scales``
+    MOVED: ClassVar[dict[str, str]] = {f.name: f"scales.{f.name}"
+                                       for f in dataclasses.fields(RewardScales)}
+
+    scales: RewardScales = RewardScales()
+    sigma_coarse: float = 10.0      # goal_coarse = 1 - tanh(d_g / sigma_coarse), metres
+    sigma_fine: float = 2.0         # goal_fine = 1 - tanh(d_g / sigma_fine), metres
+    proximity_clip: float = 20.0    # obstacle_proximity = min(1 / d_o, proximity_clip)
 
 
 @dataclasses.dataclass(frozen=True)

@@ -63,8 +63,8 @@ def pd_control(waypoints: jax.Array, index: int, dt: float, v_max: float, w_max:
 
 def reward_terms(cfg: EnvConfig, layout, xy, xy0, ped_pos, ex: dict, hit, off, turn) -> dict:
     """The unscaled reward terms of one navigation step (paper appendix, "Details of Reward
-    function designs"); ``SidewalkEnv.reward_names`` lists them, ``cfg.reward`` scales them.
-    ``ex``: ``metrics.update``'s extras (``d_goal``, ``arrived``, ``new_contact``,
+    function designs"); ``SidewalkEnv.reward_names`` lists them, ``cfg.reward.scales`` scales
+    them. ``ex``: ``metrics.update``'s extras (``d_goal``, ``arrived``, ``new_contact``,
     ``deviation``)."""
     rcfg = cfg.reward
     d_goal = ex["d_goal"]
@@ -293,7 +293,7 @@ class SidewalkEnv:
                                      cfg.max_collisions)
         off = ~scene_lib.walkable(layout, xy)
         terms = reward_terms(cfg, layout, xy, xy0, ped_pos, ex, hit, off, turn)
-        scaled = {k: v * getattr(cfg.reward, k) for k, v in terms.items()}
+        scaled = {k: v * getattr(cfg.reward.scales, k) for k, v in terms.items()}
         reward = sum(scaled.values())
 
         arrived = ex["arrived"]

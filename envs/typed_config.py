@@ -151,12 +151,31 @@ def from_dict(cls: type[T], data: Mapping[str, Any], *, prefix: str = "") -> T:
         raise ConfigError(f"{where}: expected a mapping, got {type(data).__name__}")
     hints = _hints(cls)
     names = [f.name for f in dataclasses.fields(cls)]
+    data = _migrate(cls, data)
     unknown = [k for k in data if k not in names]
     if unknown:
         k = unknown[0]
         raise ConfigError(f"unknown config key {prefix}{k!s}{_suggest(k, names)}")
     kwargs = {k: _check(hints[k], v, prefix + k) for k, v in data.items()}
     return cls(**kwargs)
+
+
+def _migrate(cls, data: Mapping[str, Any]) -> Mapping[str, Any]:
+    """Keys a config class has moved (its ``MOVED = {old key: "section.key"}``) put where
+    they live now, so a config saved before the move still loads."""
+    moved = getattr(cls, "MOVED", {})
+    if not any(k in moved for k in data):
+        return data
+    out: dict[str, Any] = {k: v for k, v in data.items() if k not in moved}
+    for k, v in data.items():
+        if k in moved:
+            *path, leaf = moved[k].split(".")
+            node = out
+            for part in path:
+                node[part] = dict(node.get(part, {}))
+                node = node[part]
+            node.setdefault(leaf, v)        # the new place wins if both are given
+    return out
 
 
 def _parse_str(tp, text: str, key: str) -> Any:
@@ -227,6 +246,10 @@ def replace(cfg: T, key: str, text_or_value: Any, *, _prefix: str = "") -> T:
     head, _, rest = key.partition(".")
     names = [f.name for f in dataclasses.fields(cfg)]
     full = _prefix + head
+    moved = getattr(type(cfg), "MOVED", {})
+    if head not in names and head in moved:
+        raise ConfigError(f"config key {_prefix}{key} is now {_prefix}{moved[head]}"
+                          f"{('.' + rest) if rest else ''}")
     if head not in names:
         raise ConfigError(f"unknown config key {_prefix}{key}{_suggest(head, names)}")
     current = getattr(cfg, head)

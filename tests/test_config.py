@@ -17,7 +17,7 @@ import pytest
 from hypothesis import HealthCheck, given, settings
 from hypothesis import strategies as st
 
-from envs.config import CameraConfig, EnvConfig, RewardConfig, SceneConfig
+from envs.config import CameraConfig, EnvConfig, RewardConfig, RewardScales, SceneConfig
 from s2e_jax import cli
 from s2e_jax import config as C
 from s2e_jax.config import ConfigError
@@ -83,7 +83,7 @@ def test_dotted_overrides_typed_values():
         "task=pedestrian",
         "--mode", "eval",
         "camera.depth=false",
-        "reward.collision=-50",
+        "reward.scales.collision=-50",
         "scene.goal_distance=[4,20]",
     ])
     assert cfg.scene.max_pedestrians == 4 and type(cfg.scene.max_pedestrians) is int
@@ -94,13 +94,13 @@ def test_dotted_overrides_typed_values():
     assert cfg.task == "pedestrian"
     assert cfg.mode == "eval"
     assert cfg.camera.depth is False
-    assert cfg.reward.collision == -50.0 and type(cfg.reward.collision) is float
+    assert cfg.reward.scales.collision == -50.0 and type(cfg.reward.scales.collision) is float
     assert cfg.scene.goal_distance == (4.0, 20.0)
     assert all(type(x) is float for x in cfg.scene.goal_distance)
     # Everything not overridden keeps the paper defaults.
     assert cfg.scene.max_box_obstacles == 12
     assert cfg.camera.history == 10
-    assert cfg.reward.arrival == 2000.0
+    assert cfg.reward.scales.arrival == 2000.0
     assert cfg.episode_steps == 250
     assert cfg.split == "train"
 
@@ -295,7 +295,7 @@ def test_to_dict_is_plain_json():
 
 def test_json_round_trip(tmp_path):
     cfg = C.apply_overrides(BASE, ["task=obstacle", "camera.height=32", "camera.depth=false",
-                                   "scene.goal_distance=[4,20]", "reward.arrival=10"])
+                                   "scene.goal_distance=[4,20]", "reward.scales.arrival=10"])
     path = C.save_json(cfg, tmp_path / "sub" / "config.json")
     assert path == tmp_path / "sub" / "config.json" and path.exists()
     assert not list(tmp_path.rglob("*.tmp"))
@@ -310,7 +310,27 @@ def test_from_dict_partial_uses_defaults():
     cfg = C.from_dict(EnvConfig, {"camera": {"height": 32}, "task": "empty"})
     assert cfg == EnvConfig(task="empty", camera=CameraConfig(height=32))
     assert C.from_dict(EnvConfig, {}) == BASE
-    assert C.from_dict(RewardConfig, {"collision": -1}).collision == -1.0
+    assert C.from_dict(RewardConfig, {"scales": {"collision": -1}}).scales.collision == -1.0
+
+
+def test_reward_scales_moved_into_their_section():
+    """A config saved before ``reward.scales`` existed (scales beside the shape parameters)
+    loads with its scales in the section; the old override key says where it went."""
+    old = {"goal_coarse": 0.5, "sigma_coarse": 7.0, "collision": -1, "heading": 0.0}
+    r = C.from_dict(RewardConfig, old)
+    assert r.scales.goal_coarse == 0.5 and r.scales.collision == -1.0 and r.scales.heading == 0
+    assert r.sigma_coarse == 7.0 and r.scales.arrival == RewardScales().arrival
+    env = C.from_dict(EnvConfig, {"task": "empty", "reward": old})
+    assert env.reward == r
+    # the new place wins if a file names both
+    assert C.from_dict(RewardConfig, {"collision": -1, "scales": {"collision": -2}}
+                       ).scales.collision == -2.0
+    with pytest.raises(ConfigError, match=r"reward.collision is now reward.scales.collision"):
+        C.apply_overrides(BASE, ["reward.collision=-50"])
+    # every reward term the env computes has a scale
+    from envs.sidewalk import SidewalkEnv
+
+    assert SidewalkEnv.reward_names() == tuple(f.name for f in dataclasses.fields(RewardScales))
 
 
 def test_from_dict_extra_key():
@@ -390,7 +410,7 @@ def test_describe_rows():
     assert rows["camera.depth"] == ("bool", True)
     assert rows["control_dt"] == ("float", 0.2)
     assert rows["scene.goal_distance"][1] == (5.0, 30.0)
-    assert rows["reward.arrival"] == ("float", 2000.0)
+    assert rows["reward.scales.arrival"] == ("float", 2000.0)
     assert rows["task"][1] == "both"
     assert "camera" not in rows and "scene" not in rows  # sections are flattened
     assert len(rows) == 13 + 13 + 6 + 12   # env, scene, camera, reward keys
@@ -398,7 +418,7 @@ def test_describe_rows():
 
 # --------------------------------------------------------------------------- property
 INT_KEYS = ["scene.max_pedestrians", "camera.height", "episode_steps", "horizon"]
-FLOAT_KEYS = ["control_dt", "camera.fov_deg", "reward.collision", "scene.crossing_prob"]
+FLOAT_KEYS = ["control_dt", "camera.fov_deg", "reward.scales.collision", "scene.crossing_prob"]
 
 
 def _get(cfg, key):
@@ -472,7 +492,7 @@ def test_fake_command_help_lists_config_keys(fake_cli, capsys):
             cli.main(argv)
         assert info.value.code == 0
         out = capsys.readouterr().out
-        for key in ("camera.height", "scene.max_pedestrians", "reward.collision", "task"):
+        for key in ("camera.height", "scene.max_pedestrians", "reward.scales.collision", "task"):
             assert key in out
         assert "small" in out and "tiny" in out
         assert "--show-config" in out and "--preset" in out and "--config" in out
@@ -653,6 +673,6 @@ def test_real_command_show_config_round_trip(cmd, capsys, tmp_path):
 
 
 def test_float_special_values_round_trip(tmp_path):
-    cfg = C.apply_overrides(BASE, ["reward.collision=-inf", "control_dt=inf"])
-    assert cfg.reward.collision == -math.inf
+    cfg = C.apply_overrides(BASE, ["reward.scales.collision=-inf", "control_dt=inf"])
+    assert cfg.reward.scales.collision == -math.inf
     assert C.load_json(EnvConfig, C.save_json(cfg, tmp_path / "c.json")) == cfg
