@@ -14,6 +14,7 @@ from __future__ import annotations
 
 import dataclasses
 import json
+import sys
 import time
 
 import jax
@@ -68,9 +69,12 @@ def measure(model_name: str, per_device: int, dtype: str, steps: int, peak: floa
     b = jax.device_put(b, batch_sh)
     state, anchors = jax.device_put((pretrain.init_state(cfg, anchors), anchors), repl)
     fn = jax.jit(lambda st, bb, a: pretrain.train_step(cfg, st, bb, a), donate_argnums=0)
+    what = f"{model_name} {dtype} batch {batch} on {devices} device(s)"
+    _say(f"{what}: compiling the AGDM step")
     t0 = time.perf_counter()
     compiled = fn.lower(state, b, anchors).compile()
     compile_s = time.perf_counter() - t0
+    _say(f"{what}: compiled in {compile_s:.1f} s; timing {steps} steps")
     cost = compiled.cost_analysis()
     cost = cost[0] if isinstance(cost, (list, tuple)) else cost
     flops = float(cost.get("flops", float("nan"))) if cost else float("nan")
@@ -90,6 +94,11 @@ def measure(model_name: str, per_device: int, dtype: str, steps: int, peak: floa
             "mfu": model_flops / dt / (peak * 1e12 * devices), "xla_flops_per_step": flops,
             "xla_mfu": flops / dt / (peak * 1e12), "compile_s": compile_s,
             "device": jax.devices()[0].device_kind}
+
+
+def _say(msg: str) -> None:
+    """What the benchmark is doing (stderr, so the stdout rows stay JSON lines)."""
+    print(f"bench pretrain: {msg}", file=sys.stderr, flush=True)
 
 
 def forward_flops(model, batch: int) -> float:
