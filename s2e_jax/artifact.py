@@ -62,7 +62,7 @@ from s2e_jax import config as config_lib
 from s2e_jax import deploy, export
 from s2e_jax.config import ConfigError
 from s2e_jax.models.config import GoalMode, ModelConfig
-from s2e_jax.models.inference import make_cached_export_fn, make_export_fn, make_frame_features
+from s2e_jax.models.inference import make_cached_export_fn, make_export_fn, make_frame_maps
 from s2e_jax.restore import load_any, restore_run
 
 TOLERANCES = {"fp32": (2e-3, 2e-4), "fp16": (1e-2, 1e-2)}        # (rtol, atol)
@@ -82,24 +82,32 @@ def sha256_file(path) -> str:
     return h.hexdigest()
 
 
-def io_table(model: dict, anchors: int, cache: str = "none", width: int = 0) -> dict:
+def io_table(model: dict, anchors: int, cache: str = "none",
+             fmap: tuple[int, int, int] | None = None) -> dict:
     """Names, dtypes, shapes (``B`` symbolic) and meaning of the artefact's inputs / outputs
-    (``cache=features``: ``width`` is the feature width C)."""
+    (``cache=features``: ``fmap`` is the CNN feature map's shape ``(h, w, C)``)."""
     k, s, t = model["context"], model["image_size"], model["horizon"]
     row = lambda n, d, sh, doc: dict(name=n, dtype=d, shape=sh, doc=doc)
     if cache == "features":
+        h, w, c = fmap
         seen = [row("frame", "uint8", ["B", s, s, 3], "RGB frame now, NHWC"),
-                row("past_features", "float32", ["B", k, width],
+                row("past_features", "float32", ["B", k, c],
                     "the last k frames' frame_feature, oldest first, 0.2 s apart")]
+        goal = row("goal_map", "float32", ["B", h, w, c],
+                   "the goal image's frame_map (zeros when unused)")
+        feature = [row("frame_feature", "float32", ["B", c],
+                       "the frame's pooled CNN feature map (push into past_features)"),
+                   row("frame_map", "float32", ["B", h, w, c],
+                       "the frame's CNN feature map (of a goal image: its goal_map)")]
     else:
         seen = [row("frames", "uint8", ["B", k + 1, s, s, 3],
                     "RGB frame history NHWC, oldest first, last = now, 0.2 s apart")]
-    feature = [row("frame_feature", "float32", ["B", width],
-                   "the frame's pooled CNN feature map (push into past_features)")]
+        goal = row("goal_image", "uint8", ["B", s, s, 3], "RGB image taken at the goal")
+        feature = []
     return dict(
         inputs=seen + [
             row("goal_point", "float32", ["B", 2], "goal in the robot frame, metres"),
-            row("goal_image", "uint8", ["B", s, s, 3], "RGB image taken at the goal"),
+            goal,
             row("goal_mode", "int32", ["B"],
                 ", ".join(f"{int(m)} {m.name.lower()}" for m in GoalMode))],
         outputs=[row("waypoints", "float32", ["B", anchors, t, 2],
@@ -107,13 +115,13 @@ def io_table(model: dict, anchors: int, cache: str = "none", width: int = 0) -> 
                  row("mode_weights", "float32", ["B", anchors], "mixture weights"),
                  row("velocity_scale", "float32", ["B", anchors],
                      "per-mode velocity scale (normalised by the waypoint spacing)")]
-        + (feature if cache == "features" else []))
+        + feature)
 
 
 def random_inputs(model: dict, n: int = 4, seed: int = 0, cache: str = "none",
-                  width: int = 0) -> dict:
+                  fmap: tuple[int, int, int] | None = None) -> dict:
     """Random inputs of batch ``n`` (``cache=features``: standard normal past features
-    ``[n, k, width]``)."""
+    ``[n, k, C]`` and goal maps ``[n, h, w, C]``, ``fmap = (h, w, C)``)."""
     rng = np.random.default_rng(seed)
     k1, s = model["context"] + 1, model["image_size"]
     x = dict(frames=rng.integers(0, 256, (n, k1, s, s, 3), dtype=np.uint8),
@@ -122,17 +130,22 @@ def random_inputs(model: dict, n: int = 4, seed: int = 0, cache: str = "none",
              goal_mode=(np.arange(n) % 4).astype(np.int32))
     if cache != "features":
         return x
-    past = rng.normal(size=(n, k1 - 1, width)).astype(np.float32)
-    return dict(frame=x.pop("frames")[:, -1], past_features=past, **x)
+    past = rng.normal(size=(n, k1 - 1, fmap[-1])).astype(np.float32)
+    goal_map = rng.normal(size=(n,) + tuple(fmap)).astype(np.float32)
+    del x["goal_image"]
+    return dict(frame=x.pop("frames")[:, -1], past_features=past, goal_point=x["goal_point"],
+                goal_map=goal_map, goal_mode=x["goal_mode"])
 
 
-def cached_inputs(x: dict, features) -> dict:
-    """Frame-history inputs -> those of a ``cache=features`` artefact: the last frame and the
-    pooled features ``features(frames[:, :k]) [N, k, C]`` of the ones before it."""
+def cached_inputs(x: dict, maps) -> dict:
+    """Frame-history inputs -> those of a ``cache=features`` artefact: the last frame, the
+    pooled feature maps ``maps(frames[:, :k]).mean((2, 3)) [N, k, C]`` of the ones before it
+    and the goal image's map ``maps(goal_image) [N, h, w, C]``."""
     frames = x["frames"]
-    past = np.asarray(features(frames[:, :-1]), np.float32)
-    return dict(frame=frames[:, -1], past_features=past,
-                **{k: v for k, v in x.items() if k != "frames"})
+    past = np.asarray(maps(frames[:, :-1]), np.float32).mean((2, 3))
+    return dict(frame=frames[:, -1], past_features=past, goal_point=x["goal_point"],
+                goal_map=np.asarray(maps(x["goal_image"]), np.float32),
+                goal_mode=x["goal_mode"])
 
 
 def recorded_inputs(path: str) -> dict:
@@ -201,30 +214,32 @@ def _fp16(params):
     return jax.tree.map(cast, params)
 
 
-def _specs(model: dict, batch, cache: str = "none", width: int = 0):
+def _specs(model: dict, batch, cache: str = "none", fmap: tuple[int, int, int] | None = None):
     import jax
     import jax.numpy as jp
 
     k, s = model["context"], model["image_size"]
-    seen = [jax.ShapeDtypeStruct((batch, k + 1, s, s, 3), jp.uint8)] if cache == "none" else [
-        jax.ShapeDtypeStruct((batch, s, s, 3), jp.uint8),
-        jax.ShapeDtypeStruct((batch, k, width), jp.float32)]
-    return seen + [jax.ShapeDtypeStruct((batch, 2), jp.float32),
-                   jax.ShapeDtypeStruct((batch, s, s, 3), jp.uint8),
-                   jax.ShapeDtypeStruct((batch,), jp.int32)]
+    spec = jax.ShapeDtypeStruct
+    if cache == "none":
+        seen, goal = [spec((batch, k + 1, s, s, 3), jp.uint8)], spec((batch, s, s, 3), jp.uint8)
+    else:
+        seen = [spec((batch, s, s, 3), jp.uint8), spec((batch, k, fmap[-1]), jp.float32)]
+        goal = spec((batch,) + tuple(fmap), jp.float32)
+    return seen + [spec((batch, 2), jp.float32), goal, spec((batch,), jp.int32)]
 
 
 def build_stablehlo(fn, model: dict, platforms: tuple[str, ...], cache: str = "none",
-                    width: int = 0) -> bytes:
+                    fmap: tuple[int, int, int] | None = None) -> bytes:
     import jax
 
     (b,) = jax.export.symbolic_shape("B")
     exp = jax.export.export(jax.jit(fn), platforms=tuple(platforms))(
-        *_specs(model, b, cache, width))
+        *_specs(model, b, cache, fmap))
     return bytes(exp.serialize())
 
 
-def build_onnx(fn, model: dict, cache: str = "none", width: int = 0) -> bytes:
+def build_onnx(fn, model: dict, cache: str = "none",
+               fmap: tuple[int, int, int] | None = None) -> bytes:
     try:
         from jax2onnx import to_onnx
     except ImportError as e:
@@ -232,7 +247,7 @@ def build_onnx(fn, model: dict, cache: str = "none", width: int = 0) -> bytes:
                           f"(pip install jax2onnx onnxruntime): {e}") from e
     logging.getLogger("onnx_ir").setLevel(logging.ERROR)     # one warning per constant
     names_in, names_out = deploy.io_names(cache)
-    m = to_onnx(fn, inputs=_specs(model, "B", cache, width), input_names=list(names_in),
+    m = to_onnx(fn, inputs=_specs(model, "B", cache, fmap), input_names=list(names_in),
                 output_names=list(names_out), model_name="s2e_policy")
     return m.SerializeToString()
 
@@ -258,24 +273,24 @@ def export_artefact(cfg) -> pathlib.Path:
         base = base.parent if base.is_file() else base
         out = base / (f"policy{'-cached' if cached else ''}"
                       f"{'-fp16' if cfg.precision == 'fp16' else ''}.{cfg.format}")
-    features = make_frame_features(model_cfg, params, kind=kind)
+    maps = make_frame_maps(model_cfg, params, kind=kind)
     s = model_cfg.image_size
-    width = int(jax.eval_shape(features, jax.ShapeDtypeStruct((1, s, s, 3), jp.uint8))
-                .shape[-1]) if cached else 0
+    fmap = tuple(int(d) for d in jax.eval_shape(
+        maps, jax.ShapeDtypeStruct((1, s, s, 3), jp.uint8)).shape[1:]) if cached else None
     make = make_cached_export_fn if cached else make_export_fn
     weights = _fp16(params) if cfg.precision == "fp16" else params
     fn = make(model_cfg, weights, anchors, kind=kind, spacing=spacing)
     t0 = time.perf_counter()
     if cfg.format == "stablehlo":
-        blob = build_stablehlo(fn, model, cfg.platforms, cfg.cache, width)
+        blob = build_stablehlo(fn, model, cfg.platforms, cfg.cache, fmap)
     else:
-        blob = build_onnx(fn, model, cfg.cache, width)
+        blob = build_onnx(fn, model, cfg.cache, fmap)
     build_s = time.perf_counter() - t0
 
-    sets = {"random": random_inputs(model, seed=cfg.seed, cache=cfg.cache, width=width)}
+    sets = {"random": random_inputs(model, seed=cfg.seed, cache=cfg.cache, fmap=fmap)}
     if cfg.inputs:
         rec = recorded_inputs(cfg.inputs)
-        sets["recorded"] = cached_inputs(rec, features) if cached else rec
+        sets["recorded"] = cached_inputs(rec, maps) if cached else rec
     ref_fn = jax.jit(make(model_cfg, params, anchors, kind=kind, spacing=spacing))
     runner = deploy.StableHLORunner(blob, cfg.cache) if cfg.format == "stablehlo" else \
         deploy.OnnxRunner(blob, cache=cfg.cache)
@@ -307,9 +322,10 @@ def export_artefact(cfg) -> pathlib.Path:
             artefact=out.name, artefact_sha256=hashlib.sha256(blob).hexdigest(),
             inputs_file=npz_file.name, inputs_sha256=sha256_file(tmp[2]),
             precision=cfg.precision, cache=cfg.cache,
-            **(dict(feature_width=width) if cached else {}), batch="symbolic (B: any size)",
+            **(dict(feature_width=fmap[-1], feature_map_shape=list(fmap)) if cached else {}),
+            batch="symbolic (B: any size)",
             platforms=list(cfg.platforms) if cfg.format == "stablehlo" else ["onnxruntime"],
-            **io_table(model, int(np.asarray(anchors).shape[0]), cfg.cache, width),
+            **io_table(model, int(np.asarray(anchors).shape[0]), cfg.cache, fmap),
             tolerance=dict(rtol=rtol, atol=atol, rule="|artefact - ref| <= atol + rtol*|ref|"),
             parity=results, passed=True, model=model, kind=kind, spacing=spacing,
             step=header.get("step"), source=src, build_s=round(build_s, 2),
@@ -382,12 +398,12 @@ def check_export(path, repeats: int = 50) -> dict:
     report["errors"] += [f"sha256 of the {k} differs from the metadata"
                          for k, ok in hashes.items() if not ok]
     rtol, atol = meta["tolerance"]["rtol"], meta["tolerance"]["atol"]
-    cache = meta.get("cache", "none")
-    names_in, names_out = deploy.io_names(cache)
+    names_in, names_out = deploy.meta_io_names(meta)        # older cached: goal_image in
     try:
         blob = path.read_bytes()
-        runner = deploy.StableHLORunner(blob, cache) if meta["artefact_format"] == "stablehlo" \
-            else deploy.OnnxRunner(blob, cache=cache)
+        runner = deploy.StableHLORunner(blob, names=(names_in, names_out)) \
+            if meta["artefact_format"] == "stablehlo" \
+            else deploy.OnnxRunner(blob, names=(names_in, names_out))
     except Exception as e:  # noqa: BLE001 - a corrupt artefact raises anything
         report["errors"].append(f"the artefact does not load: {type(e).__name__}: {e}"[:300])
         return report

@@ -30,8 +30,8 @@ from s2e_jax.models.config import GoalMode  # no jax: a plain enum
 INPUTS = ("frames", "goal_point", "goal_image", "goal_mode")
 OUTPUTS = ("waypoints", "mode_weights", "velocity_scale")
 # cache=features (models.inference.make_cached_export_fn; same names, without jax)
-CACHED_INPUTS = ("frame", "past_features", "goal_point", "goal_image", "goal_mode")
-CACHED_OUTPUTS = OUTPUTS + ("frame_feature",)
+CACHED_INPUTS = ("frame", "past_features", "goal_point", "goal_map", "goal_mode")
+CACHED_OUTPUTS = OUTPUTS + ("frame_feature", "frame_map")
 CACHES = ("none", "features")
 
 
@@ -40,6 +40,14 @@ def io_names(cache: str = "none") -> tuple[tuple[str, ...], tuple[str, ...]]:
     if cache not in CACHES:
         raise ValueError(f"cache must be none or features, got {cache!r}")
     return (INPUTS, OUTPUTS) if cache == "none" else (CACHED_INPUTS, CACHED_OUTPUTS)
+
+
+def meta_io_names(meta: dict) -> tuple[tuple[str, ...], tuple[str, ...]]:
+    """``(inputs, outputs)`` of an artefact from its metadata's io table (an older
+    ``cache=features`` artefact took ``goal_image``), else ``io_names`` of its cache."""
+    if "inputs" in meta and "outputs" in meta:
+        return tuple(r["name"] for r in meta["inputs"]), tuple(r["name"] for r in meta["outputs"])
+    return io_names(meta.get("cache", "none"))
 
 # (v_max m/s, w_max rad/s) of envs/robots (WheeledRobot, QuadrupedRobot, HumanoidRobot);
 # tests/test_deploy.py checks them against the robot classes
@@ -71,12 +79,12 @@ def inputs_path(artefact: str | pathlib.Path) -> pathlib.Path:
 # ----------------------------------------------------------------------------- runners
 class StableHLORunner:
     """A serialised ``jax.export.Exported`` (jax only): ``runner(*inputs) -> {output: array}``
-    in the order of ``io_names(cache)``."""
+    in the order of ``io_names(cache)`` (or ``names``: ``(inputs, outputs)``)."""
 
-    def __init__(self, blob: bytes, cache: str = "none"):
+    def __init__(self, blob: bytes, cache: str = "none", names=None):
         import jax
 
-        self.inputs, self.outputs = io_names(cache)
+        self.inputs, self.outputs = names or io_names(cache)
         self.exported = jax.export.deserialize(bytearray(blob))
         self._call = jax.jit(self.exported.call)
 
@@ -88,10 +96,10 @@ class StableHLORunner:
 class OnnxRunner:
     """An ONNX model (onnxruntime, CPU): ``runner(*inputs) -> {output: array}``."""
 
-    def __init__(self, blob: bytes, threads: int = 0, cache: str = "none"):
+    def __init__(self, blob: bytes, threads: int = 0, cache: str = "none", names=None):
         import onnxruntime as ort
 
-        self.inputs, self.outputs = io_names(cache)
+        self.inputs, self.outputs = names or io_names(cache)
         opts = ort.SessionOptions()
         if threads:
             opts.intra_op_num_threads = threads
@@ -139,8 +147,9 @@ def load_runner(path: str | pathlib.Path):
         raise FileNotFoundError(f"policy {path}: its metadata {meta_file.name} is missing")
     meta = json.loads(meta_file.read_text())
     blob = pathlib.Path(path).read_bytes()
-    cache = meta.get("cache", "none")
-    runner = StableHLORunner(blob, cache) if fmt == "stablehlo" else OnnxRunner(blob, cache=cache)
+    names = meta_io_names(meta)
+    runner = StableHLORunner(blob, names=names) if fmt == "stablehlo" else \
+        OnnxRunner(blob, names=names)
     return runner, meta
 
 
@@ -158,7 +167,14 @@ class Policy:
         self.cache = info.get("cache", "none")       # features: the artefact takes past features
         self.frames: np.ndarray | None = None        # [k+1, H, W, 3], oldest first
         self.features: np.ndarray | None = None      # cache=features: [k, C], oldest first
+        self.goal_image: np.ndarray | None = None    # cache=features: the last goal image and
+        self.goal_map: np.ndarray | None = None      # its feature map [1, h, w, C]
         self.last: dict | None = None                # the last call's outputs (batch 1)
+        if self.cache == "features":
+            if "feature_map_shape" not in info:
+                raise ValueError("an older cache=features artefact (it takes goal_image, not "
+                                 "goal_map): export it again")
+            self.map_shape = tuple(int(d) for d in info["feature_map_shape"])   # (h, w, C)
 
     @classmethod
     def load(cls, path: str | pathlib.Path) -> Policy:
@@ -166,8 +182,9 @@ class Policy:
         return cls(*load_runner(path))
 
     def reset(self) -> None:
-        """Forget the frame (or feature) history (a new episode): the next frame fills it."""
-        self.frames = self.features = None
+        """Forget the frame (or feature) history and the cached goal map (a new episode): the
+        next frame fills the history."""
+        self.frames = self.features = self.goal_image = self.goal_map = None
 
     def _check_image(self, image, what: str) -> np.ndarray:
         image = np.asarray(image)
@@ -195,27 +212,43 @@ class Policy:
         mode = (GoalMode.BOTH if point and image else GoalMode.POINT if point
                 else GoalMode.IMAGE if image else GoalMode.NONE)
         s = self.image_size
-        gi = (np.zeros((s, s, 3), np.uint8) if goal_image is None
-              else self._check_image(goal_image, "goal_image"))
-        gp = np.zeros(2, np.float32) if goal_point_m is None else \
-            np.asarray(goal_point_m, np.float32).reshape(2)
-        goal = (gp[None], gi[None], np.array([int(mode)], np.int32))
+        gi = None if goal_image is None else self._check_image(goal_image, "goal_image")
+        gp = np.zeros((1, 2), np.float32) if goal_point_m is None else \
+            np.asarray(goal_point_m, np.float32).reshape(1, 2)
+        gm = np.array([int(mode)], np.int32)
         if self.cache == "features":
-            out = self._act_cached(self._check_image(frame, "frame"), goal)
+            out = self._act_cached(self._check_image(frame, "frame"), gp, self._goal_map(gi), gm)
         else:
-            out = self.runner(self.push(frame)[None], *goal)
+            gi = np.zeros((s, s, 3), np.uint8) if gi is None else gi
+            out = self.runner(self.push(frame)[None], gp, gi[None], gm)
         self.last = out
         best = int(np.argmax(out["mode_weights"][0]))
         return np.asarray(out["waypoints"][0, best], np.float32)
 
-    def _act_cached(self, frame: np.ndarray, goal: tuple) -> dict:
+    def _zero_past(self) -> np.ndarray:
+        return np.zeros((1, self.context, self.map_shape[-1]), np.float32)
+
+    def _goal_map(self, image: np.ndarray | None) -> np.ndarray:
+        """``[1, h, w, C]``: the cached map of the goal image; a goal image other (by value)
+        than the last one's (or the first after a reset) is encoded by one call with it as
+        ``frame`` (zero past features and goal map: ``frame_map`` depends on neither). No goal
+        image: zeros."""
+        if image is None:
+            return np.zeros((1,) + self.map_shape, np.float32)
+        if self.goal_image is None or not np.array_equal(image, self.goal_image):
+            out = self.runner(image[None], self._zero_past(), np.zeros((1, 2), np.float32),
+                              np.zeros((1,) + self.map_shape, np.float32),
+                              np.array([int(GoalMode.NONE)], np.int32))
+            self.goal_image, self.goal_map = image.copy(), out["frame_map"]
+        return self.goal_map
+
+    def _act_cached(self, frame: np.ndarray, goal_point, goal_map, goal_mode) -> dict:
         """One call of a ``cache=features`` artefact; pushes ``frame``'s feature. The first
         call after a reset first runs on zero past features for the frame's feature alone
         (it does not depend on them), fills the history with it and runs again."""
+        goal = (goal_point, goal_map, goal_mode)
         if self.features is None:
-            c = int(self.info["feature_width"])
-            zeros = np.zeros((1, self.context, c), np.float32)
-            first = self.runner(frame[None], zeros, *goal)
+            first = self.runner(frame[None], self._zero_past(), *goal)
             self.features = np.repeat(first["frame_feature"], self.context, 0)
         out = self.runner(frame[None], self.features[None], *goal)
         self.features = np.concatenate([self.features[1:], out["frame_feature"]], 0)

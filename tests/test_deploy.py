@@ -331,55 +331,94 @@ def test_cached_export_passes_parity_and_lists_the_cached_io(artefacts, capsys):
     assert path.name == "policy-cached.stablehlo"
     meta = json.loads(deploy.metadata_path(path).read_text())
     assert meta["passed"] and meta["cache"] == "features" and meta["feature_width"] == C
+    h, w, c = meta["feature_map_shape"]
+    assert c == C and h * w > 1                                     # the model's, not pooled
     io = {r["name"]: r["shape"] for r in meta["inputs"] + meta["outputs"]}
     assert [r["name"] for r in meta["inputs"]] == list(deploy.CACHED_INPUTS)
     assert [r["name"] for r in meta["outputs"]] == list(deploy.CACHED_OUTPUTS)
     assert io["frame"] == ["B", 16, 16, 3] and io["past_features"] == ["B", 2, C]
+    assert io["goal_map"] == io["frame_map"] == ["B", h, w, C]
     assert io["frame_feature"] == ["B", C] and io["waypoints"] == ["B", 4, 4, 2]
     assert set(meta["parity"]["random"]) == set(deploy.CACHED_OUTPUTS)
     assert all(r["ok"] for r in meta["parity"]["random"].values())
     with np.load(deploy.inputs_path(path)) as z:
         assert z["random.input.frame"].shape == (4, 16, 16, 3)
         assert z["random.input.past_features"].shape == (4, 2, C)
+        assert z["random.input.goal_map"].shape == z["random.reference.frame_map"].shape \
+            == (4, h, w, C)
         assert z["random.reference.frame_feature"].shape == (4, C)
-        assert "random.input.frames" not in z.files
+        assert "random.input.frames" not in z.files and "random.input.goal_image" not in z.files
     assert main(["check-export", str(path), "repeats=1"]) == 0
     out = capsys.readouterr().out
-    assert "frame_feature" in out and out.strip().endswith("PASS")
+    assert "frame_map" in out and out.strip().endswith("PASS")
     uncached = json.loads(deploy.metadata_path(artefacts("stablehlo", "fp32")).read_text())
     assert uncached["cache"] == "none" and "feature_width" not in uncached
 
 
-def _episode(policies, steps=5, seed=7):
-    """Each policy's waypoints over one episode of changing frames and goals, a reset, and
-    two more decisions (the first after the reset included)."""
+def _goal_images(seed=7):
     rng = np.random.default_rng(seed)
+    return rng.integers(0, 256, (2, 16, 16, 3), dtype=np.uint8)
+
+
+def _episode(policies, steps=5, seed=7):
+    """Each policy's waypoints over one episode of changing frames and goals (the goal image
+    changes at step 3), a reset, and two more decisions (the first after the reset
+    included)."""
+    rng = np.random.default_rng(seed + 1)
     frames = rng.integers(0, 256, (steps + 2, 16, 16, 3), dtype=np.uint8)
-    goal_img = rng.integers(0, 256, (16, 16, 3), dtype=np.uint8)
-    goals = [([3.0, -1.0], goal_img), ([2.5, 0.5], goal_img), ([2.0, 1.0], None),
-             (None, goal_img), ([1.0, 0.2], goal_img), (None, None), ([0.5, 0.5], goal_img)]
+    g1, g2 = _goal_images(seed)
+    goals = [([3.0, -1.0], g1), ([2.5, 0.5], g1.copy()), ([2.0, 1.0], None),
+             (None, g2), ([1.0, 0.2], g2.copy()), (None, None), ([0.5, 0.5], g2)]
     out = [[] for _ in policies]
     for t in range(steps + 2):
         if t == steps:
             for p in policies:
                 p.reset()
-        gp, gi = goals[t % len(goals)]
+        gp, gi = goals[t if t < steps else t - steps + 5]            # the last two after it
         for o, p in zip(out, policies, strict=True):
             o.append((p.act(frames[t], gp, gi), p.last["mode_weights"][0]))
     return out
 
 
-def test_cached_policy_acts_like_the_uncached_artefact(artefacts):
-    """The feature history of a cached artefact gives the uncached program's actions (an
-    independent path: the CNN on all k+1 frames) over an episode, from the first call on."""
+class _Counting:
+    """Wraps a runner; records the ``frame`` of each call."""
+
+    def __init__(self, runner):
+        self.runner, self.frames = runner, []
+
+    def __call__(self, *args):
+        self.frames.append(args[0][0].copy())
+        return self.runner(*args)
+
+
+def test_cached_policy_acts_like_the_uncached_artefact(exported, artefacts):
+    """The feature history and cached goal map of a cached artefact give the uncached
+    program's actions (an independent path: the CNN on all k+1 frames and the goal image)
+    over an episode, from the first call on; a goal image is encoded once, again when it
+    changes or after a reset."""
+    from s2e_jax.models import inference
+    from s2e_jax.restore import load_any
+
     ref = deploy.Policy.load(artefacts("stablehlo", "fp32"))
     cached = deploy.Policy.load(artefacts("stablehlo", "fp32", "features"))
     assert cached.cache == "features" and ref.cache == "none"
+    cached.runner = counting = _Counting(cached.runner)
     for (a, wa), (b, wb) in zip(*_episode([ref, cached]), strict=True):
         np.testing.assert_allclose(b, a, atol=1e-4, rtol=0)
         np.testing.assert_allclose(wb, wa, atol=1e-5, rtol=0)
     assert cached.frames is None and cached.features.shape == (2, C)
     assert (cached.features[0] != cached.features[1]).any()        # two different frames
+    # calls: 3 (encode g1, fill, act) + 1 + 1 + 2 (encode g2, act) + 1, reset, 2 (fill, act)
+    # + 2 (encode g2 again, act)
+    g1, g2 = _goal_images()
+    assert len(counting.frames) == 12
+    assert sum(np.array_equal(f, g1) for f in counting.frames) == 1
+    assert sum(np.array_equal(f, g2) for f in counting.frames) == 2
+    params, _, model, _ = load_any(exported[0])
+    flax_map = np.asarray(inference.make_frame_maps(model, params)(g2[None]))
+    assert cached.goal_map.shape == (1,) + tuple(cached.map_shape)
+    np.testing.assert_allclose(cached.goal_map, flax_map, atol=1e-5, rtol=0)
+    np.testing.assert_array_equal(cached.goal_image, g2)
 
 
 def test_cached_export_checks_recorded_inputs_with_flax_features(exported, tmp_path, capsys):
@@ -389,8 +428,9 @@ def test_cached_export_checks_recorded_inputs_with_flax_features(exported, tmp_p
     rng = np.random.default_rng(6)
     rec = tmp_path / "obs.npz"
     frames = rng.integers(0, 256, (2, 3, 16, 16, 3), dtype=np.uint8)
+    goal_image = rng.integers(0, 256, (2, 16, 16, 3), dtype=np.uint8)
     np.savez(rec, frames=frames, goal_point=np.array([[4.0, -0.5], [1.0, 2.0]], np.float32),
-             goal_image=rng.integers(0, 256, (2, 16, 16, 3), dtype=np.uint8))
+             goal_image=goal_image)
     out = export_run(ExportConfig(run=exported[0], out=str(tmp_path / "p.stablehlo"),
                                   format="stablehlo", precision="fp16", cache="features",
                                   inputs=str(rec)))
@@ -398,11 +438,14 @@ def test_cached_export_checks_recorded_inputs_with_flax_features(exported, tmp_p
     assert set(meta["parity"]) == {"random", "recorded"} and meta["precision"] == "fp16"
     params, _, model, _ = load_any(exported[0])
     feats = np.asarray(inference.make_frame_features(model, params)(frames))   # [2, 3, C]
+    goal_maps = np.asarray(inference.make_frame_maps(model, params)(goal_image))
     with np.load(deploy.inputs_path(out)) as z:
         np.testing.assert_array_equal(z["recorded.input.frame"], frames[:, -1])
         np.testing.assert_allclose(z["recorded.input.past_features"], feats[:, :2], atol=1e-6)
+        np.testing.assert_allclose(z["recorded.input.goal_map"], goal_maps, atol=1e-6)
         np.testing.assert_allclose(z["recorded.reference.frame_feature"], feats[:, 2],
                                    atol=1e-5)
+        assert z["recorded.reference.frame_map"].shape == goal_maps.shape
     assert main(["check-export", str(out), "repeats=1"]) == 0
     assert "recorded" in capsys.readouterr().out
 
@@ -417,7 +460,7 @@ def test_cached_onnx_export_acts_like_the_uncached_artefact(artefacts, capsys):
     assert [i.name for i in policy.runner.session.get_inputs()] == list(deploy.CACHED_INPUTS)
     assert [o.name for o in policy.runner.session.get_outputs()] == list(deploy.CACHED_OUTPUTS)
     ref = deploy.Policy.load(artefacts("stablehlo", "fp32"))
-    for (a, _), (b, _) in zip(*_episode([ref, policy], steps=3), strict=True):
+    for (a, _), (b, _) in zip(*_episode([ref, policy]), strict=True):
         np.testing.assert_allclose(b, a, atol=1e-4, rtol=0)
     assert main(["check-export", str(path), "repeats=1"]) == 0
     assert capsys.readouterr().out.strip().endswith("PASS")

@@ -217,8 +217,8 @@ def make_rl_policy(cfg: ModelConfig, rl_params, anchors: jax.Array, *, spacing: 
 
 EXPORT_INPUTS = ("frames", "goal_point", "goal_image", "goal_mode")
 EXPORT_OUTPUTS = ("waypoints", "mode_weights", "velocity_scale")
-CACHED_INPUTS = ("frame", "past_features", "goal_point", "goal_image", "goal_mode")
-CACHED_OUTPUTS = EXPORT_OUTPUTS + ("frame_feature",)
+CACHED_INPUTS = ("frame", "past_features", "goal_point", "goal_map", "goal_mode")
+CACHED_OUTPUTS = EXPORT_OUTPUTS + ("frame_feature", "frame_map")
 
 
 def _f32(x):
@@ -272,46 +272,56 @@ def make_export_fn(cfg: ModelConfig, params, anchors, *, kind: str = "bc",
 def make_cached_export_fn(cfg: ModelConfig, params, anchors, *, kind: str = "bc",
                           spacing: float = 0.25) -> Callable:
     """The feature-cached exported program (``s2e export ... cache=features``): the CNN sees
-    the current frame and the goal image only; the past frames come as pooled features.
+    the current frame only; the past frames come as pooled features and the goal image as
+    its feature map.
 
     ``(frame [B, H, W, 3] uint8, past_features [B, k, C] float32 (the last k frames' pooled
-    ``frame_feature``, oldest first), goal_point [B, 2] metres, goal_image [B, H, W, 3] uint8,
-    goal_mode [B] int32) -> (waypoints [B, M, T, 2] metres, mode_weights [B, M],
-    velocity_scale [B, M], frame_feature [B, C] float32)``: the outputs of ``make_export_fn``
-    for ``frames`` = those k frames + ``frame``, and ``frame``'s pooled feature
-    (``frame_features(.).mean((1, 2))``) to push into the history. ``frame_feature`` does not
-    depend on ``past_features``. fp16 ``params`` as in ``make_export_fn``."""
+    ``frame_feature``, oldest first), goal_point [B, 2] metres, goal_map [B, h, w, C] float32
+    (the goal image's ``frame_map``), goal_mode [B] int32) -> (waypoints [B, M, T, 2] metres,
+    mode_weights [B, M], velocity_scale [B, M], frame_feature [B, C] float32, frame_map
+    [B, h, w, C] float32)``: the outputs of ``make_export_fn`` for ``frames`` = those k frames
+    + ``frame`` and that goal image, ``frame``'s CNN feature map (``frame_features(.)``; a goal
+    image's ``goal_map`` is the ``frame_map`` of a call with it as ``frame``) and its pooled
+    feature (``frame_map.mean((1, 2))``) to push into the history. ``frame_feature`` and
+    ``frame_map`` depend on ``frame`` only, not on ``past_features`` or ``goal_map``. fp16
+    ``params`` as in ``make_export_fn``."""
     anchors = jp.asarray(anchors, jp.float32)
     model = RLPolicy(cfg) if kind == "rl" else S2EPolicy(cfg)
 
     @jax.jit
-    def apply(p, frame, past_features, goal_point, goal_image, goal_mode):
+    def apply(p, frame, past_features, goal_point, goal_map, goal_mode):
         v = {"params": jax.tree.map(_f32, p)}   # staged: an fp16 export keeps fp16 constants
-        fmap = frame_maps(model, v, jp.stack([frame, goal_image], 1))       # [B, 2, h, w, C]
-        memory, mask, past = encode_cached(model, v, past_features.astype(jp.float32),
-                                           fmap[:, 0], fmap[:, 1],
+        now = frame_maps(model, v, frame[:, None])[:, 0]                    # [B, h, w, C]
+        memory, mask, past = encode_cached(model, v, past_features.astype(jp.float32), now,
+                                           goal_map.astype(jp.float32),
                                            goal_point.astype(jp.float32) / spacing,
                                            goal_mode.astype(jp.int32))
         return _export_outputs(cfg, model, v, memory, mask, anchors, kind, spacing) + (
-            past[:, -1],)
+            past[:, -1], now)
 
-    def fn(frame, past_features, goal_point, goal_image, goal_mode):
-        return apply(params, frame, past_features, goal_point, goal_image, goal_mode)
+    def fn(frame, past_features, goal_point, goal_map, goal_mode):
+        return apply(params, frame, past_features, goal_point, goal_map, goal_mode)
 
     return fn
+
+
+def make_frame_maps(cfg: ModelConfig, params, *, kind: str = "bc") -> Callable:
+    """``maps(images [..., H, W, 3] uint8) -> [..., h, w, C]`` float32: each image's CNN
+    feature map (``frame_features``), the ``goal_map`` ``make_cached_export_fn`` takes."""
+    model = RLPolicy(cfg) if kind == "rl" else S2EPolicy(cfg)
+
+    @jax.jit
+    def maps(images):
+        lead = images.shape[:-3]
+        f = frame_maps(model, {"params": params}, images.reshape((-1, 1) + images.shape[-3:]))
+        return f.reshape(lead + f.shape[2:])
+
+    return maps
 
 
 def make_frame_features(cfg: ModelConfig, params, *, kind: str = "bc") -> Callable:
     """``features(images [..., H, W, 3] uint8) -> [..., C]`` float32: each image's pooled
     feature map (``frame_features(.).mean((1, 2))``), the history ``make_cached_export_fn``
     takes as ``past_features``."""
-    model = RLPolicy(cfg) if kind == "rl" else S2EPolicy(cfg)
-
-    @jax.jit
-    def features(images):
-        lead = images.shape[:-3]
-        f = model.apply({"params": params}, images.reshape((-1,) + images.shape[-3:]),
-                        method=type(model).frame_features)
-        return f.mean((1, 2)).reshape(lead + f.shape[-1:])
-
-    return features
+    maps = make_frame_maps(cfg, params, kind=kind)
+    return jax.jit(lambda images: maps(images).mean((-3, -2)))
