@@ -15,29 +15,35 @@ out velocity_scale  f32     [B, M]                  per-mode velocity scale (nor
 ==================  ======  ======================  ==========================================
 
 ``cache=features`` (default name ``policy-cached[-fp16].FORMAT``) writes the program of
-``make_cached_export_fn`` instead: the CNN runs on the current frame (and the goal image)
-only, the past frames come as their pooled features, and the current frame's feature comes
-back to be pushed into that history (``deploy.Policy`` keeps it):
+``make_cached_export_fn`` instead: the CNN runs once per call, on the current frame only; the
+past frames come as their pooled features and the goal image as its feature map, and the
+current frame's feature and map come back (``deploy.Policy`` pushes the feature into the
+history and takes the map of a call with the goal image as ``frame`` as the goal map):
 
 ==================  ======  ======================  ==========================================
 in  frame           uint8   [B, H, W, 3]            RGB frame now
 in  past_features   f32     [B, k, C]               the last k frames' frame_feature, oldest 1st
 in  goal_point      f32     [B, 2]                  as above
-in  goal_image      uint8   [B, H, W, 3]            as above
+in  goal_map        f32     [B, h, w, C]            the goal image's frame_map (zeros: unused)
 in  goal_mode       int32   [B]                     as above
 out waypoints, mode_weights, velocity_scale         as above
 out frame_feature   f32     [B, C]                  frame's pooled CNN feature map
+out frame_map       f32     [B, h, w, C]            frame's CNN feature map
 ==================  ======  ======================  ==========================================
 
-The metadata then records ``cache: "features"`` and ``feature_width`` (C).
+``frame_feature`` and ``frame_map`` depend on ``frame`` only. The metadata then records
+``cache: "features"``, ``feature_width`` (C) and ``feature_map_shape`` ([h, w, C]);
+``check-export`` takes the io names from the metadata's io table, so it still replays older
+artefacts (a cached one of before took ``goal_image``).
 
 The batch dimension ``B`` is symbolic in both formats (any batch size runs). ``precision=fp16``
 stores the weights in float16 (cast to float32 inside the program); inputs and outputs are
 float32 / uint8 / int32 as above either way.
 
 At export the artefact is run on random inputs (and the recorded ones of ``inputs=FILE.npz``,
-keys ``frames, goal_point, goal_image[, goal_mode]``; a cached export takes their last frame
-and the flax features of the k before it) against the flax policy in float32; an
+keys ``frames, goal_point, goal_image[, goal_mode]``; a cached export takes their last frame,
+the flax features of the k before it and the flax map of the goal image; its random inputs
+have standard normal past features and goal maps) against the flax policy in float32; an
 element off by more than ``atol + rtol * |reference|`` (fp32: 2e-3 / 2e-4, fp16: 1e-2 / 1e-2)
 fails the export and removes the artefact. Beside the artefact ``ARTEFACT.json`` holds the io
 table, precision, parity errors, model config and the sha256 of the source policy and of the

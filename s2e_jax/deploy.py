@@ -8,10 +8,12 @@ policy's k-frame history itself: call it once per decision at the policy's rate 
 frames the model was trained on are 0.2 s apart); the first call (or the first after
 ``reset()``) fills the history with that frame, as the simulator's reset does. A
 feature-cached artefact (``s2e export ... cache=features``, ``policy-cached.*``) runs the CNN
-on the current frame only: ``Policy`` then keeps the last k frames' pooled features
-``[k, C]`` (the artefact's ``frame_feature`` output) instead of the frames, and its first
-call after a reset runs the program twice (once for the frame's feature, which fills the
-history; once for the action), so it acts exactly as the frame history does.
+once per call, on the current frame only: ``Policy`` then keeps the last k frames' pooled
+features ``[k, C]`` (the artefact's ``frame_feature`` output) instead of the frames, and the
+goal image's feature map ``[h, w, C]`` (``frame_map`` of one extra call with the goal image as
+``frame``, made when the goal image differs by value from the last one or is the first after
+a reset; no goal image: zeros). Its first call after a reset runs the program once more for
+the frame's feature, which fills the history; so it acts exactly as the frame history does.
 ``controller(waypoints, robot)`` turns waypoints into a (v, w) command with the simulator's
 rule (``envs.sidewalk.pd_control``) and the robot's limits (``envs/robots``). This module
 imports neither mujoco nor ``envs``.
