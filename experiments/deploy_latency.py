@@ -5,9 +5,9 @@
 
 Per model (random weights; ``tiny`` with 4 anchors as in the tests, ``small`` as named) the
 policy is written as ``policy.msgpack`` and exported with ``s2e export`` to each format,
-precision and cache (``none``: the program runs the CNN on all k+1 frames; ``features``: on
-the current frame only, ``Policy`` keeps the past frames' features) (each export runs its
-parity check); then each artefact is loaded with
+precision and cache (``none``: the program runs the CNN on all k+1 frames and the goal image;
+``features``: on the current frame only, ``Policy`` keeps the past frames' features and the
+goal image's map) (each export runs its parity check); then each artefact is loaded with
 ``s2e_jax.deploy.Policy.load`` and timed over ``calls`` decisions (a new random frame
 each, after 10 warm-up calls): p50 / p99 wall time of ``act`` + ``controller``.
 ``msgpack`` is the flax policy jitted in this process (what ``Policy.load`` does with it).

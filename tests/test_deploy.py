@@ -474,3 +474,21 @@ def test_export_rejects_a_bad_cache(exported):
             export_run(ExportConfig(run=exported[0], format=fmt, cache="frames"))
     with pytest.raises(ConfigError, match="cache"):
         export_run(ExportConfig(run=exported[0], cache="features"))          # msgpack
+
+
+def test_io_names_come_from_the_metadata_and_an_older_cached_artefact_is_refused():
+    """check-export replays an artefact with the io names of its own metadata (an older
+    cached artefact took goal_image); Policy refuses such an artefact (no goal map shape)."""
+    row = lambda n: dict(name=n)
+    old = dict(cache="features", feature_width=C,
+               inputs=[row(n) for n in ("frame", "past_features", "goal_point", "goal_image",
+                                        "goal_mode")],
+               outputs=[row(n) for n in deploy.OUTPUTS + ("frame_feature",)],
+               model=dict(context=2, image_size=16, horizon=4))
+    assert deploy.meta_io_names(old) == (
+        ("frame", "past_features", "goal_point", "goal_image", "goal_mode"),
+        deploy.OUTPUTS + ("frame_feature",))
+    assert deploy.meta_io_names(dict(cache="features")) == deploy.io_names("features")
+    assert deploy.meta_io_names({}) == (deploy.INPUTS, deploy.OUTPUTS)
+    with pytest.raises(ValueError, match="export it again"):
+        deploy.Policy(None, old)
