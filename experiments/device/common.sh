@@ -16,5 +16,8 @@ POL=/tmp/bc_small.msgpack
 bc_policy() {
   if [ -f $POL ]; then echo "policy: warm machine" | tee -a $L
   elif [ -f .devpol/bc_small.msgpack ]; then cp .devpol/bc_small.msgpack $POL; echo "policy: carried .devpol" | tee -a $L
-  else cat experiments/device/bc_small.part-* > $POL; echo "policy: carried parts" | tee -a $L; fi; }
+  elif ls experiments/device/bc_small.part-* >/dev/null 2>&1; then
+    cat experiments/device/bc_small.part-* > $POL; echo "policy: carried parts" | tee -a $L
+  else echo "no BC policy: carry .devpol/bc_small.msgpack (call_bc.sh makes one)" | tee -a $L
+    exit 1; fi; }
 nvidia-smi --query-gpu=name,memory.total --format=csv >> $L; nproc >> $L; T0=$(date +%s)
