@@ -437,8 +437,9 @@ def test_cached_export_checks_recorded_inputs_with_flax_features(exported, tmp_p
     meta = json.loads(deploy.metadata_path(out).read_text())
     assert set(meta["parity"]) == {"random", "recorded"} and meta["precision"] == "fp16"
     params, _, model, _ = load_any(exported[0])
-    feats = np.asarray(inference.make_frame_features(model, params)(frames))   # [2, 3, C]
-    goal_maps = np.asarray(inference.make_frame_maps(model, params)(goal_image))
+    maps = inference.make_frame_maps(model, params)
+    feats = np.asarray(maps(frames)).mean((-3, -2))                            # [2, 3, C]
+    goal_maps = np.asarray(maps(goal_image))
     with np.load(deploy.inputs_path(out)) as z:
         np.testing.assert_array_equal(z["recorded.input.frame"], frames[:, -1])
         np.testing.assert_allclose(z["recorded.input.past_features"], feats[:, :2], atol=1e-6)

@@ -50,6 +50,11 @@ def _bc_action(cfg: ModelConfig, out: dict, anchors, rng, sample: bool):
     return gmm_action(losses.layer_gmm(out, -1), out["scale"][-1], rng, sample)[0]
 
 
+def policy_module(cfg: ModelConfig, kind: str = "bc"):
+    """The flax module of a ``bc`` (``S2EPolicy``) or ``rl`` (``RLPolicy``) policy."""
+    return RLPolicy(cfg) if kind == "rl" else S2EPolicy(cfg)
+
+
 def frame_maps(model, variables, images: jax.Array) -> jax.Array:
     """``images [B, n, H, W, 3]`` uint8 -> CNN feature maps ``[B, n, h, w, C]`` float32."""
     f = model.apply(variables, images.reshape((-1,) + images.shape[2:]),
@@ -117,7 +122,7 @@ def make_cached_policy(cfg: ModelConfig, params, anchors: jax.Array, *, kind: st
     ``[B, k, C]`` and the goal image's feature map come from the cache. Same actions as the
     stateless policy while the env shifts its frame history by one per step."""
     goal_mode = int(GoalMode.parse(goal))
-    model = RLPolicy(cfg) if kind == "rl" else S2EPolicy(cfg)
+    model = policy_module(cfg, kind)
     variables = {"params": params}
     anchors = jp.asarray(anchors)
     k = cfg.context
@@ -252,7 +257,7 @@ def make_export_fn(cfg: ModelConfig, params, anchors, *, kind: str = "bc",
     ``make_rl_policy`` is ``waypoints[b, argmax(mode_weights[b])]``. ``params`` may hold
     float16 leaves (an fp16 export): they are cast to float32 inside the program."""
     anchors = jp.asarray(anchors, jp.float32)
-    model = RLPolicy(cfg) if kind == "rl" else S2EPolicy(cfg)
+    model = policy_module(cfg, kind)
 
     @jax.jit
     def apply(p, frames, goal_point, goal_image, goal_mode):
@@ -286,7 +291,7 @@ def make_cached_export_fn(cfg: ModelConfig, params, anchors, *, kind: str = "bc"
     ``frame_map`` depend on ``frame`` only, not on ``past_features`` or ``goal_map``. fp16
     ``params`` as in ``make_export_fn``."""
     anchors = jp.asarray(anchors, jp.float32)
-    model = RLPolicy(cfg) if kind == "rl" else S2EPolicy(cfg)
+    model = policy_module(cfg, kind)
 
     @jax.jit
     def apply(p, frame, past_features, goal_point, goal_map, goal_mode):
@@ -308,7 +313,7 @@ def make_cached_export_fn(cfg: ModelConfig, params, anchors, *, kind: str = "bc"
 def make_frame_maps(cfg: ModelConfig, params, *, kind: str = "bc") -> Callable:
     """``maps(images [..., H, W, 3] uint8) -> [..., h, w, C]`` float32: each image's CNN
     feature map (``frame_features``), the ``goal_map`` ``make_cached_export_fn`` takes."""
-    model = RLPolicy(cfg) if kind == "rl" else S2EPolicy(cfg)
+    model = policy_module(cfg, kind)
 
     @jax.jit
     def maps(images):
@@ -318,10 +323,3 @@ def make_frame_maps(cfg: ModelConfig, params, *, kind: str = "bc") -> Callable:
 
     return maps
 
-
-def make_frame_features(cfg: ModelConfig, params, *, kind: str = "bc") -> Callable:
-    """``features(images [..., H, W, 3] uint8) -> [..., C]`` float32: each image's pooled
-    feature map (``frame_features(.).mean((1, 2))``), the history ``make_cached_export_fn``
-    takes as ``past_features``."""
-    maps = make_frame_maps(cfg, params, kind=kind)
-    return jax.jit(lambda images: maps(images).mean((-3, -2)))
