@@ -164,11 +164,15 @@ def _migrate(cls, data: Mapping[str, Any]) -> Mapping[str, Any]:
     """Keys a config class has moved (its ``MOVED = {old key: "section.key"}``) put where
     they live now, so a config saved before the move still loads."""
     moved = getattr(cls, "MOVED", {})
-    if not any(k in moved for k in data):
+
+    def old(k: str, v: Any) -> bool:   # a value became a section of its own name: a mapping
+        return k in moved and not (moved[k].startswith(k + ".") and isinstance(v, Mapping))
+
+    if not any(old(k, v) for k, v in data.items()):
         return data
-    out: dict[str, Any] = {k: v for k, v in data.items() if k not in moved}
+    out: dict[str, Any] = {k: v for k, v in data.items() if not old(k, v)}
     for k, v in data.items():
-        if k in moved:
+        if old(k, v):
             *path, leaf = moved[k].split(".")
             node = out
             for part in path:
@@ -247,7 +251,7 @@ def replace(cfg: T, key: str, text_or_value: Any, *, _prefix: str = "") -> T:
     names = [f.name for f in dataclasses.fields(cfg)]
     full = _prefix + head
     moved = getattr(type(cfg), "MOVED", {})
-    if head not in names and head in moved:
+    if head in moved and (head not in names or (not rest and moved[head].startswith(head + "."))):
         raise ConfigError(f"config key {_prefix}{key} is now {_prefix}{moved[head]}"
                           f"{('.' + rest) if rest else ''}")
     if head not in names:

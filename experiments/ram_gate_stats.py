@@ -38,6 +38,7 @@ import numpy as np
 from s2e_jax import cli, finetune
 from s2e_jax import config as config_lib
 from s2e_jax.models.rl import RLPolicy
+from s2e_jax.parallel import DistributedConfig
 from s2e_jax.restore import load_any
 from s2e_jax.run import Run
 
@@ -94,7 +95,8 @@ def stats(run: str, envs: int = 16, seed: int = 0, bc: str = "",
             f"policy={bc}", f"mode={header.get('mode', '')}", f"env.task={task}"])
     if cfg.mode != "ram":
         raise SystemExit(f"{run}: mode={cfg.mode!r}, not a RAM-PPO run")
-    cfg = dataclasses.replace(cfg, envs=envs, seed=seed, resume="", distributed=False)
+    cfg = dataclasses.replace(cfg, envs=envs, seed=seed, resume="",
+                              distributed=DistributedConfig())
     s = finetune.Setup(cfg)
     ts, env_state = finetune.init_state(cfg, s)
     ts = ts.replace(params=params)

@@ -15,7 +15,7 @@ import contextlib
 import dataclasses
 import math
 import time
-from typing import Any, Literal, NamedTuple
+from typing import Any, ClassVar, Literal, NamedTuple
 
 import jax
 import jax.numpy as jp
@@ -26,20 +26,22 @@ from envs import wrappers
 from envs.config import TASKS, EnvConfig
 from envs.sidewalk import SidewalkEnv
 from s2e_jax import distributions as dist
-from s2e_jax import ppo
+from s2e_jax import parallel, ppo
 from s2e_jax.config import ConfigError
 from s2e_jax.loop import HostLoop, due
 from s2e_jax.models.config import GoalMode, ModelConfig, named
 from s2e_jax.models.inference import encode_cached, frame_maps, model_obs
 from s2e_jax.models.policy import pretrained_encoder, with_encoder
 from s2e_jax.models.rl import RLPolicy, from_pretrained, trainable_mask
-from s2e_jax.parallel import data_mesh, initialize_distributed, shardings, synced
+from s2e_jax.parallel import DISTRIBUTED_MOVED, DistributedConfig, data_mesh, shardings, synced
 from s2e_jax.restore import default_anchors, load_any
 from s2e_jax.run import RunResult
 
 
 @dataclasses.dataclass(frozen=True)
 class FinetuneConfig:
+    MOVED: ClassVar[dict[str, str]] = DISTRIBUTED_MOVED   # config.json of older runs
+
     name: str = "finetune"
     out_dir: str = "runs"
     policy: str = ""                      # an exported BC policy (s2e export)
@@ -72,12 +74,7 @@ class FinetuneConfig:
     # compute dtype of the policy's transformer and CNN (parameters stay float32; the GMM
     # heads, log-probs and the critic compute in float32): "policy" keeps the export's
     dtype: Literal["policy", "float32", "bfloat16"] = "policy"
-    # several processes / hosts, as in `s2e pretrain`: jax.distributed.initialize(coordinator,
-    # num_processes, process_id); empty / 0 / -1 leave a value to JAX's auto-detection
-    distributed: bool = False
-    coordinator: str = ""                 # host:port of process 0
-    num_processes: int = 0
-    process_id: int = -1
+    distributed: DistributedConfig = DistributedConfig()
 
 
 def presets() -> dict[str, FinetuneConfig]:
@@ -381,8 +378,7 @@ def jit_iteration(cfg: FinetuneConfig, s: Setup, ts: ppo.TrainState, env_state):
 def run(cfg: FinetuneConfig) -> RunResult:
     """``s2e finetune`` -> the run folder and its last metrics."""
     t0 = time.monotonic()            # wall_s / max_minutes: the whole run, setup included
-    if cfg.distributed:
-        initialize_distributed(cfg.coordinator, cfg.num_processes, cfg.process_id)
+    parallel.start(cfg.distributed)
     # several processes: each builds the same full setup on its own first device, then
     # `place` spreads the worlds over every process's devices
     local = (contextlib.nullcontext() if jax.process_count() == 1

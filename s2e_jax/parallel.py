@@ -8,6 +8,7 @@ some without jax) imports this module.
 
 from __future__ import annotations
 
+import dataclasses
 import functools
 import itertools
 from typing import TYPE_CHECKING
@@ -19,6 +20,30 @@ if TYPE_CHECKING:
 
 
 _KEYS = ("frames", "goal_point", "goal_image", "waypoints", "velocity_scale")
+
+
+@dataclasses.dataclass(frozen=True)
+class DistributedConfig:
+    """Several processes / hosts (``distributed.*`` of ``s2e pretrain`` and ``s2e finetune``):
+    ``jax.distributed.initialize(coordinator, num_processes, process_id)``; empty / 0 / -1
+    leave a value to JAX's auto-detection (SLURM, TPU, ...)."""
+
+    enabled: bool = False
+    coordinator: str = ""                 # host:port of process 0
+    num_processes: int = 0
+    process_id: int = -1
+
+
+# what the jobs' configs named these keys before they had their own section
+DISTRIBUTED_MOVED = {"distributed": "distributed.enabled",
+                     **{f.name: f"distributed.{f.name}"
+                        for f in dataclasses.fields(DistributedConfig) if f.name != "enabled"}}
+
+
+def start(cfg: DistributedConfig) -> None:
+    """Join the ``jax.distributed`` run ``cfg`` describes (nothing if not ``cfg.enabled``)."""
+    if cfg.enabled:
+        initialize_distributed(cfg.coordinator, cfg.num_processes, cfg.process_id)
 
 
 def initialize_distributed(coordinator: str = "", num_processes: int = 0,

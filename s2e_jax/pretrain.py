@@ -14,7 +14,7 @@ import dataclasses
 import json
 import pathlib
 import time
-from typing import Any
+from typing import Any, ClassVar
 
 import jax
 import jax.numpy as jp
@@ -23,7 +23,7 @@ import optax
 from flax import struct
 from jax.experimental import multihost_utils
 
-from s2e_jax import augment, losses
+from s2e_jax import augment, losses, parallel
 from s2e_jax.checkpoint import load_policy
 from s2e_jax.config import ConfigError
 from s2e_jax.data import anchors as anchors_lib
@@ -38,10 +38,11 @@ from s2e_jax.models.policy import (
     with_encoder,
 )
 from s2e_jax.parallel import (
+    DISTRIBUTED_MOVED,
+    DistributedConfig,
     data_mesh,
     device_batch,
     gathered,
-    initialize_distributed,
     shardings,
     sync,
     synced,
@@ -52,6 +53,8 @@ from s2e_jax.run import RunResult
 
 @dataclasses.dataclass(frozen=True)
 class PretrainConfig:
+    MOVED: ClassVar[dict[str, str]] = DISTRIBUTED_MOVED   # config.json of older runs
+
     name: str = "pretrain"
     out_dir: str = "runs"
     model: ModelConfig = named("small")
@@ -82,12 +85,7 @@ class PretrainConfig:
     # stop (eval + checkpoint) once the run's wall clock (setup and compile included) passes
     # this; 0: off
     max_minutes: float = 0.0
-    # several processes / hosts: jax.distributed.initialize(coordinator, num_processes,
-    # process_id); empty / 0 / -1 leave a value to JAX's auto-detection (SLURM, TPU, ...)
-    distributed: bool = False
-    coordinator: str = ""                 # host:port of process 0
-    num_processes: int = 0
-    process_id: int = -1
+    distributed: DistributedConfig = DistributedConfig()
 
 
 def presets() -> dict[str, PretrainConfig]:
@@ -318,8 +316,7 @@ def run(cfg: PretrainConfig) -> RunResult:
     encoder = None if cfg.init else pretrained_encoder(cfg.model)
     if not 0.0 <= cfg.color_jitter <= 1.0:
         raise ConfigError(f"color_jitter={cfg.color_jitter} must lie in [0, 1]")
-    if cfg.distributed:
-        initialize_distributed(cfg.coordinator, cfg.num_processes, cfg.process_id)
+    parallel.start(cfg.distributed)
     if cfg.data.batch_size % jax.device_count():
         raise ConfigError(f"data.batch_size={cfg.data.batch_size} must be a multiple of the "
                           f"{jax.device_count()} devices")

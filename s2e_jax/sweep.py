@@ -31,9 +31,7 @@ def presets() -> dict[str, SweepConfig]:
 
 
 def run(cfg: SweepConfig) -> list[dict]:
-    if cfg.base.distributed:   # before the sweep's folder is agreed on (needs the processes)
-        parallel.initialize_distributed(cfg.base.coordinator, cfg.base.num_processes,
-                                        cfg.base.process_id)
+    parallel.start(cfg.base.distributed)   # before the sweep's folder is agreed on
     rows = []
     with Run(cfg.out_dir, cfg.name, cfg) as run_:
         for m in cfg.counts:

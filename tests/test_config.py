@@ -676,3 +676,27 @@ def test_float_special_values_round_trip(tmp_path):
     cfg = C.apply_overrides(BASE, ["reward.scales.collision=-inf", "control_dt=inf"])
     assert cfg.reward.scales.collision == -math.inf
     assert C.load_json(EnvConfig, C.save_json(cfg, tmp_path / "c.json")) == cfg
+
+
+def test_distributed_keys_moved_into_their_section():
+    """``distributed``, ``coordinator``, ``num_processes``, ``process_id`` of a pretrain or
+    finetune config saved before ``distributed.*`` existed load into the section (the old
+    bool becomes ``distributed.enabled``); a file in the new shape loads unchanged; the old
+    override keys say where they went."""
+    from s2e_jax.finetune import FinetuneConfig
+    from s2e_jax.parallel import DistributedConfig
+    from s2e_jax.pretrain import PretrainConfig
+
+    old = {"distributed": True, "coordinator": "10.0.0.1:1234", "num_processes": 2,
+           "process_id": 1}
+    want = DistributedConfig(True, "10.0.0.1:1234", 2, 1)
+    for cls in (PretrainConfig, FinetuneConfig):
+        assert C.from_dict(cls, old).distributed == want
+        assert C.from_dict(cls, C.to_dict(cls(distributed=want))).distributed == want
+        assert C.from_dict(cls, {}).distributed == DistributedConfig()
+        with pytest.raises(ConfigError, match=r"key distributed is now distributed.enabled"):
+            C.apply_overrides(cls(), ["distributed=true"])
+        with pytest.raises(ConfigError, match=r"process_id is now distributed.process_id"):
+            C.apply_overrides(cls(), ["process_id=1"])
+        got = C.apply_overrides(cls(), ["distributed.enabled=true", "distributed.process_id=3"])
+        assert got.distributed == DistributedConfig(enabled=True, process_id=3)

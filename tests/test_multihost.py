@@ -45,12 +45,12 @@ def _run_together(script: str, jobs, timeout: float = 900) -> list[str]:
 PPO_RUN = r"""
 import dataclasses, json, sys, jax
 from s2e_jax import finetune
+from s2e_jax.parallel import DistributedConfig
 who, coordinator, out = sys.argv[1:4]
 cfg = dataclasses.replace(finetune.presets()["tiny"], envs=8, iterations=2, out_dir=out,
                           name="mh" if who != "ref" else "ref")
 if who != "ref":
-    cfg = dataclasses.replace(cfg, distributed=True, coordinator=coordinator, num_processes=2,
-                              process_id=int(who))
+    cfg = dataclasses.replace(cfg, distributed=DistributedConfig(True, coordinator, 2, int(who)))
 last = finetune.run(cfg).metrics
 assert jax.device_count() == 4 and jax.process_count() == (1 if who == "ref" else 2)
 print("LAST", json.dumps({k: v for k, v in last.items() if k != "wall_s"}))
@@ -90,12 +90,12 @@ PRETRAIN_RUN = r"""
 import dataclasses, pathlib, sys
 from s2e_jax import pretrain, sweep
 from s2e_jax.data.loader import LoaderConfig
+from s2e_jax.parallel import DistributedConfig
 pid, coordinator, shards, out = sys.argv[1:5]
 cfg = dataclasses.replace(pretrain.presets()["tiny"], steps=6, checkpoint_every=3,
                           eval_every=6, log_every=1,
                           data=LoaderConfig(sources=(shards,), batch_size=4, threads=2),
-                          distributed=True, coordinator=coordinator, num_processes=2,
-                          process_id=int(pid))
+                          distributed=DistributedConfig(True, coordinator, 2, int(pid)))
 # the sweep joins the processes before its folder is agreed on; the later runs' joins no-ops
 sweep.run(sweep.SweepConfig(out_dir=f"{out}/a", counts=(cfg.model.num_anchors,), base=cfg))
 cfg_b = dataclasses.replace(cfg, out_dir=f"{out}/b", steps=3)
