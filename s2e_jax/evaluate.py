@@ -205,7 +205,10 @@ def run_suite(driver: Driver, episodes: dict[str, np.ndarray], steps: int, batch
     """Run every episode of ``episodes`` with ``driver``, ``batch`` worlds per call.
 
     Returns ``(metrics {name: [N]}, traj {xy, yaw, ped, done[, frame]: [T, N, ...]}, layouts)``.
-    One compile per (driver kind, model, env, steps, batch): the last chunk is padded; the
+    One compile per (driver kind, model, env, steps, batch): the last chunk (or a set of
+    episodes smaller than ``batch``) is padded, so the program's shape, and with it each
+    episode's outcome, does not depend on how many episodes run beside it (other batch
+    sizes give other floating-point rounding, and closed-loop episodes amplify it). The
     weights and ``driver.sample`` are arguments (drawn and most likely actions share it).
     """
     import jax
@@ -214,7 +217,6 @@ def run_suite(driver: Driver, episodes: dict[str, np.ndarray], steps: int, batch
     fn = _suite_fn(dataclasses.replace(driver, weights=None, sample=False), steps, record)
     sample = jp.asarray(driver.sample, bool)
     n = len(episodes["scene"])
-    batch = min(batch, n)
     outs = []
     starts = range(0, n, batch)
     for s in (starts if progress is None else progress(starts, desc="episodes")):
@@ -400,6 +402,13 @@ def sr_plot(path, results: dict, suite: str = VERSION) -> None:
 
 
 # ------------------------------------------------------------------------------ s2e eval
+def chunk_width(cfg: EvalConfig) -> int:
+    """Worlds per jitted call: ``cfg.batch``, or the whole suite (every task) if smaller. Not
+    the selected tasks' count: an episode's outcome is then the same whichever tasks run
+    beside it (the chunk's shape is fixed; the padding of a smaller selection is wasted)."""
+    return min(cfg.batch, cfg.bench.scenes * cfg.bench.routes * len(TASKS))
+
+
 def run(cfg: EvalConfig) -> dict:
     """``s2e eval``: every policy and reference on the suite -> tables, JSONL, plots."""
     check(cfg)
@@ -408,6 +417,7 @@ def run(cfg: EvalConfig) -> dict:
         check_policy(path)
     episodes = suite(cfg.bench, cfg.tasks)
     n = len(episodes["scene"])
+    width = chunk_width(cfg)
     results: dict[str, dict[str, dict[str, dict]]] = {}
     with Run(cfg.out_dir, cfg.name, cfg) as run_, open(run_.path("episodes.jsonl"), "w") as ej:
         jobs = [(label, path, robot) for robot in cfg.robots
@@ -421,7 +431,7 @@ def run(cfg: EvalConfig) -> dict:
                 driver, _ = load_driver(path, robot, cfg.goal, cfg.spacing, cfg.sample,
                                         cfg.bench.split, cfg.locomotion, cfg.bench.pedestrians)
             print(f"[{i + 1}/{len(jobs)}] {label} ({driver.kind}) on {robot}: {n} episodes")
-            metrics, traj, lay = run_suite(driver, episodes, cfg.bench.steps, cfg.batch,
+            metrics, traj, lay = run_suite(driver, episodes, cfg.bench.steps, width,
                                            progress=progress)
             for j in range(n):
                 ej.write(json.dumps({

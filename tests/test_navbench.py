@@ -185,6 +185,24 @@ def test_train_style_diagnostic_keeps_the_seeds_and_says_so(tmp_path):
 
 
 @pytest.mark.slow
+def test_an_episode_does_not_depend_on_the_tasks_run_beside_it(tmp_path):
+    """``tasks=both`` alone gives the ``both`` episodes of ``tasks=empty,both`` bit for bit:
+    the chunk's shape is the suite's, not the selection's (a 2-world program instead of a
+    4-world one rounds differently, and the closed loop carries the difference on)."""
+    cfg = evaluate.presets()["tiny"]
+    lines = {}
+    for tasks in (("empty", "both"), ("both",)):
+        out = tmp_path / "-".join(tasks)
+        evaluate.run(dataclasses.replace(cfg, out_dir=str(out), tasks=tasks,
+                                         references=("expert",), plots_per_task=0))
+        (run,) = out.iterdir()
+        lines[tasks] = [json.loads(x) for x in (run / "episodes.jsonl").open()]
+    both = [x for x in lines[("empty", "both")] if x["task"] == "both"]
+    assert len(both) == 2 and both == lines[("both",)]
+    assert evaluate.chunk_width(cfg) == 4 == cfg.batch
+
+
+@pytest.mark.slow
 def test_reset_to_builds_the_suite_episode():
     env = SidewalkEnv(evaluate.bench_env(image_size=16, history=2))
     eps = evaluate.suite(evaluate.NavBenchConfig(scenes=1, routes=1))
