@@ -41,11 +41,13 @@ class DemoConfig:
     name: str = "demo"
     out_dir: str = "runs"
     seed: int = 0
-    collect: CollectConfig = CollectConfig(tasks=("empty", "both"), episodes_per_task=16,
-                                           worlds=16, steps=150)
+    # measured on 2 CPU cores: 300 steps of batch 32 on 1.7k frames gave a BC with SR 0 on
+    # the subset; 1,000 steps of batch 64 on 9.6k frames SR 0.65 in `empty` (RESULTS.md)
+    collect: CollectConfig = CollectConfig(tasks=("empty", "both"), episodes_per_task=40,
+                                           worlds=40, steps=200)
     pretrain: PretrainConfig = PretrainConfig(
-        model=_DEMO_MODEL, data=LoaderConfig(batch_size=32, threads=4), steps=300, warmup=30,
-        lr=1e-3, log_every=25, eval_every=150, eval_batches=4, checkpoint_every=150)
+        model=_DEMO_MODEL, data=LoaderConfig(batch_size=64, threads=4), steps=1000, warmup=50,
+        lr=1e-3, log_every=50, eval_every=500, eval_batches=4, checkpoint_every=500)
     # RAM + PPO after BC (controller "full"); 0 iterations skips it
     finetune: FinetuneConfig = FinetuneConfig(envs=16, iterations=3,
                                               ppo=ppo.PPOConfig(horizon=8, minibatch=64,
