@@ -26,14 +26,21 @@ from envs import wrappers
 from envs.config import TASKS, EnvConfig
 from envs.sidewalk import SidewalkEnv
 from s2e_jax import distributions as dist
-from s2e_jax import parallel, ppo
+from s2e_jax import ppo
 from s2e_jax.config import ConfigError
 from s2e_jax.loop import HostLoop, due
 from s2e_jax.models.config import GoalMode, ModelConfig, named
 from s2e_jax.models.inference import encode_cached, frame_maps, model_obs
 from s2e_jax.models.policy import pretrained_encoder, with_encoder
 from s2e_jax.models.rl import RLPolicy, from_pretrained, trainable_mask
-from s2e_jax.parallel import DISTRIBUTED_MOVED, DistributedConfig, data_mesh, shardings, synced
+from s2e_jax.parallel import (
+    DISTRIBUTED_MOVED,
+    DistributedConfig,
+    data_mesh,
+    shardings,
+    start_distributed,
+    synced,
+)
 from s2e_jax.restore import default_anchors, load_any
 from s2e_jax.run import RunResult
 
@@ -378,7 +385,7 @@ def jit_iteration(cfg: FinetuneConfig, s: Setup, ts: ppo.TrainState, env_state):
 def run(cfg: FinetuneConfig) -> RunResult:
     """``s2e finetune`` -> the run folder and its last metrics."""
     t0 = time.monotonic()            # wall_s / max_minutes: the whole run, setup included
-    parallel.start(cfg.distributed)
+    start_distributed(cfg.distributed)
     # several processes: each builds the same full setup on its own first device, then
     # `place` spreads the worlds over every process's devices
     local = (contextlib.nullcontext() if jax.process_count() == 1

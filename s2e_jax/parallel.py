@@ -40,7 +40,7 @@ DISTRIBUTED_MOVED = {"distributed": "distributed.enabled",
                         for f in dataclasses.fields(DistributedConfig) if f.name != "enabled"}}
 
 
-def start(cfg: DistributedConfig) -> None:
+def start_distributed(cfg: DistributedConfig) -> None:
     """Join the ``jax.distributed`` run ``cfg`` describes (nothing if not ``cfg.enabled``)."""
     if cfg.enabled:
         initialize_distributed(cfg.coordinator, cfg.num_processes, cfg.process_id)

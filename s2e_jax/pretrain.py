@@ -23,7 +23,7 @@ import optax
 from flax import struct
 from jax.experimental import multihost_utils
 
-from s2e_jax import augment, losses, parallel
+from s2e_jax import augment, losses
 from s2e_jax.checkpoint import load_policy
 from s2e_jax.config import ConfigError
 from s2e_jax.data import anchors as anchors_lib
@@ -44,6 +44,7 @@ from s2e_jax.parallel import (
     device_batch,
     gathered,
     shardings,
+    start_distributed,
     sync,
     synced,
 )
@@ -316,7 +317,7 @@ def run(cfg: PretrainConfig) -> RunResult:
     encoder = None if cfg.init else pretrained_encoder(cfg.model)
     if not 0.0 <= cfg.color_jitter <= 1.0:
         raise ConfigError(f"color_jitter={cfg.color_jitter} must lie in [0, 1]")
-    parallel.start(cfg.distributed)
+    start_distributed(cfg.distributed)
     if cfg.data.batch_size % jax.device_count():
         raise ConfigError(f"data.batch_size={cfg.data.batch_size} must be a multiple of the "
                           f"{jax.device_count()} devices")

@@ -31,7 +31,7 @@ def presets() -> dict[str, SweepConfig]:
 
 
 def run(cfg: SweepConfig) -> list[dict]:
-    parallel.start(cfg.base.distributed)   # before the sweep's folder is agreed on
+    parallel.start_distributed(cfg.base.distributed)   # before the sweep's folder is agreed on
     rows = []
     with Run(cfg.out_dir, cfg.name, cfg) as run_:
         for m in cfg.counts:
