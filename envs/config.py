@@ -92,6 +92,11 @@ class EnvConfig:
     mode: Literal["train", "eval"] = "train"   # eval: collisions counted, not terminal
     control_dt: float = 0.2          # one navigation step, 5 Hz
     physics_dt: float = 0.02
+    # the chassis is tested for contact against only the k nearest slots of each kind (boxes,
+    # round obstacles, pedestrians), picked at the start of every navigation step from the
+    # robot's and pedestrians' positions; 0 tests every slot (the reference path, 2.5x slower
+    # physics on a CPU; tests/test_envs.py compares the two)
+    contact_nearest: int = 4
     episode_steps: int = 250         # time-out (truncation) at 50 s
     horizon: int = 10                # waypoints per action, 0.2 s apart
     pd_index: int = 1                # waypoint the PD controller tracks (0-based)

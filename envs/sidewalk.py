@@ -4,7 +4,9 @@ One navigation step (5 Hz) = the PD controller turning the action (a waypoint tr
 the robot frame, metres, ``[horizon, 2]``) into (v, w), the robot's wheel actuators tracking it
 for ``control_dt / physics_dt`` MJX substeps while pedestrians (mocap bodies) walk, then the
 paper's reward terms, terminations and one camera frame. Per-world layouts live in the state:
-obstacle positions in ``data.mocap_pos``, their sizes in a per-world ``geom_size``.
+obstacle positions in ``data.mocap_pos``, their sizes in a per-world ``geom_size``. With
+``contact_nearest=k`` the physics holds only k proxy slots of each kind, given the pose and
+size of the k nearest scene slots at every navigation step (the camera still sees them all).
 """
 
 from __future__ import annotations
@@ -37,6 +39,11 @@ class State:
     done: jax.Array
     metrics: dict
     info: dict
+
+
+def _take(a: jax.Array, index: jax.Array | None) -> jax.Array:
+    """``a[index]``; all of ``a`` for ``None``."""
+    return a if index is None else a[index]
 
 
 def yaw_rotate(v: jax.Array, yaw: jax.Array) -> jax.Array:
@@ -95,6 +102,9 @@ class SidewalkEnv:
     def __init__(self, cfg: EnvConfig):
         if cfg.physics_dt <= 0 or cfg.control_dt < cfg.physics_dt:
             raise ValueError("env.control_dt must be >= env.physics_dt > 0")
+        if cfg.contact_nearest < 0:
+            raise ValueError(f"env.contact_nearest must be >= 0 (0: every slot), got "
+                             f"{cfg.contact_nearest}")
         if not 0 <= cfg.pd_index < cfg.horizon:
             raise ValueError(f"env.pd_index {cfg.pd_index} outside [0, horizon={cfg.horizon})")
         self.cfg = cfg
@@ -109,6 +119,10 @@ class SidewalkEnv:
         sc = cfg.scene
         self.nb, self.nr, self.np = (sc.max_box_obstacles, sc.max_round_obstacles,
                                      sc.max_pedestrians)
+        # physics slots of each kind: all of them, or the k nearest
+        k = cfg.contact_nearest or max(self.nb, self.nr, self.np)
+        self.kb, self.kr, self.kp = min(k, self.nb), min(k, self.nr), min(k, self.np)
+        self._all_slots = (self.kb, self.kr, self.kp) == (self.nb, self.nr, self.np)
         self.mj_model = self._build_model()
         self.robot.bind(self.mj_model)
         # this process's first device (put_model's default, jax.devices()[0], belongs to
@@ -118,9 +132,9 @@ class SidewalkEnv:
         gid = lambda n: mujoco.mj_name2id(m, mujoco.mjtObj.mjOBJ_GEOM, n)
         self._chassis = gid(self.robot.chassis_geom)
         self._cam = mujoco.mj_name2id(m, mujoco.mjtObj.mjOBJ_CAMERA, self.robot.camera)
-        self._obs_geoms = np.array([gid(f"box{i}") for i in range(self.nb)]
-                                   + [gid(f"round{i}") for i in range(self.nr)])
-        self._ped_geoms = np.array([gid(f"ped{i}") for i in range(self.np)])
+        self._obs_geoms = np.array([gid(f"box{i}") for i in range(self.kb)]
+                                   + [gid(f"round{i}") for i in range(self.kr)])
+        self._ped_geoms = np.array([gid(f"ped{i}") for i in range(self.kp)])
         self._obs_geoms_j = jp.asarray(self._obs_geoms)
         self._ped_geoms_j = jp.asarray(self._ped_geoms)
 
@@ -144,15 +158,15 @@ class SidewalkEnv:
                                 size=[50, 50, 0.1], contype=_FLOOR, conaffinity=0,
                                 material="ground", friction=[1.0, 0.005, 0.0001])
         hidden = [0, 0, scene_lib.HIDDEN_Z]
-        for i in range(self.nb):
+        for i in range(self.kb):
             b = spec.worldbody.add_body(name=f"box{i}", mocap=True, pos=hidden)
             b.add_geom(name=f"box{i}", type=mujoco.mjtGeom.mjGEOM_BOX, size=[0.6, 0.6, 0.6],
                        contype=_OBST, conaffinity=0, density=0)
-        for i in range(self.nr):
+        for i in range(self.kr):
             b = spec.worldbody.add_body(name=f"round{i}", mocap=True, pos=hidden)
             b.add_geom(name=f"round{i}", type=mujoco.mjtGeom.mjGEOM_CAPSULE, size=[0.25, 2.0, 0],
                        contype=_OBST, conaffinity=0, density=0)
-        for i in range(self.np):
+        for i in range(self.kp):
             b = spec.worldbody.add_body(name=f"ped{i}", mocap=True, pos=hidden)
             b.add_geom(name=f"ped{i}", type=mujoco.mjtGeom.mjGEOM_CAPSULE,
                        size=[scene_lib.PED_RADIUS, scene_lib.PED_HEIGHT / 2
@@ -161,24 +175,46 @@ class SidewalkEnv:
         self.robot.finish_spec(spec)
         return spec.compile()
 
-    def _geom_size(self, layout: scene_lib.Layout) -> jax.Array:
-        size = jp.asarray(self.mj_model.geom_size)
-        size = size.at[self._obs_geoms[: self.nb]].set(layout.box_half)
-        r = layout.round_radius
-        hl = jp.maximum(layout.round_height / 2 - r, 0.01)
-        return size.at[self._obs_geoms[self.nb:]].set(jp.stack([r, hl, jp.zeros_like(r)], -1))
+    def _nearest(self, layout: scene_lib.Layout, ped_pos: jax.Array, xy: jax.Array):
+        """Which scene slots the physics proxies stand for -> indices ``([kb], [kr], [kp])``:
+        the k of each kind whose surface is nearest to ``xy`` (the robot, ``[2]``),
+        switched-off slots last; ``(None, None, None)``: every slot, in order."""
+        if self._all_slots:
+            return None, None, None
 
-    def _mocap(self, layout: scene_lib.Layout, ped_pos: jax.Array):
+        def pick(pos, radius, on, k):
+            d = jp.linalg.norm(pos - xy, axis=-1) - radius
+            return jax.lax.top_k(-jp.where(on, d, jp.inf), k)[1]
+
+        return (pick(layout.box_pos, jp.linalg.norm(layout.box_half[:, :2], axis=-1),
+                     layout.box_on, self.kb),
+                pick(layout.round_pos, layout.round_radius, layout.round_on, self.kr),
+                pick(ped_pos, scene_lib.PED_RADIUS, layout.ped_on, self.kp))
+
+    def _geom_size(self, layout: scene_lib.Layout, sel) -> jax.Array:
+        """The model's ``geom_size`` with the obstacle proxies sized as the slots ``sel``
+        (``_nearest``) they stand for."""
+        ib, ir, _ = sel
+        size = jp.asarray(self.mj_model.geom_size)
+        size = size.at[self._obs_geoms[: self.kb]].set(_take(layout.box_half, ib))
+        r, h = _take(layout.round_radius, ir), _take(layout.round_height, ir)
+        hl = jp.maximum(h / 2 - r, 0.01)
+        return size.at[self._obs_geoms[self.kb:]].set(jp.stack([r, hl, jp.zeros_like(r)], -1))
+
+    def _mocap(self, layout: scene_lib.Layout, ped_pos: jax.Array, sel):
+        """Poses of the physics proxies of the slots ``sel`` -> ``mocap_pos [K, 3]``,
+        ``mocap_quat [K, 4]`` (switched-off slots parked below the floor)."""
+        ib, ir, ip = sel
         z = scene_lib.HIDDEN_Z
         box = jp.concatenate([layout.box_pos, layout.box_half[:, 2:]], -1)
-        box = jp.where(layout.box_on[:, None], box, jp.array([0.0, 0.0, z]))
+        box = _take(jp.where(layout.box_on[:, None], box, jp.array([0.0, 0.0, z])), ib)
         rnd = jp.concatenate([layout.round_pos, layout.round_height[:, None] / 2], -1)
-        rnd = jp.where(layout.round_on[:, None], rnd, jp.array([0.0, 0.0, z]))
+        rnd = _take(jp.where(layout.round_on[:, None], rnd, jp.array([0.0, 0.0, z])), ir)
         ped = jp.concatenate([ped_pos, jp.full((self.np, 1), scene_lib.PED_HEIGHT / 2)], -1)
-        ped = jp.where(layout.ped_on[:, None], ped, jp.array([0.0, 0.0, z]))
-        yaw = layout.box_yaw
+        ped = _take(jp.where(layout.ped_on[:, None], ped, jp.array([0.0, 0.0, z])), ip)
+        yaw = _take(layout.box_yaw, ib)
         quat = jp.stack([jp.cos(yaw / 2), 0 * yaw, 0 * yaw, jp.sin(yaw / 2)], -1)
-        ones = jp.tile(jp.array([1.0, 0, 0, 0]), (self.nr + self.np, 1))
+        ones = jp.tile(jp.array([1.0, 0, 0, 0]), (self.kr + self.kp, 1))
         return jp.concatenate([box, rnd, ped]), jp.concatenate([quat, ones])
 
     # -- observation ----------------------------------------------------------------------
@@ -229,8 +265,9 @@ class SidewalkEnv:
         cfg = self.cfg
         k_next = rng
         qpos = self.robot.init_qpos(self.mj_model, layout.start, layout.start_yaw)
-        mocap_pos, mocap_quat = self._mocap(layout, layout.ped_pos)
-        m = self.mjx_model.replace(geom_size=self._geom_size(layout))
+        sel = self._nearest(layout, layout.ped_pos, layout.start)
+        mocap_pos, mocap_quat = self._mocap(layout, layout.ped_pos, sel)
+        m = self.mjx_model.replace(geom_size=self._geom_size(layout, sel))
         data = mjx.make_data(m).replace(qpos=qpos, mocap_pos=mocap_pos, mocap_quat=mocap_quat)
         data = mjx.forward(m, data)
         rgb, depth = self.render(layout, layout.ped_pos, data.cam_xpos[self._cam],
@@ -317,8 +354,9 @@ class SidewalkEnv:
         extra pedestrian info, summed |d yaw|, obstacle hit, pedestrian hit, robot state)."""
         cfg, info = self.cfg, state.info
         layout = info["layout"]
-        m = self.mjx_model.replace(geom_size=self._geom_size(layout))
-        _, yaw0 = self.robot.pose(state.data.qpos)
+        xy0, yaw0 = self.robot.pose(state.data.qpos)
+        sel = self._nearest(layout, info["ped_pos"], xy0)
+        m = self.mjx_model.replace(geom_size=self._geom_size(layout, sel))
         reactive = cfg.scene.pedestrians == "reactive"
 
         def substep(carry, _):
@@ -332,8 +370,8 @@ class SidewalkEnv:
             else:
                 ped_pos, ped_vel = scene_lib.move_pedestrians(layout, ped_pos, ped_vel,
                                                               self.sub_dt)
-            mocap_pos, _ = self._mocap(layout, ped_pos)
-            data = data.replace(ctrl=ctrl, mocap_pos=mocap_pos)
+            mocap_pos, mocap_quat = self._mocap(layout, ped_pos, sel)
+            data = data.replace(ctrl=ctrl, mocap_pos=mocap_pos, mocap_quat=mocap_quat)
             data = mjx.step(m, data)
             _, yaw = self.robot.pose(data.qpos)
             dyaw = jp.abs(jp.angle(jp.exp(1j * (yaw - yaw_prev))))

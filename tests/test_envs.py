@@ -316,3 +316,41 @@ def test_mixed_task_draws_all_four():
     assert kinds == {(False, False), (True, False), (False, True), (True, True)}
     with pytest.raises(ValueError, match="unknown task"):
         scene.task_index("mixed")      # not a task of its own: a draw over the four
+
+
+@pytest.mark.slow
+def test_nearest_contact_slots_keep_the_trajectories():
+    """`contact_nearest=4` (the physics holds 4 proxies of each kind, given the nearest
+    slots every nav step) against every slot in the physics, in dense `both` scenes (30
+    obstacles requested): every world hits its first obstacle at the same step, on the same
+    path (float rounding apart); after a collision the paths part no more than the
+    reference's own do when its start moves by 1 micrometre (a contact amplifies rounding)."""
+    base = EnvConfig(task="both", mode="eval", scene=SceneConfig(obstacles_min=30),
+                     camera=CameraConfig(height=8, width=8, history=1))
+    n, steps = 16, 25
+    turn = jp.linspace(-0.3, 0.3, n)[:, None]          # straight ahead, drifting per world
+    t = jp.arange(1, base.horizon + 1) * 0.2
+    act = jp.stack([jp.cos(turn * t) * t, jp.sin(turn * t) * t], -1)
+    runs = []
+    for k, shift in ((0, 0.0), (4, 0.0), (0, 1e-6)):
+        env = SidewalkEnv(dataclasses.replace(base, contact_nearest=k))
+        assert env.mj_model.nmocap == (38 if k == 0 else 12)
+
+        def body(s, _, env=env):
+            s = jax.vmap(env.step)(s, act)
+            return s, (s.data.qpos[:, :2], s.info["collisions"])
+
+        s0 = jax.jit(jax.vmap(env.reset))(jax.random.split(jax.random.PRNGKey(0), n))
+        s0 = s0.replace(data=s0.data.replace(qpos=s0.data.qpos.at[:, 0].add(shift)))
+        runs.append(jax.jit(lambda s, body=body: jax.lax.scan(body, s, None, steps)[1])(s0))
+    (xy_ref, hits_ref), (xy_k, hits_k), (xy_shift, _) = jax.device_get(runs)
+    first = lambda h: np.where((h > 0).any(0), (h > 0).argmax(0), steps)
+    np.testing.assert_array_equal(first(hits_k), first(hits_ref))
+    hit = first(hits_ref) < steps
+    assert 3 <= hit.sum() <= n - 3, hits_ref[-1]          # both kinds of world are here
+    err = np.abs(xy_ref - xy_k).max(-1)                   # [steps, n]
+    before = np.arange(steps)[:, None] < first(hits_ref)[None]
+    assert err[before].max() < 1e-3 and err[:, ~hit].max() < 1e-3
+    assert err.max() <= 2 * np.abs(xy_ref - xy_shift).max() + 1e-3
+    with pytest.raises(ValueError, match="contact_nearest"):
+        SidewalkEnv(dataclasses.replace(base, contact_nearest=-1))
