@@ -66,37 +66,52 @@ def ground_rgb(layout: Layout, xy: jax.Array) -> jax.Array:
     return col
 
 
-def _boxes(o, d, layout: Layout):
-    """Ray-box hits: ``t [R, NB]`` and world normals ``[R, NB, 3]``."""
-    c, s = jp.cos(layout.box_yaw), jp.sin(layout.box_yaw)          # [NB]
-    rel = o[None, :2] - layout.box_pos                              # [NB, 2]
-    # rotate into box frames
-    ox = c * rel[:, 0] + s * rel[:, 1]
-    oy = -s * rel[:, 0] + c * rel[:, 1]
-    oz = jp.broadcast_to(o[2] - layout.box_half[:, 2], ox.shape)
-    dx = c[None] * d[:, :1] + s[None] * d[:, 1:2]                   # [R, NB]
-    dy = -s[None] * d[:, :1] + c[None] * d[:, 1:2]
-    dz = jp.broadcast_to(d[:, 2:3], dx.shape)
-    lo_o = jp.stack([ox, oy, oz], -1)[None]                          # [1, NB, 3]
-    dd = jp.stack([dx, dy, dz], -1)                                  # [R, NB, 3]
+def _box_frame(o, d, yaw, pos, half):
+    """Rays ``o [3]`` + t ``d [R, 3]`` in box frames (``yaw [B, N]``, ``pos [B, N, 2]``,
+    ``half [B, N, 3]``; B = 1: every box for every ray, B = R: one box per ray) -> the
+    directions ``dd`` and the slab distances ``t1``, ``t2``, each ``[R, N, 3]``."""
+    c, s = jp.cos(yaw), jp.sin(yaw)                                  # [B, N]
+    rel = o[:2] - pos
+    ox = c * rel[..., 0] + s * rel[..., 1]
+    oy = -s * rel[..., 0] + c * rel[..., 1]
+    oz = jp.broadcast_to(o[2] - half[..., 2], ox.shape)
+    lo_o = jp.stack([ox, oy, oz], -1)                                # [B, N, 3]
+    dx = c * d[:, None, 0] + s * d[:, None, 1]                       # [R, N]
+    dy = -s * d[:, None, 0] + c * d[:, None, 1]
+    dz = jp.broadcast_to(d[:, None, 2], dx.shape)
+    dd = jp.stack([dx, dy, dz], -1)
     inv = 1.0 / jp.where(jp.abs(dd) < 1e-9, 1e-9, dd)
-    t1 = (-layout.box_half[None] - lo_o) * inv
-    t2 = (layout.box_half[None] - lo_o) * inv
-    tmin = jp.minimum(t1, t2)
-    tnear = tmin.max(-1)
+    return dd, (-half - lo_o) * inv, (half - lo_o) * inv
+
+
+def _boxes(o, d, layout: Layout):
+    """Ray-box hits: ``t [R, NB]`` (far where missed)."""
+    _, t1, t2 = _box_frame(o, d, layout.box_yaw[None], layout.box_pos[None],
+                           layout.box_half[None])
+    tnear = jp.minimum(t1, t2).max(-1)
     tfar = jp.maximum(t1, t2).min(-1)
     hit = (tnear <= tfar) & (tfar > 0) & (tnear > 1e-4) & layout.box_on[None]
-    axis = jp.argmax(tmin, -1)                                       # [R, NB]
-    n_local = -jp.sign(jp.take_along_axis(dd, axis[..., None], -1)[..., 0])
+    return jp.where(hit, tnear, _FAR)
+
+
+def _box_normal(o, d, layout: Layout, i):
+    """World normal ``[R, 3]`` of each ray's hit on its box ``i [R]`` (the face it enters)."""
+    yaw = layout.box_yaw[i]
+    dd, t1, t2 = _box_frame(o, d, yaw[:, None], layout.box_pos[i][:, None],
+                            layout.box_half[i][:, None])
+    dd, tmin = dd[:, 0], jp.minimum(t1, t2)[:, 0]                    # [R, 3]
+    axis = jp.argmax(tmin, -1)
+    n_local = -jp.sign(jp.take_along_axis(dd, axis[:, None], -1)[:, 0])
     nx = jp.where(axis == 0, n_local, 0.0)
     ny = jp.where(axis == 1, n_local, 0.0)
     nz = jp.where(axis == 2, n_local, 0.0)
-    normal = jp.stack([c * nx - s * ny, s * nx + c * ny, nz], -1)
-    return jp.where(hit, tnear, _FAR), normal
+    c, s = jp.cos(yaw), jp.sin(yaw)
+    return jp.stack([c * nx - s * ny, s * nx + c * ny, nz], -1)
 
 
 def _cylinders(o, d, pos, radius, top, on):
-    """Ray hits on vertical cylinders (ground to ``top - radius``) with a sphere cap on top."""
+    """Ray hits on vertical cylinders (ground to ``top - radius``) with a sphere cap on top:
+    ``t [R, N]`` (far where missed) and whether the side (not the cap) was hit ``[R, N]``."""
     rel = o[None, :2] - pos                                          # [N, 2]
     a = (d[:, :2] ** 2).sum(-1, keepdims=True)                       # [R, 1]
     b = 2 * (d[:, None, :2] * rel[None]).sum(-1)                     # [R, N]
@@ -118,12 +133,15 @@ def _cylinders(o, d, pos, radius, top, on):
     t_s = jp.where(hit_side, t_side, _FAR)
     t_c = jp.where(hit_cap, t_cap, _FAR)
     t = jp.where(on[None], jp.minimum(t_s, t_c), _FAR)
-    p = o[None, None] + t[..., None] * d[:, None]
-    n_side = jp.concatenate([(p[..., :2] - pos[None]) / radius[None, :, None],
-                             jp.zeros_like(t)[..., None]], -1)
-    n_cap = (p - cen[None]) / radius[None, :, None]
-    normal = jp.where((t_s <= t_c)[..., None], n_side, n_cap)
-    return t, normal
+    return t, t_s <= t_c
+
+
+def _cylinder_normal(p, pos, radius, top, side):
+    """World normal ``[R, 3]`` at each ray's hit point ``p [R, 3]`` on its cylinder (centre
+    ``pos [R, 2]``, ``radius [R]``, ``top [R]``; ``side [R]``: on the side, else the cap)."""
+    n_side = jp.concatenate([(p[:, :2] - pos) / radius[:, None], jp.zeros_like(p[:, :1])], -1)
+    cen = jp.concatenate([pos, (top - radius)[:, None]], -1)
+    return jp.where(side[:, None], n_side, (p - cen) / radius[:, None])
 
 
 def render(layout: Layout, ped_pos: jax.Array, cam_pos: jax.Array, cam_mat: jax.Array,
@@ -147,13 +165,13 @@ def render(layout: Layout, ped_pos: jax.Array, cam_pos: jax.Array, cam_mat: jax.
         ok = (tt > 1e-4) & (z >= 0) & (z <= layout.facade_h[side]) & (sgn * dy > 0)
         t_f.append(jp.where(ok, tt, _FAR))
     t_f = jp.stack(t_f, -1)                                          # [R, 2]
-    t_b, n_b = _boxes(o, d, layout)
+    t_b = _boxes(o, d, layout)
     round_top = layout.round_height
-    t_r, n_r = _cylinders(o, d, layout.round_pos, layout.round_radius, round_top,
-                          layout.round_on)
+    t_r, side_r = _cylinders(o, d, layout.round_pos, layout.round_radius, round_top,
+                             layout.round_on)
     n_ped = ped_pos.shape[0]
-    t_p, n_p = _cylinders(o, d, ped_pos, jp.full(n_ped, PED_RADIUS),
-                          jp.full(n_ped, PED_HEIGHT), layout.ped_on)
+    ped_r, ped_top = jp.full(n_ped, PED_RADIUS), jp.full(n_ped, PED_HEIGHT)
+    t_p, side_p = _cylinders(o, d, ped_pos, ped_r, ped_top, layout.ped_on)
 
     t_all = jp.concatenate([t_g[:, None], t_f, t_b, t_r, t_p], -1)  # [R, K]
     idx = jp.argmin(t_all, -1)
@@ -173,11 +191,14 @@ def render(layout: Layout, ped_pos: jax.Array, cam_pos: jax.Array, cam_mat: jax.
     ir = jp.clip(idx - k_r, 0, nr - 1)
     ip = jp.clip(idx - k_p, 0, n_ped - 1)
     rows = jp.arange(t.shape[0])
-    b_col, b_nrm = layout.box_rgb[ib], n_b[rows, ib]
-    r_col, r_nrm = layout.round_rgb[ir], n_r[rows, ir]
+    # normals only of each ray's nearest hit of each kind
+    b_col, b_nrm = layout.box_rgb[ib], _box_normal(o, d, layout, ib)
+    r_col = layout.round_rgb[ir]
+    r_nrm = _cylinder_normal(p, layout.round_pos[ir], layout.round_radius[ir], round_top[ir],
+                             side_r[rows, ir])
     head = p[:, 2] > PED_HEIGHT - 2 * PED_RADIUS
     p_col = jp.where(head[:, None], jp.array([0.85, 0.68, 0.55]), layout.ped_rgb[ip])
-    p_nrm = n_p[rows, ip]
+    p_nrm = _cylinder_normal(p, ped_pos[ip], ped_r[ip], ped_top[ip], side_p[rows, ip])
     up = jp.broadcast_to(jp.array([0.0, 0.0, 1.0]), p.shape)
 
     def pick(g, f, b, r, q):

@@ -210,6 +210,56 @@ def test_offwalk_terminates(env, fns, state0):
     assert float(s.metrics["reward/offwalk"]) == pytest.approx(-10.0)
 
 
+def test_render_centre_ray_by_hand(state0):
+    """The camera's centre ray (9x9 image, looking along +x from 1 m up) against one object
+    at a time: depth = the distance to the surface it meets, colour = albedo x Lambert shade
+    (0.45 + 0.55 max(n . sun, 0)) x light, hazed by t / 80 (envs/render.py's model)."""
+    from envs import render
+
+    lay0 = state0.info["layout"]
+    cam = CameraConfig(height=9, width=9, history=1)
+    o = jp.array([0.0, 2.0, 1.0])
+    mat = jp.array([[0.0, 0.0, -1.0], [-1.0, 0.0, 0.0], [0.0, 1.0, 0.0]])   # columns x, y, z
+    off = dict(box_on=jp.zeros_like(lay0.box_on), round_on=jp.zeros_like(lay0.round_on),
+               ped_on=jp.zeros_like(lay0.ped_on))
+    sun = np.array([0.35, 0.25, 0.90]) / np.linalg.norm([0.35, 0.25, 0.90])
+    light = float(lay0.palette.light)
+
+    def expect(albedo, normal, t):
+        shade = 0.45 + 0.55 * max(float(np.dot(normal, sun)), 0.0)
+        haze = min(t / 80.0, 0.6)
+        col = np.asarray(albedo) * shade * light * (1 - haze) + np.array([0.75, 0.8, 0.88]) * haze
+        return np.clip(col, 0, 1) * 255 + 0.5
+
+    def centre(lay, ped_pos=lay0.ped_pos, o=o, mat=mat):
+        rgb, depth = jax.jit(render.render, static_argnums=4)(lay, ped_pos, o, mat, cam)
+        return np.asarray(rgb[4, 4], float), float(depth[4, 4])
+
+    # a box turned by 90 degrees: its half width along y (0.8) now faces the camera
+    lay = lay0.replace(**dict(off, box_on=lay0.box_on.at[0].set(True)),
+                       box_pos=lay0.box_pos.at[0].set(jp.array([5.0, 2.0])),
+                       box_yaw=lay0.box_yaw.at[0].set(np.pi / 2),
+                       box_half=lay0.box_half.at[0].set(jp.array([0.3, 0.8, 1.5])))
+    rgb, depth = centre(lay)
+    assert depth == pytest.approx(4.2, abs=1e-4)
+    np.testing.assert_allclose(rgb, expect(lay.box_rgb[0], [-1, 0, 0], 4.2), atol=1.0)
+    # a round obstacle (radius 0.3): its side at x = 4.7
+    lay = lay0.replace(**dict(off, round_on=lay0.round_on.at[1].set(True)),
+                       round_pos=lay0.round_pos.at[1].set(jp.array([5.0, 2.0])),
+                       round_radius=lay0.round_radius.at[1].set(0.3),
+                       round_height=lay0.round_height.at[1].set(2.0))
+    rgb, depth = centre(lay)
+    assert depth == pytest.approx(4.7, abs=1e-4)
+    np.testing.assert_allclose(rgb, expect(lay.round_rgb[1], [-1, 0, 0], 4.7), atol=1.0)
+    # a pedestrian seen from 3 m above: the top of its head cap (normal up), skin coloured
+    lay = lay0.replace(**dict(off, ped_on=lay0.ped_on.at[0].set(True)))
+    ped = lay0.ped_pos.at[0].set(jp.array([0.0, 2.0]))
+    down = jp.array([[1.0, 0.0, 0.0], [0.0, 1.0, 0.0], [0.0, 0.0, 1.0]])    # looks along -z
+    rgb, depth = centre(lay, ped, o=jp.array([0.0, 2.0, 3.0]), mat=down)
+    assert depth == pytest.approx(3.0 - scene.PED_HEIGHT, abs=1e-4)
+    np.testing.assert_allclose(rgb, expect([0.85, 0.68, 0.55], [0, 0, 1], 1.25), atol=1.0)
+
+
 def test_pd_controller_hand_values():
     from envs.sidewalk import pd_control
 
