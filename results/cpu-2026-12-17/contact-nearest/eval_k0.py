@@ -1,0 +1,9 @@
+import dataclasses, sys
+from s2e_jax import closed_loop
+_orig = closed_loop.eval_env
+def eval_env(*a, **k):
+    return dataclasses.replace(_orig(*a, **k), contact_nearest=0)
+closed_loop.eval_env = eval_env
+from s2e_jax import cli
+sys.exit(cli.main(["eval", "--preset", "quick", "references=expert,straight", "plots_per_task=0",
+                   "out_dir=/tmp/cn/ev", "name=k0"]))
