@@ -216,6 +216,8 @@ def _parse_str(tp, text: str, key: str) -> Any:
             return _check(tp, value, key)
         except json.JSONDecodeError:
             pass
+        if text.startswith("[") and text.endswith("]"):   # [a,b] without JSON's quotes
+            text = text[1:-1]
         parts = [p.strip() for p in text.split(",") if p.strip()]
         variadic = len(args) == 2 and args[1] is Ellipsis
         if not variadic and len(parts) != len(args):

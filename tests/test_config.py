@@ -254,6 +254,17 @@ def test_edge_variadic_tuple_comma_syntax():
     assert C.apply_overrides(Edge(), ["sizes=3,4,5"]).sizes == (3, 4, 5)
 
 
+def test_bracketed_paths_without_quotes_are_a_list():
+    """``data.sources=[/a,/b]`` (not JSON: no quotes) is two paths, not '[/a' and '/b]'."""
+    from s2e_jax.pretrain import PretrainConfig
+
+    cfg = C.apply_overrides(PretrainConfig(), ["data.sources=[/tmp/a,/tmp/b]"])
+    assert cfg.data.sources == ("/tmp/a", "/tmp/b")
+    assert C.apply_overrides(PretrainConfig(), ["data.sources=[/tmp/a]"]).data.sources == (
+        "/tmp/a",)
+    assert C.apply_overrides(Edge(), ["pair=[2,b]"]).pair == (2.0, "b")
+
+
 def test_edge_literal_bool_str():
     e = Edge()
     assert C.apply_overrides(e, ["level=2"]).level == 2
