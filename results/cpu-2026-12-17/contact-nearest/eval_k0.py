@@ -1,3 +1,6 @@
+"""The quick-suite eval of RESULTS.md with the chassis tested against every slot
+(env.contact_nearest=0, the reference): `s2e eval` builds its env itself, so this wraps
+closed_loop.eval_env. Run from the repository root with the project's venv."""
 import dataclasses, sys
 from s2e_jax import closed_loop
 _orig = closed_loop.eval_env
