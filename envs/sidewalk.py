@@ -370,8 +370,8 @@ class SidewalkEnv:
             else:
                 ped_pos, ped_vel = scene_lib.move_pedestrians(layout, ped_pos, ped_vel,
                                                               self.sub_dt)
-            mocap_pos, mocap_quat = self._mocap(layout, ped_pos, sel)
-            data = data.replace(ctrl=ctrl, mocap_pos=mocap_pos, mocap_quat=mocap_quat)
+            mocap_pos, _ = self._mocap(layout, ped_pos, sel)
+            data = data.replace(ctrl=ctrl, mocap_pos=mocap_pos)
             data = mjx.step(m, data)
             _, yaw = self.robot.pose(data.qpos)
             dyaw = jp.abs(jp.angle(jp.exp(1j * (yaw - yaw_prev))))
@@ -390,8 +390,10 @@ class SidewalkEnv:
 
         f = jp.zeros((), bool)
         ped_vel0 = (info["ped_vel"], info["ped_des"]) if reactive else info["ped_vel"]
-        carry = (state.data, jp.zeros(self.mj_model.nu), info["ped_pos"], ped_vel0,
-                 yaw0, jp.zeros(()), f, f)
+        # the proxies' orientations follow the slots picked for this step, then stay
+        _, mocap_quat = self._mocap(layout, info["ped_pos"], sel)
+        carry = (state.data.replace(mocap_quat=mocap_quat), jp.zeros(self.mj_model.nu),
+                 info["ped_pos"], ped_vel0, yaw0, jp.zeros(()), f, f)
         ((data, _, ped_pos, ped_vel, _, turn, hit_o, hit_p), rstate), _ = jax.lax.scan(
             control_step, (carry, info["robot"]), None, length=self.n_sub // self.n_hold)
         ped_extra = {}
