@@ -392,7 +392,18 @@ def test_nearest_contact_slots_keep_the_trajectories():
 
         s0 = jax.jit(jax.vmap(env.reset))(jax.random.split(jax.random.PRNGKey(0), n))
         s0 = s0.replace(data=s0.data.replace(qpos=s0.data.qpos.at[:, 0].add(shift)))
-        runs.append(jax.jit(lambda s, body=body: jax.lax.scan(body, s, None, steps)[1])(s0))
+        runs.append(jax.jit(lambda s, body=body: jax.lax.scan(body, s, None, steps))(s0))
+    # after the run, each active box proxy is turned as the scene slot it stands at
+    last, lay = runs[1][0], runs[1][0].info["layout"]
+    pos, quat = np.asarray(last.data.mocap_pos[:, :4, :2]), np.asarray(last.data.mocap_quat)
+    for w in range(n):
+        for i in range(4):
+            j = np.flatnonzero(np.abs(np.asarray(lay.box_pos[w]) - pos[w, i]).max(-1) < 1e-6)
+            if len(j) and lay.box_on[w, j[0]]:
+                yaw = float(lay.box_yaw[w, j[0]])
+                np.testing.assert_allclose(np.abs(quat[w, i] @ [np.cos(yaw / 2), 0, 0,
+                                                                np.sin(yaw / 2)]), 1, atol=1e-5)
+    runs = [r[1] for r in runs]
     (xy_ref, hits_ref), (xy_k, hits_k), (xy_shift, _) = jax.device_get(runs)
     first = lambda h: np.where((h > 0).any(0), (h > 0).argmax(0), steps)
     np.testing.assert_array_equal(first(hits_k), first(hits_ref))
