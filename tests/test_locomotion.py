@@ -378,3 +378,47 @@ def test_locomotion_eval_cli_reports_tracking(untrained_go2_policy, tmp_path, ca
     # a missing policy file: one line, exit 2, naming the file
     assert cli.main(["locomotion", "eval", str(tmp_path / "nope.msgpack")]) == 2
     assert "nope.msgpack" in capsys.readouterr().err
+
+
+# -- the shipped walking policies ---------------------------------------------------------
+@pytest.mark.slow
+def test_shipped_go2_policy_walks_and_turns_on_the_cpu():
+    """assets/locomotion/go2.msgpack (trained on a GPU): 3 s at 0.75 m/s forward and at
+    0.75 rad/s in place, 4 worlds, no pushes: within 20% of the command, no fall."""
+    from s2e_jax import locomotion as job
+
+    path = loco.shipped_policy("quadruped")
+    pol = loco.load_policy(path)
+    assert pol.card["finished"] and pol.card["env_steps"] >= 100_000_000
+    cmds = np.array([[0.75, 0.0, 0.0], [0.0, 0.0, 0.75]], np.float32)
+    res = job.track(pol.act, pol.env_cfg, cmds, worlds=4, seconds=3.0, pushes=False, seed=3)
+    assert res["fell"].max() == 0.0
+    assert 0.6 <= res["v"][0, 0] <= 0.9 and abs(res["v"][0, 1]) < 0.15
+    assert 0.6 <= res["w"][1] <= 0.9 and np.linalg.norm(res["v"][1]) < 0.15
+
+
+@pytest.mark.slow
+def test_sidewalk_quadruped_walks_forward_on_its_legs():
+    """The hierarchy with the shipped policy (the default of ``locomotion=legged``): ten
+    5 Hz steps of straight-ahead waypoints at 0.5 m/s move the trunk about 1 m forward,
+    upright, without a fall."""
+    from envs.config import CameraConfig, EnvConfig
+    from envs.sidewalk import SidewalkEnv
+    from tests.test_envs import TINY_SCENE
+
+    cfg = EnvConfig(robot="quadruped", locomotion="legged", task="empty", mode="eval",
+                    scene=TINY_SCENE, camera=CameraConfig(height=16, width=16, history=2))
+    env = SidewalkEnv(cfg)
+    act = jp.stack([0.1 * jp.arange(1, cfg.horizon + 1), jp.zeros(cfg.horizon)], -1)
+
+    def walk(s, _):
+        s = env.step(s, act)
+        return s, (s.done, s.data.qpos[2])
+
+    s0 = env.reset(jax.random.PRNGKey(4))
+    s, (done, z) = jax.jit(lambda s: jax.lax.scan(walk, s, None, length=10))(s0)
+    xy0, yaw0 = env.robot.pose(s0.data.qpos)
+    xy, _ = env.robot.pose(s.data.qpos)
+    ahead = float(jp.dot(xy - xy0, jp.array([jp.cos(yaw0), jp.sin(yaw0)])))
+    assert float(done.max()) == 0.0 and float(z.min()) > 0.2
+    assert 0.6 < ahead < 1.3, ahead
