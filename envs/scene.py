@@ -337,11 +337,25 @@ def _place(key: jax.Array, layout: Layout, n: int, radius: jax.Array, near_path:
     return pos, ok
 
 
-def _path_point(path: jax.Array, q: jax.Array) -> jax.Array:
+def _arc_lengths(path: jax.Array) -> jax.Array:
+    """Arc length at each point of ``path [P, 2]`` -> ``[P]`` (0 at the start)."""
     seg = jp.linalg.norm(jp.diff(path, axis=0), axis=-1)
-    cum = jp.concatenate([jp.zeros(1), jp.cumsum(seg)])
-    s = q * cum[-1]
-    return jp.stack([jp.interp(s, cum, path[:, 0]), jp.interp(s, cum, path[:, 1])])
+    return jp.concatenate([jp.zeros(1), jp.cumsum(seg)])
+
+
+def _interp_path(path: jax.Array, cum: jax.Array, s: jax.Array) -> jax.Array:
+    return jp.stack([jp.interp(s, cum, path[:, 0]), jp.interp(s, cum, path[:, 1])], -1)
+
+
+def path_point_at(path: jax.Array, s: jax.Array) -> jax.Array:
+    """Points of ``path [P, 2]`` at arc lengths ``s [...]`` (clipped to its ends) -> [..., 2]."""
+    return _interp_path(path, _arc_lengths(path), s)
+
+
+def _path_point(path: jax.Array, q: jax.Array) -> jax.Array:
+    """The point of ``path`` at the fraction ``q`` of its length -> ``[2]``."""
+    cum = _arc_lengths(path)
+    return _interp_path(path, cum, q * cum[-1])
 
 
 def _obstacles(key, layout: Layout, cfg: SceneConfig, split: str, active: bool) -> dict:

@@ -35,6 +35,7 @@ import numpy as np
 
 import envs
 from envs import scene as scene_lib
+from envs.robots import ROBOTS
 from envs.sidewalk import yaw_rotate
 from s2e_jax import cli
 from s2e_jax.config import ConfigError
@@ -65,18 +66,11 @@ COMMAND = cli.Command("experiments.path_tracking", __doc__.split("\n")[0],
                       "experiments.path_tracking:presets", "experiments.path_tracking:run")
 
 
-def point_at(path: jax.Array, s: jax.Array) -> jax.Array:
-    """Points of ``path [P, 2]`` at arc lengths ``s [...]`` (clipped to its ends) -> [..., 2]."""
-    seg = jp.linalg.norm(jp.diff(path, axis=0), axis=-1)
-    cum = jp.concatenate([jp.zeros(1), jp.cumsum(seg)])
-    return jp.stack([jp.interp(s, cum, path[:, 0]), jp.interp(s, cum, path[:, 1])], -1)
-
-
 def follower(path: jax.Array, xy: jax.Array, yaw: jax.Array, horizon: int, step: float):
     """The next ``horizon`` points of ``path`` ahead of the projection of ``xy``, ``step`` m
     apart, in the robot frame -> ``[horizon, 2]`` (the env's action)."""
     s0, _ = scene_lib.path_progress(path, xy)
-    pts = point_at(path, s0 + step * (jp.arange(horizon) + 1.0))
+    pts = scene_lib.path_point_at(path, s0 + step * (jp.arange(horizon) + 1.0))
     return yaw_rotate(pts - xy, -yaw)
 
 
@@ -145,8 +139,8 @@ def table(rows: list[dict], cfg: PathTrackingConfig) -> str:
 
 def run(cfg: PathTrackingConfig) -> list[dict]:
     for r in cfg.robots:
-        if r not in ("wheeled", "quadruped", "humanoid"):
-            raise ConfigError(f"robots: unknown robot {r!r} (wheeled, quadruped, humanoid)")
+        if r not in ROBOTS:
+            raise ConfigError(f"robots: unknown robot {r!r} ({', '.join(ROBOTS)})")
     if cfg.worlds < 1 or cfg.length <= 0 or cfg.speed <= 0:
         raise ConfigError("worlds, length and speed must be positive")
     with Run(cfg.out_dir, cfg.name, cfg, tensorboard=False) as run_:

@@ -2,12 +2,14 @@
 
 from __future__ import annotations
 
+import dataclasses
 import json
 
 import jax.numpy as jp
 import numpy as np
 import pytest
 
+from envs import scene as scene_lib
 from experiments import path_tracking as pt
 from s2e_jax.config import ConfigError
 
@@ -28,7 +30,7 @@ def test_follower_points_ahead_of_the_projection_in_the_robot_frame():
 
 def test_point_at_an_l_shaped_path():
     path = jp.array([[0.0, 0.0], [2.0, 0.0], [2.0, 3.0]])
-    np.testing.assert_allclose(pt.point_at(path, jp.array([0.0, 1.0, 3.0, 9.0])),
+    np.testing.assert_allclose(scene_lib.path_point_at(path, jp.array([0.0, 1.0, 3.0, 9.0])),
                                [[0, 0], [1, 0], [2, 1], [2, 3]], atol=1e-6)
 
 
@@ -45,8 +47,7 @@ def test_tiny_run_follows_the_routes(tmp_path):
     """The wheeled robot on the first 1.5 m of two held-out routes: it finishes both, within
     a few centimetres of the path, and the table and JSON are written."""
     cfg = pt.presets()["tiny"]
-    rows = pt.run(type(cfg)(**{**cfg.__dict__, "out_dir": str(tmp_path),
-                               "out": str(tmp_path / "t.md")}))
+    rows = pt.run(dataclasses.replace(cfg, out_dir=str(tmp_path), out=str(tmp_path / "t.md")))
     (row,) = rows
     assert row["robot"] == "wheeled" and row["finished"] == 1.0
     assert row["fell"] == 0.0 and row["offwalk"] == 0.0
