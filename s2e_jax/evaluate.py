@@ -15,9 +15,9 @@ success = within 1 m of the goal with fewer than 3 collisions), for 250 steps (5
     s2e eval --preset quick --policy bc=A.msgpack --policy full=B.msgpack
     s2e eval --preset quick references=expert tasks=empty,both
 
-Outputs in the run folder: ``results.md`` (per task: SR, RC, CT, SPL, mean and 95% interval),
-``results.csv``, ``results.json``, ``episodes.jsonl`` (one line per episode), ``sr.png``,
-top-down plots ``topdown/<controller>_<task>_<i>.png`` and optional videos.
+Outputs in the run folder: ``results.md`` (per task: SR, RC, CT, SPL, falls, mean and 95%
+interval), ``results.csv``, ``results.json``, ``episodes.jsonl`` (one line per episode),
+``sr.png``, top-down plots ``topdown/<controller>_<task>_<i>.png`` and optional videos.
 """
 
 from __future__ import annotations
@@ -45,8 +45,9 @@ from s2e_jax.run import Run, progress
 
 VERSION = "navbench-mjx-v1"
 ROOT_SEED = 2_611_000_017      # the suite's own root key; nothing else derives keys from it
-METRICS = ("success", "route_completion", "collisions", "spl")
-LABELS = {"success": "SR", "route_completion": "RC", "collisions": "CT", "spl": "SPL"}
+METRICS = ("success", "route_completion", "collisions", "spl", "fell")
+LABELS = {"success": "SR", "route_completion": "RC", "collisions": "CT", "spl": "SPL",
+          "fell": "falls"}
 REFERENCES = ("expert", "straight", "random")
 
 
@@ -74,8 +75,9 @@ class EvalConfig:
     tasks: tuple[str, ...] = TASKS
     robots: tuple[str, ...] = ("wheeled",)
     # legged robots: "legged" walks them on simulated legs under the shipped walking policy
-    # (a fall is a failure), "ideal" slides a planar base
-    locomotion: Literal["ideal", "legged"] = "ideal"
+    # (a fall is a failure), "ideal" slides a planar base, "auto" walks those that have a
+    # shipped walking policy and slides the others
+    locomotion: Literal["ideal", "legged", "auto"] = "ideal"
     bench: NavBenchConfig = NavBenchConfig()
     goal: Literal["point", "image", "both"] = "both"
     # policies act with a draw from their mixture (mode from the scores, then the Gaussian;
@@ -124,6 +126,18 @@ def bench_env(robot: str = "wheeled", image_size: int = 64, history: int = 10,
     ``pedestrians`` model."""
     return closed_loop.eval_env(image_size, history, horizon, robot=robot, split=split,
                                 locomotion=locomotion, pedestrians=pedestrians)
+
+
+def robot_locomotion(robot: str, mode: str) -> str:
+    """What ``locomotion`` (``ideal | legged | auto``) means for ``robot``: the wheeled robot
+    is always ideal; ``auto`` walks a legged robot if a walking policy ships for it."""
+    if robot == "wheeled" or mode == "ideal":
+        return "ideal"
+    if mode == "auto":
+        from envs.locomotion import shipped_policy
+
+        return "legged" if shipped_policy(robot).is_file() else "ideal"
+    return mode
 
 
 def suite_name(bench: NavBenchConfig) -> str:
@@ -248,14 +262,14 @@ def wilson(k: float, n: int, z: float = 1.96) -> tuple[float, float]:
 
 
 def summarize(values: dict[str, np.ndarray]) -> dict[str, dict[str, float]]:
-    """Per metric: ``mean, lo, hi, n``; SR by the Wilson interval, the others mean +- 1.96 SE
-    (clipped to the metric's range)."""
+    """Per metric: ``mean, lo, hi, n``; SR and the fall rate by the Wilson interval, the
+    others mean +- 1.96 SE (clipped to the metric's range)."""
     out = {}
     for k in METRICS:
         v = np.asarray(values[k], np.float64)
         n = len(v)
         mean = float(v.mean()) if n else math.nan
-        if k == "success":
+        if k in ("success", "fell"):
             lo, hi = wilson(float(v.sum()), n)
         else:   # a normal interval, clipped to the metric's range (CT >= 0, RC, SPL <= 1)
             half = 1.96 * float(v.std(ddof=1)) / math.sqrt(n) if n > 1 else 0.0
@@ -325,6 +339,14 @@ def check(cfg: EvalConfig) -> None:
         raise ConfigError("nothing to evaluate: give --policy and/or references")
     if min(cfg.bench.scenes, cfg.bench.routes, cfg.bench.steps, cfg.batch) < 1:
         raise ConfigError("bench.scenes, bench.routes, bench.steps and batch must be >= 1")
+    if cfg.locomotion == "legged":
+        from envs.locomotion import shipped_policy
+
+        for r in cfg.robots:
+            if r != "wheeled" and not shipped_policy(r).is_file():
+                raise ConfigError(f"locomotion=legged: no walking policy ships for {r} "
+                                  f"({shipped_policy(r)} not found); use locomotion=auto "
+                                  f"(it slides the robots without one) or ideal")
 
 
 # ------------------------------------------------------------------------------ reports
@@ -341,7 +363,8 @@ def rows_of(results: dict) -> list[dict]:
 
 
 def markdown(results: dict, header: str = "") -> str:
-    """Per task a table of controllers x SR / RC / CT / SPL, then an SR / CT overview."""
+    """Per task a table of controllers x SR / RC / CT / SPL / falls, then an SR / CT
+    overview."""
     lines = [header, ""] if header else []
     robots = sorted({r for by in results.values() for r in by})
     tasks = [t for t in TASKS if any(t in bt for by in results.values() for bt in by.values())]
@@ -423,19 +446,22 @@ def run(cfg: EvalConfig) -> dict:
         jobs = [(label, path, robot) for robot in cfg.robots
                 for label, path in entries + [(r, None) for r in cfg.references]]
         for i, (label, path, robot) in enumerate(jobs):
+            loco = robot_locomotion(robot, cfg.locomotion)
             if path is None:
                 driver = Driver(kind=label, env_cfg=bench_env(
-                    robot, cfg.image_size, split=cfg.bench.split, locomotion=cfg.locomotion,
+                    robot, cfg.image_size, split=cfg.bench.split, locomotion=loco,
                     pedestrians=cfg.bench.pedestrians))
             else:
                 driver, _ = load_driver(path, robot, cfg.goal, cfg.spacing, cfg.sample,
-                                        cfg.bench.split, cfg.locomotion, cfg.bench.pedestrians)
-            print(f"[{i + 1}/{len(jobs)}] {label} ({driver.kind}) on {robot}: {n} episodes")
+                                        cfg.bench.split, loco, cfg.bench.pedestrians)
+            print(f"[{i + 1}/{len(jobs)}] {label} ({driver.kind}) on {robot} ({loco}): "
+                  f"{n} episodes")
             metrics, traj, lay = run_suite(driver, episodes, cfg.bench.steps, width,
                                            progress=progress)
             for j in range(n):
                 ej.write(json.dumps({
-                    "controller": label, "robot": robot, "suite": suite_name(cfg.bench),
+                    "controller": label, "robot": robot, "locomotion": loco,
+                    "suite": suite_name(cfg.bench),
                     "task": TASKS[int(episodes["task"][j])], "scene": int(episodes["scene"][j]),
                     "route": int(episodes["route"][j]),
                     **{k: float(v[j]) for k, v in metrics.items()}}) + "\n")

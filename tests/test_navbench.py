@@ -269,7 +269,7 @@ def test_eval_end_to_end_with_an_exported_policy(tmp_path):
         assert 0.0 <= x["route_completion"] <= 1.0 and x["steps"] <= 8
     csv = (run / "results.csv").read_text().splitlines()
     assert csv[0].startswith("controller,robot,task,metric,mean,lo,hi,n")
-    assert len(csv) == 1 + 2 * 2 * 4
+    assert len(csv) == 1 + 2 * 2 * 5                 # SR, RC, CT, SPL, falls
     md = (run / "results.md").read_text()
     assert "| bc | 2 |" in md and "### overview" in md
     assert (run / "sr.png").stat().st_size > 0

@@ -1,0 +1,139 @@
+"""One navigation model on three robots: the paper's cross-embodiment table on NavBench-MJX
+(issue 18 item 6; paper, "Cross-Embodiment Generality": SR / RC / SPL per robot).
+
+    python -m experiments.cross_embodiment policy=bc=BC.msgpack[,mixed=MIXED.msgpack] \\
+        [robots=wheeled,quadruped,humanoid] [locomotion=auto] [--preset quick] [key=value ...]
+
+The config is ``s2e eval``'s (every key, presets default / quick / tiny) with the three
+robots, the expert and straight-to-goal references and ``locomotion=auto`` as defaults:
+each legged robot walks on its simulated legs under its shipped walking policy
+(``assets/locomotion/``) where one ships and slides its planar base otherwise; the table
+says which. Every controller runs the same episodes on every robot. Outputs, beside
+``s2e eval``'s in ``runs/cross-embodiment-<stamp>/``: ``cross_embodiment.md`` with, per
+task, rows robot x controller (SR with its Wilson interval, RC, SPL, CT, falls) and, per
+policy, the exact McNemar test of each robot against the first robot on the same episodes.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import json
+import pathlib
+import sys
+from collections import defaultdict
+from typing import Literal
+
+from envs.config import TASKS
+from experiments.paired_success import mcnemar_exact
+from s2e_jax import cli, evaluate
+
+
+@dataclasses.dataclass(frozen=True)
+class CrossEmbodimentConfig(evaluate.EvalConfig):
+    """``s2e eval``'s config, with the three robots and their locomotion as defaults."""
+
+    name: str = "cross-embodiment"
+    robots: tuple[str, ...] = ("wheeled", "quadruped", "humanoid")
+    references: tuple[str, ...] = ("expert", "straight")
+    locomotion: Literal["ideal", "legged", "auto"] = "auto"
+    plots_per_task: int = 0
+
+
+def presets() -> dict[str, CrossEmbodimentConfig]:
+    keep = {"name", "robots", "references", "locomotion", "plots_per_task"}
+    out = {}
+    for k, v in evaluate.presets().items():
+        kw = {f.name: getattr(v, f.name) for f in dataclasses.fields(v) if f.name not in keep}
+        out[k] = CrossEmbodimentConfig(**kw)
+    return out
+
+
+COMMAND = cli.Command("experiments.cross_embodiment", __doc__.split("\n")[0],
+                      "experiments.cross_embodiment:presets",
+                      "experiments.cross_embodiment:run", ("policy",), variadic=True)
+
+
+def _fmt(s: dict, k: str) -> str:
+    return f"{s[k]['mean']:.2f}"
+
+
+def table(results: dict, locomotion: dict[str, str], tasks: tuple[str, ...]) -> str:
+    """Per task: rows robot (locomotion) x controller with SR [Wilson 95%], RC, SPL, CT,
+    falls; from ``s2e eval``'s ``{controller: {robot: {task: summary}}}``."""
+    robots = list(locomotion)
+    lines = []
+    for task in tasks:
+        lines += [f"### {task}", "", "| robot | controller | n | SR | RC | SPL | CT | falls |",
+                  "|---|---|---|---|---|---|---|---|"]
+        for robot in robots:
+            for ctrl, by in results.items():
+                s = by.get(robot, {}).get(task)
+                if s is None:
+                    continue
+                sr = s["success"]
+                lines.append(f"| {robot} ({locomotion[robot]}) | {ctrl} | {sr['n']} | "
+                             f"{sr['mean']:.2f} [{sr['lo']:.2f}, {sr['hi']:.2f}] | "
+                             + " | ".join(_fmt(s, k) for k in ("route_completion", "spl",
+                                                                "collisions", "fell"))
+                             + " |")
+        lines.append("")
+    return "\n".join(lines)
+
+
+def paired(episodes: list[dict], controllers: list[str], robots: list[str]) -> str:
+    """Per controller and robot after the first: SR of both robots on the same episodes
+    (task, scene, route), the discordant counts and the exact McNemar p, per task and all."""
+    ok: dict = defaultdict(dict)
+    for e in episodes:
+        ok[(e["controller"], e["robot"])][(e["task"], e["scene"], e["route"])] = \
+            e["success"] > 0.5
+    lines = ["| controller | robot vs " + robots[0] + " | task | n | SR " + robots[0]
+             + " | SR robot | robot only | " + robots[0] + " only | p (exact McNemar) |",
+             "|---|---|---|---:|---:|---:|---:|---:|---:|"]
+    for ctrl in controllers:
+        base = ok.get((ctrl, robots[0]), {})
+        for robot in robots[1:]:
+            other = ok.get((ctrl, robot), {})
+            keys = sorted(set(base) & set(other))
+            for task in [t for t in TASKS if any(k[0] == t for k in keys)] + ["all"]:
+                sel = [k for k in keys if task in ("all", k[0])]
+                a = sum(base[k] for k in sel)
+                b = sum(other[k] for k in sel)
+                b_only = sum(other[k] and not base[k] for k in sel)
+                a_only = sum(base[k] and not other[k] for k in sel)
+                lines.append(f"| {ctrl} | {robot} | {task} | {len(sel)} | {a / len(sel):.2f} "
+                             f"| {b / len(sel):.2f} | {b_only} | {a_only} | "
+                             f"{mcnemar_exact(b_only, a_only):.3g} |")
+    return "\n".join(lines) + "\n"
+
+
+def run(cfg: CrossEmbodimentConfig) -> dict:
+    """``s2e eval`` on every robot, then the cross-embodiment tables in its run folder."""
+    locomotion = {r: evaluate.robot_locomotion(r, cfg.locomotion) for r in cfg.robots}
+    before = set(pathlib.Path(cfg.out_dir).glob(f"{cfg.name}-*"))
+    results = evaluate.run(cfg)
+    (run_dir,) = [p for p in pathlib.Path(cfg.out_dir).glob(f"{cfg.name}-*")
+                  if p not in before and p.is_dir()]
+    episodes = [json.loads(x) for x in (run_dir / "episodes.jsonl").read_text().splitlines()
+                if x.strip()]
+    head = (f"{evaluate.suite_name(cfg.bench)}, {cfg.bench.scenes} scenes x "
+            f"{cfg.bench.routes} routes per task, the same episodes on every robot; "
+            f"locomotion per robot in brackets (legged: simulated legs under the shipped "
+            f"walking policy, a fall ends the episode; ideal: a planar base). SR with its "
+            f"Wilson 95% interval; RC, SPL, CT (collisions), falls: means.")
+    md = (head + "\n\n" + table(results, locomotion, cfg.tasks)
+          + "\n### paired: each robot against " + cfg.robots[0] + "\n\n"
+          + paired(episodes, list(results), list(cfg.robots)))
+    (run_dir / "cross_embodiment.md").write_text(md)
+    print(md)
+    print(f"cross-embodiment table: {run_dir / 'cross_embodiment.md'}")
+    return results
+
+
+def main(argv=None) -> int:
+    """``python -m experiments.cross_embodiment policy=LABEL=PATH,... [key=value ...]``"""
+    return cli.run_experiment(COMMAND, argv)
+
+
+if __name__ == "__main__":
+    sys.exit(main())
