@@ -2,7 +2,8 @@
 # Issue 18: train the joystick locomotion policy of ROBOT (quadruped | humanoid) with brax PPO
 # on one GPU, time-boxed at MIN minutes (checkpoints every tenth of the run), resumed from the
 # run carried as .devrun/ROBOT if there is one; the run folder (policy.msgpack + policy.json
-# card when finished, checkpoints, metrics.jsonl, tb) comes back under $OUT/run.
+# card when finished, checkpoints, metrics.jsonl, tb) comes back under $OUT/run; EVAL20=1
+# adds the 20 s tracking eval with pushes.
 BUDGET=${BUDGET:-575} W=.whl source experiments/device/common.sh
 ROBOT=${ROBOT:-quadruped}; RES=""
 if [ -d .devrun/$ROBOT ]; then mkdir -p /tmp/runs; rm -rf /tmp/runs/loco-$ROBOT-carried
@@ -23,4 +24,10 @@ for r in rows:
     if len(keep) > 2: print(keep)
 PY
 mkdir -p $OUT/run; cp -r $R/. $OUT/run/; rm -rf $OUT/run/.lock
+# EVAL20=1: the acceptance eval (20 s episodes with pushes, 256 worlds per command)
+if [ -n "$EVAL20" ] && [ -f $R/policy.msgpack ]; then
+  timeout $(left 150) $S2E locomotion eval $R/policy.msgpack worlds=256 seconds=20 \
+    out=$OUT/run/eval_20s_pushes.json 2>&1 | grep -v -i warp | tail -12 | tee -a $L
+  t eval20
+fi
 ls -la $OUT/run $OUT/run/checkpoints
