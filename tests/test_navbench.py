@@ -69,8 +69,12 @@ def test_wilson_interval_by_hand():
     assert hi - 0.5 == pytest.approx(half)
     s = evaluate.summarize({"success": np.array([1.0, 0, 1, 1]), "route_completion":
                             np.array([1.0, 0.5, 1, 1]), "collisions": np.zeros(4),
-                            "spl": np.array([0.5, 0, 1, 1])})
+                            "spl": np.array([0.5, 0, 1, 1]), "fell": np.array([0.0, 0, 0, 1])})
     assert s["success"]["mean"] == 0.75 and s["collisions"]["hi"] == 0.0
+    # the fall rate, a proportion like SR, gets the Wilson interval of 1 in 4
+    lo, hi = evaluate.wilson(1, 4)
+    assert (s["fell"]["mean"], s["fell"]["lo"], s["fell"]["hi"]) == (0.25, lo, hi)
+    assert 0.0 < lo < 0.25 < hi < 1.0
     half = 1.96 * np.std([1, 0.5, 1, 1], ddof=1) / 2
     assert s["route_completion"]["lo"] == pytest.approx(0.875 - half)
     assert s["route_completion"]["hi"] == 1.0                      # clipped to the range
