@@ -23,8 +23,7 @@ import sys
 from collections import defaultdict
 from typing import Literal
 
-from envs.config import TASKS
-from experiments.paired_success import mcnemar_exact
+from experiments.paired_success import compare
 from s2e_jax import cli, evaluate
 
 
@@ -40,10 +39,10 @@ class CrossEmbodimentConfig(evaluate.EvalConfig):
 
 
 def presets() -> dict[str, CrossEmbodimentConfig]:
-    keep = {"name", "robots", "references", "locomotion", "plots_per_task"}
+    own = {"name", "robots", "references", "locomotion", "plots_per_task"}   # defaults above
     out = {}
     for k, v in evaluate.presets().items():
-        kw = {f.name: getattr(v, f.name) for f in dataclasses.fields(v) if f.name not in keep}
+        kw = {f.name: getattr(v, f.name) for f in dataclasses.fields(v) if f.name not in own}
         out[k] = CrossEmbodimentConfig(**kw)
     return out
 
@@ -82,28 +81,22 @@ def table(results: dict, locomotion: dict[str, str], tasks: tuple[str, ...]) -> 
 
 def paired(episodes: list[dict], controllers: list[str], robots: list[str]) -> str:
     """Per controller and robot after the first: SR of both robots on the same episodes
-    (task, scene, route), the discordant counts and the exact McNemar p, per task and all."""
-    ok: dict = defaultdict(dict)
-    for e in episodes:
-        ok[(e["controller"], e["robot"])][(e["task"], e["scene"], e["route"])] = \
-            e["success"] > 0.5
+    (task, scene, route), the discordant counts and the exact McNemar p, per task and all
+    (``experiments.paired_success.compare``, with the robots in the controllers' place)."""
     lines = ["| controller | robot vs " + robots[0] + " | task | n | SR " + robots[0]
              + " | SR robot | robot only | " + robots[0] + " only | p (exact McNemar) |",
              "|---|---|---|---:|---:|---:|---:|---:|---:|"]
     for ctrl in controllers:
-        base = ok.get((ctrl, robots[0]), {})
+        by_robot: dict = defaultdict(dict)
+        for e in episodes:
+            if e["controller"] == ctrl:
+                by_robot[(e["task"], e["scene"], e["route"])][e["robot"]] = e["success"]
         for robot in robots[1:]:
-            other = ok.get((ctrl, robot), {})
-            keys = sorted(set(base) & set(other))
-            for task in [t for t in TASKS if any(k[0] == t for k in keys)] + ["all"]:
-                sel = [k for k in keys if task in ("all", k[0])]
-                a = sum(base[k] for k in sel)
-                b = sum(other[k] for k in sel)
-                b_only = sum(other[k] and not base[k] for k in sel)
-                a_only = sum(base[k] and not other[k] for k in sel)
-                lines.append(f"| {ctrl} | {robot} | {task} | {len(sel)} | {a / len(sel):.2f} "
-                             f"| {b / len(sel):.2f} | {b_only} | {a_only} | "
-                             f"{mcnemar_exact(b_only, a_only):.3g} |")
+            for r in compare(by_robot, robots[0], robot):
+                lines.append(f"| {ctrl} | {robot} | {r['task']} | {r['n']} | "
+                             f"{r['SR ' + robots[0]]:.2f} | {r['SR ' + robot]:.2f} | "
+                             f"{r[robot + ' only']} | {r[robots[0] + ' only']} | "
+                             f"{r['p (exact McNemar)']:.3g} |")
     return "\n".join(lines) + "\n"
 
 
