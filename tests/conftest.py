@@ -24,6 +24,37 @@ for _name, _value in (("jax_compilation_cache_dir", _CACHE),
     os.environ.setdefault(_name.upper(), str(_value))
 
 
+def _log_compiles(path: str) -> None:
+    """``S2E_COMPILE_LOG=FILE make test``: one JSON line per XLA compile of this process
+    (test id, program, seconds; persistent-cache loads included) appended to FILE, for
+    ``python tests/compile_report.py FILE``. Programs compiled in subprocesses are not seen."""
+    import json
+    import logging
+    import re
+
+    pattern = re.compile(r"Finished (XLA compilation of|tracing|jaxpr to MLIR module "
+                         r"conversion) (\S+).* in ([0-9.e-]+) sec")
+    stage = {"XLA compilation of": "compile", "tracing": "trace",
+             "jaxpr to MLIR module conversion": "lower"}
+
+    class _Handler(logging.Handler):
+        def emit(self, record):
+            m = pattern.search(record.getMessage())
+            if m:
+                test = os.environ.get("PYTEST_CURRENT_TEST", "").rsplit(" ", 1)[0]
+                line = json.dumps(dict(test=test, stage=stage[m[1]], fun=m[2],
+                                       secs=float(m[3])))
+                with open(path, "a") as f:
+                    f.write(line + "\n")
+
+    jax.config.update("jax_log_compiles", True)
+    logging.getLogger("jax._src.dispatch").addHandler(_Handler())   # all three stages
+
+
+if os.environ.get("S2E_COMPILE_LOG"):
+    _log_compiles(os.environ["S2E_COMPILE_LOG"])
+
+
 @pytest.fixture(scope="module", autouse=True)
 def _free_executables():
     """Drop every compiled executable after each test file. A live CPU executable holds
