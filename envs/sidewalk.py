@@ -96,6 +96,16 @@ def reward_terms(cfg: EnvConfig, layout, xy, xy0, ped_pos, ex: dict, hit, off, t
     }
 
 
+def reset_forward(m: mjx.Model, data: mjx.Data, full: bool) -> mjx.Data:
+    """The forward pass of a reset state: all of it (``full``) or only what the first frame
+    needs (body and camera frames). ``mjx.step`` recomputes every derived field from qpos,
+    qvel, ctrl and mocap, and no forward pass writes the solver's warm start, so the
+    episode's trajectory is the same either way (tests/test_envs.py checks it bit for bit)."""
+    if full:
+        return mjx.forward(m, data)
+    return mjx.camlight(m, mjx.com_pos(m, mjx.kinematics(m, data)))
+
+
 class SidewalkEnv:
     """``reset(rng) -> State``; ``step(state, action [horizon, 2]) -> State``."""
 
@@ -269,7 +279,7 @@ class SidewalkEnv:
         mocap_pos, mocap_quat = self._mocap(layout, layout.ped_pos, sel)
         m = self.mjx_model.replace(geom_size=self._geom_size(layout, sel))
         data = mjx.make_data(m).replace(qpos=qpos, mocap_pos=mocap_pos, mocap_quat=mocap_quat)
-        data = mjx.forward(m, data)
+        data = reset_forward(m, data, self.robot.reads_derived)
         rgb, depth = self.render(layout, layout.ped_pos, data.cam_xpos[self._cam],
                                  data.cam_xmat[self._cam].reshape(3, 3))
         gpos, gmat = self._goal_camera(layout)

@@ -162,6 +162,29 @@ def test_reset_step_shapes_finite(env, fns, state0):
     assert 0.05 < moved < 0.5      # from standstill, 0.2 s
 
 
+def test_reset_without_the_full_forward_pass_keeps_the_trajectory(env, fns, state0,
+                                                                  monkeypatch):
+    """A reset computes only the body and camera frames (`reset_forward`); one with MuJoCo's
+    whole forward pass (contacts, constraints, sensors) gives the same first frame and,
+    bit for bit, the same next steps: `mjx.step` recomputes every derived field."""
+    from envs import sidewalk
+
+    full = sidewalk.reset_forward
+    monkeypatch.setattr(sidewalk, "reset_forward", lambda m, d, _: full(m, d, True))
+    ref = jax.jit(lambda k: env.reset(k))(jax.random.PRNGKey(3))     # a trace of its own
+    assert not env.robot.reads_derived
+    a, b = state0, ref
+    # the two resets differ where only the whole pass writes (gravity's generalised force)
+    assert np.abs(a.data.qfrc_bias).max() == 0 < np.abs(b.data.qfrc_bias).max()
+    np.testing.assert_array_equal(a.obs["frames"], b.obs["frames"])
+    for t in range(3):
+        act = _straight(env, 0.5 + t)
+        a, b = fns[1](a, act), fns[1](b, act)
+        for x, y in zip(jax.tree.leaves((a.data.qpos, a.data.qvel, a.obs, a.reward)),
+                        jax.tree.leaves((b.data.qpos, b.data.qvel, b.obs, b.reward)), strict=True):
+            np.testing.assert_array_equal(x, y)
+
+
 def _clear_scene(state):
     lay = state.info["layout"]
     return _with_layout(state, box_on=jp.zeros_like(lay.box_on),

@@ -74,6 +74,10 @@ class Robot(abc.ABC):
     #    a walking robot (envs/robots/walking.py) overrides them with its locomotion policy
     physics_dt: float | None = None     # None: the env's physics_dt
     hold_substeps: int | None = None    # substeps per control decision; None: the whole step
+    # whether ``control`` reads what MuJoCo's forward pass derives (sensors, body frames) from
+    # the state it is given: if not, a reset computes only the camera pose (the first step's
+    # forward pass recomputes the rest from qpos / qvel), a fraction of the compile time
+    reads_derived: bool = False
 
     def finish_spec(self, spec: mujoco.MjSpec) -> None:
         """Add to the scene's spec once the floor exists (e.g. foot-floor pairs)."""

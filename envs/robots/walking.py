@@ -26,6 +26,7 @@ class WalkingRobot(Robot):
 
     chassis_geom = "chassis"
     camera = "front"
+    reads_derived = True      # the walking policy reads the gyro and the body's gravity
 
     def __init__(self, kind: str, policy: str = ""):
         self.kind = kind
