@@ -235,7 +235,8 @@ def sample_layout(key: jax.Array, cfg: SceneConfig, task: str | jax.Array, split
     has_obstacles = (task == 1) | (task == 3)
     has_pedestrians = (task == 2) | (task == 3)
     k = iter(jax.random.split(key, 40))
-    half_length = jp.asarray(cfg.street_length / 2)
+    half_length = jp.asarray(cfg.street_length / 2, jp.float32)   # not weakly typed: a
+    # restored checkpoint holds strong types, and the program must not change on resume
     road_lo, road_hi = (3.0, 5.0) if split == "train" else (3.5, 6.0)
     road_half = jax.random.uniform(next(k), (), minval=road_lo, maxval=road_hi)
     style, width, verge, setback = _sides(next(k), split)

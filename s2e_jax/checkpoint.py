@@ -276,8 +276,10 @@ class Checkpointer:
         t_leaves, treedef = jax.tree.flatten(target)
         leaves = []
         for t in t_leaves:
-            if _is_empty(t):
-                leaves.append(jax.numpy.zeros(t.shape, t.dtype))
+            if _is_empty(t):     # not saved; placed as the target's (same program on resume)
+                z = jax.numpy.zeros(t.shape, t.dtype)
+                sharding = getattr(t, "sharding", None)
+                leaves.append(z if sharding is None else jax.device_put(z, sharding))
                 continue
             v = next(it)
             leaves.append(jax.random.wrap_key_data(v, impl=t.dtype._impl) if _is_key(t) else v)

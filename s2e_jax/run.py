@@ -151,6 +151,11 @@ class Run:
 
     def __init__(self, root: str | os.PathLike, name: str, cfg: Any, *,
                  directory: str | os.PathLike | None = None, tensorboard: bool = True):
+        # every run traces and lowers from clean caches, as a fresh process does: a program
+        # lowered again in a process that already holds traces comes out with other private
+        # function names, so it misses the persistent compilation cache and compiles again
+        # (a resumed run, or the second run of an experiment, in the same process)
+        free_compiled()
         index, count = _processes()
         self.primary = index == 0
         if directory is None:

@@ -314,6 +314,14 @@ def test_zero_size_leaves_round_trip(tmp_path):
         r = ck.restore(jax.tree.map(lambda x: jax.ShapeDtypeStruct(x.shape, x.dtype), state))
     assert r.state["act"].shape == (0,) and r.state["nested"]["e"].shape == (2, 0)
     np.testing.assert_array_equal(np.asarray(r.state["w"]), np.arange(3.0))
+    # placed on a mesh, every leaf comes back with the target's sharding and type, so a
+    # resumed job lowers the program it compiled before (and hits the compilation cache)
+    mesh = jax.sharding.Mesh(np.array(jax.devices()[:1]), ("data",))
+    placed = jax.device_put(state, jax.sharding.NamedSharding(mesh, jax.sharding.PartitionSpec()))
+    with Checkpointer(tmp_path / "z", async_save=False) as ck:
+        r = ck.restore(placed)
+    aval = lambda x: (x.shape, x.dtype, x.weak_type, x.sharding)
+    assert jax.tree.map(aval, r.state) == jax.tree.map(aval, placed)
 
 
 _FULL_DISK = r"""

@@ -150,6 +150,11 @@ def test_reset_step_shapes_finite(env, fns, state0):
     for k, shape in shapes.items():
         assert state0.obs[k].shape == shape, k
     assert state0.obs["frames"].dtype == jp.uint8
+    # no weakly typed leaf: a state restored from a checkpoint (strong types) is the same
+    # program input as a fresh one
+    weak = [jax.tree_util.keystr(p) for p, x in jax.tree_util.tree_flatten_with_path(state0)[0]
+            if x.weak_type]
+    assert not weak, weak
     s = fns[1](state0, _straight(env))
     for k in shapes:
         assert s.obs[k].shape == shapes[k]
