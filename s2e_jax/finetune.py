@@ -42,7 +42,7 @@ from s2e_jax.parallel import (
     synced,
 )
 from s2e_jax.restore import default_anchors, load_any
-from s2e_jax.run import RunResult
+from s2e_jax.run import RunResult, free_compiled
 
 
 @dataclasses.dataclass(frozen=True)
@@ -384,6 +384,7 @@ def jit_iteration(cfg: FinetuneConfig, s: Setup, ts: ppo.TrainState, env_state):
 
 def run(cfg: FinetuneConfig) -> RunResult:
     """``s2e finetune`` -> the run folder and its last metrics."""
+    free_compiled()                  # lower as a fresh process does (its cache entries)
     t0 = time.monotonic()            # wall_s / max_minutes: the whole run, setup included
     start_distributed(cfg.distributed)
     # several processes: each builds the same full setup on its own first device, then

@@ -40,7 +40,7 @@ from envs.locomotion import (
     save_params,
 )
 from envs.typed_config import ConfigError, to_dict
-from s2e_jax.run import Run, StopSignal, progress
+from s2e_jax.run import Run, StopSignal, free_compiled, progress
 
 
 @dataclasses.dataclass(frozen=True)
@@ -175,6 +175,7 @@ def run(cfg: LocomotionTrainConfig) -> dict[str, float]:
 
     _check(cfg)
     _brax_compat()
+    free_compiled()                  # lower as a fresh process does (its cache entries)
     t0 = time.monotonic()
     env = JoystickEnv(cfg.env)
     run_dir = pathlib.Path(cfg.resume) if cfg.resume else None

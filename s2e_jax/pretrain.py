@@ -49,7 +49,7 @@ from s2e_jax.parallel import (
     synced,
 )
 from s2e_jax.restore import ANCHORS_FILE, load_any
-from s2e_jax.run import RunResult
+from s2e_jax.run import RunResult, free_compiled
 
 
 @dataclasses.dataclass(frozen=True)
@@ -308,6 +308,7 @@ def evaluate(cfg, params, loader, anchors, eval_fn, batches: int,
 def run(cfg: PretrainConfig) -> RunResult:
     """``s2e pretrain`` -> the run folder and its last metrics."""
 
+    free_compiled()                  # lower as a fresh process does (its cache entries)
     t0 = time.monotonic()            # wall_s / max_minutes: the whole run, setup included
     if cfg.init:
         cfg = _with_init_model(cfg)

@@ -89,7 +89,13 @@ def free_compiled() -> None:
     """Drop every compiled program (``jax.clear_caches``) between the stages of a pipeline
     that never reuse each other's: on a CPU each live executable holds memory maps per
     kernel, and a process that keeps a whole pipeline's can pass Linux's vm.max_map_count
-    (65,530 by default) and segfault in the next compile."""
+    (65,530 by default) and segfault in the next compile.
+
+    The training jobs also call it first, so they trace and lower as a fresh process does: a
+    program lowered again in a process that already holds traces gets other private function
+    names, misses the persistent compilation cache and compiles again (a resume, or the next
+    run of a sweep or experiment, in the same process). Evaluation keeps its programs
+    (``evaluate._suite_fn``) for the next suite of the same driver."""
     import jax
 
     jax.clear_caches()
@@ -151,11 +157,6 @@ class Run:
 
     def __init__(self, root: str | os.PathLike, name: str, cfg: Any, *,
                  directory: str | os.PathLike | None = None, tensorboard: bool = True):
-        # every run traces and lowers from clean caches, as a fresh process does: a program
-        # lowered again in a process that already holds traces comes out with other private
-        # function names, so it misses the persistent compilation cache and compiles again
-        # (a resumed run, or the second run of an experiment, in the same process)
-        free_compiled()
         index, count = _processes()
         self.primary = index == 0
         if directory is None:
