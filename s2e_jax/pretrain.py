@@ -281,7 +281,14 @@ def _all_rows(x: np.ndarray) -> np.ndarray:
 
 
 def evaluate(cfg, params, loader, anchors, eval_fn, batches: int,
-             sharding=None, table=None) -> dict[str, float]:
+             sharding=None, table=None, start: dict | None = None) -> dict[str, float]:
+    """minADE / minFDE (m), mAP, loss and mode scores over ``batches`` batches of ``loader``.
+
+    ``start``: a ``loader.get_state()`` to rewind to first, so that every eval of a run scores
+    the same samples (its metrics then move with the policy, not with the draw).
+    """
+    if start is not None:
+        loader.set_state(start)
     ade, fde, loss, trajs, probs, gts, scales = [], [], [], [], [], [], []
     for _ in range(batches):
         b = next(loader)
@@ -330,6 +337,7 @@ def run(cfg: PretrainConfig) -> RunResult:
                           f"{cfg.data.sources} are {loader.image_size}")
     eval_loader = make_loader(_loader_cfg(cfg, cfg.eval_sources or cfg.data.sources,
                                           cfg.data.seed + 1))
+    eval_start = eval_loader.get_state()   # every eval scores these same samples
     anchors = jp.asarray(load_anchors(cfg))
     with HostLoop(cfg, "pretrain", "step", keep_every=cfg.keep_every or None) as loop:
         batch_sh, repl = shardings(data_mesh())
@@ -383,7 +391,7 @@ def run(cfg: PretrainConfig) -> RunResult:
             if due(step, cfg.eval_every, final):
                 last.update(loop.log(step, evaluate(cfg, state.params, eval_loader, anchors,
                                                     eval_fn, cfg.eval_batches, batch_sh,
-                                                    eval_table)))
+                                                    eval_table, eval_start)))
             if due(step, cfg.checkpoint_every, final):
                 loop.save(step, state, data_state=loader_states(loader))
             if why:

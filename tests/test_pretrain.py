@@ -208,3 +208,24 @@ def test_loader_state_of_another_process_count_is_refused():
     one = {"version": 1, "stream": {}}
     assert pretrain.own_loader_state(one, 7) is one
     assert pretrain.own_loader_state({"processes": [one]}, 7) is one
+
+
+def test_every_eval_scores_the_same_samples(shards_dir):
+    """Rewound to its start, the eval loader gives the same metrics for the same params at
+    every eval; read on without the rewind, it scores other samples (the draw moved minADE
+    as much as the gaps of the anchor sweep)."""
+    from s2e_jax.data.loader import make_loader
+
+    cfg = pretrain.presets()["tiny"]
+    loader = make_loader(dataclasses.replace(cfg.data, sources=(shards_dir,), batch_size=4,
+                                             threads=2, context=cfg.model.context,
+                                             horizon=cfg.model.horizon, seed=1))
+    anchors = jax.numpy.asarray(np.array([[4.0, 0.0], [3.0, 1.0], [3.0, -1.0], [1.0, 0.0]]))
+    params = pretrain.init_state(cfg, anchors).params
+    eval_fn = jax.jit(lambda p, b, a: pretrain.eval_step(cfg, p, b, a))
+    start = loader.get_state()
+    first = pretrain.evaluate(cfg, params, loader, anchors, eval_fn, 2, start=start)
+    drawn_on = pretrain.evaluate(cfg, params, loader, anchors, eval_fn, 2)
+    again = pretrain.evaluate(cfg, params, loader, anchors, eval_fn, 2, start=start)
+    assert again == first
+    assert drawn_on["eval/min_ade_m"] != first["eval/min_ade_m"]
