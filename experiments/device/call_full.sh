@@ -9,7 +9,8 @@
 # second time with actions drawn from the mixtures (`eval sample=true`, as RL trains), and
 # EXPORT=1 brings the RL policies back in 15 MB parts (`cat rl_<run>.part-* > policy.msgpack`).
 # NAME names the run (default METHOD), EXTRA adds finetune overrides (e.g. env.mode=eval).
-# $OUT takes 8 files: sr.png stays behind (`evaluate.sr_plot` redraws it from results.json).
+# $OUT takes 8 files: sr.png stays behind (`evaluate.sr_plot` redraws it from results.json);
+# episodes.jsonl comes back for the paired test (`python -m experiments.paired_success`).
 BUDGET=${BUDGET:-575} source experiments/device/common.sh
 bc_policy
 M=${METHOD:-full}
@@ -28,7 +29,7 @@ RUNS=$(ls -d /tmp/rl/*-2* | grep -v -e navbench -e sampled)
 P=""; for R in $RUNS; do N=$(basename $R); cp $R/metrics.jsonl $OUT/${N%%-2*}_metrics.jsonl; P="$P --policy ${N%%-2*}=$R"; done
 if [ -n "${EVAL:-}" ]; then
   timeout $(left 400) $S2E eval out_dir=/tmp/rl name=navbench --policy bc=$POL $P references=${REFS:-} plots_per_task=0 2>&1 | grep -v -i warp | grep -v "it/s" | tail -14 | tee -a $L; t eval
-  E=$(ls -d /tmp/rl/navbench-* | tail -1); cp $E/results.md $E/results.json $OUT/ 2>/dev/null
+  E=$(ls -d /tmp/rl/navbench-* | tail -1); cp $E/results.md $E/results.json $E/episodes.jsonl $OUT/ 2>/dev/null
 fi
 if [ -n "${SAMPLE:-}" ]; then
   timeout $(left 400) $S2E eval out_dir=/tmp/rl name=sampled sample=true --policy bc=$POL $P references= plots_per_task=0 2>&1 | grep -v -i warp | grep -v "it/s" | tail -8 | tee -a $L; t eval_sampled
