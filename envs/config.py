@@ -75,6 +75,12 @@ class CameraConfig:
     history: int = 10                # past frames at 5 Hz, plus the current one
     depth: bool = True
     max_depth: float = 30.0
+    # Mount jitter (a training-data lever, issue 19): each episode draws a camera height
+    # offset uniform in +-mount_height_jitter (m) and a pitch offset uniform in
+    # +-mount_pitch_jitter_deg (about the camera's right axis), kept for the whole episode and
+    # used for the goal image too. 0 (the default, and every evaluation) is the robot's mount.
+    mount_height_jitter: float = 0.0
+    mount_pitch_jitter_deg: float = 0.0
 
 
 @dataclasses.dataclass(frozen=True)

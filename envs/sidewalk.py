@@ -231,6 +231,29 @@ class SidewalkEnv:
     def render(self, layout, ped_pos, cam_pos, cam_mat):
         return render_lib.render(layout, ped_pos, cam_pos, cam_mat, self.cfg.camera)
 
+    @property
+    def _jitters_mount(self) -> bool:
+        c = self.cfg.camera
+        return c.mount_height_jitter > 0 or c.mount_pitch_jitter_deg > 0
+
+    def _draw_mount(self, rng: jax.Array) -> jax.Array:
+        """This episode's camera mount offset ``[2]``: height (m), pitch (rad)."""
+        c = self.cfg.camera
+        u = jax.random.uniform(jax.random.fold_in(rng, 0x6D6F756E), (2,), minval=-1.0,
+                               maxval=1.0)
+        return u * jp.array([c.mount_height_jitter, np.deg2rad(c.mount_pitch_jitter_deg)],
+                            jp.float32)
+
+    def _camera(self, info, pos, mat):
+        """The camera pose ``pos [3], mat [3, 3]`` (columns: right, up, back) with the
+        episode's mount offset: raised by ``dz`` and pitched about its right axis."""
+        if "mount" not in info:
+            return pos, mat
+        dz, pitch = info["mount"][0], info["mount"][1]
+        c, s = jp.cos(pitch), jp.sin(pitch)
+        rot = jp.array([[1.0, 0.0, 0.0], [0.0, c, -s], [0.0, s, c]])
+        return pos + jp.array([0.0, 0.0, 1.0]) * dz, mat @ rot
+
     def _goal_camera(self, layout):
         """The camera pose of the robot standing at the goal, facing along the path."""
         yaw = layout.goal_yaw
@@ -280,10 +303,11 @@ class SidewalkEnv:
         m = self.mjx_model.replace(geom_size=self._geom_size(layout, sel))
         data = mjx.make_data(m).replace(qpos=qpos, mocap_pos=mocap_pos, mocap_quat=mocap_quat)
         data = reset_forward(m, data, self.robot.reads_derived)
-        rgb, depth = self.render(layout, layout.ped_pos, data.cam_xpos[self._cam],
-                                 data.cam_xmat[self._cam].reshape(3, 3))
-        gpos, gmat = self._goal_camera(layout)
-        goal_rgb, _ = self.render(layout, layout.ped_pos, gpos, gmat)
+        mount = {"mount": self._draw_mount(rng)} if self._jitters_mount else {}
+        rgb, depth = self.render(layout, layout.ped_pos, *self._camera(
+            mount, data.cam_xpos[self._cam], data.cam_xmat[self._cam].reshape(3, 3)))
+        goal_rgb, _ = self.render(layout, layout.ped_pos,
+                                  *self._camera(mount, *self._goal_camera(layout)))
         frames = jp.tile(rgb[None], (cfg.camera.history + 1, 1, 1, 1))
         obs = dict(frames=frames, depth=depth, goal_point=self._goal_point(
             layout, layout.start, layout.start_yaw), goal_image=goal_rgb)
@@ -291,7 +315,8 @@ class SidewalkEnv:
         info = dict(layout=layout, ped_pos=layout.ped_pos, ped_vel=layout.ped_vel, rng=k_next,
                     steps=jp.zeros((), jp.int32), **metrics_lib.init(),
                     terminal_reason=jp.zeros((), jp.int32),
-                    last_action=jp.zeros((cfg.horizon, 2)), robot=self.robot.control_state())
+                    last_action=jp.zeros((cfg.horizon, 2)), robot=self.robot.control_state(),
+                    **mount)
         if cfg.scene.pedestrians == "reactive":     # the scripted (desired) velocity
             info["ped_des"] = layout.ped_vel
         metrics = {f"reward/{k}": zero for k in self.reward_names()}
@@ -414,8 +439,8 @@ class SidewalkEnv:
     def _observe(self, state: State, layout, data, ped_pos, xy, yaw) -> dict:
         """The next observation: the camera frame pushed onto the history, the goal point
         in the robot frame, the episode's goal image."""
-        rgb, depth = self.render(layout, ped_pos, data.cam_xpos[self._cam],
-                                 data.cam_xmat[self._cam].reshape(3, 3))
+        rgb, depth = self.render(layout, ped_pos, *self._camera(
+            state.info, data.cam_xpos[self._cam], data.cam_xmat[self._cam].reshape(3, 3)))
         frames = jp.concatenate([state.obs["frames"][1:], rgb[None]])
         return dict(frames=frames, depth=depth, goal_point=self._goal_point(layout, xy, yaw),
                     goal_image=state.obs["goal_image"])

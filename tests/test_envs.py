@@ -190,6 +190,35 @@ def test_reset_without_the_full_forward_pass_keeps_the_trajectory(env, fns, stat
             np.testing.assert_array_equal(x, y)
 
 
+def test_camera_mount_jitter(env, state0):
+    """``camera.mount_*_jitter``: each episode's camera sits up to 0.1 m higher or lower and
+    pitched by up to 5 deg about its right axis (drawn per episode, kept by the steps); the
+    street is the same, the frames are not; the default mount adds nothing to the state."""
+    cam = dataclasses.replace(TINY.camera, mount_height_jitter=0.1, mount_pitch_jitter_deg=5.0)
+    jit_env = SidewalkEnv(dataclasses.replace(TINY, camera=cam))
+    reset = jax.jit(jit_env.reset)
+    s = reset(jax.random.PRNGKey(3))
+    assert "mount" not in state0.info
+    dz, pitch = np.asarray(s.info["mount"])
+    assert abs(dz) <= 0.1 and abs(pitch) <= np.deg2rad(5.0) and (dz, pitch) != (0.0, 0.0)
+    np.testing.assert_array_equal(s.info["mount"], reset(jax.random.PRNGKey(3)).info["mount"])
+    assert not np.array_equal(s.info["mount"], reset(jax.random.PRNGKey(4)).info["mount"])
+    np.testing.assert_array_equal(s.info["layout"].start, state0.info["layout"].start)
+    assert not np.array_equal(s.obs["frames"][-1], state0.obs["frames"][-1])
+    assert not np.array_equal(s.obs["goal_image"], state0.obs["goal_image"])
+    # by hand: the position rises by dz; the right axis stays; forward turns by |pitch|
+    pos0 = np.asarray(state0.data.cam_xpos[env.camera_id])
+    mat0 = np.asarray(state0.data.cam_xmat[env.camera_id]).reshape(3, 3)
+    pos, mat = (np.asarray(x) for x in jit_env._camera(s.info, pos0, mat0))
+    np.testing.assert_allclose(pos - pos0, [0.0, 0.0, dz], atol=1e-6)
+    np.testing.assert_allclose(mat[:, 0], mat0[:, 0], atol=1e-6)
+    cos = float(np.dot(mat[:, 2], mat0[:, 2]))
+    assert np.arccos(np.clip(cos, -1, 1)) == pytest.approx(abs(pitch), abs=1e-4)
+    np.testing.assert_allclose(mat.T @ mat, np.eye(3), atol=1e-6)
+    shape = jax.eval_shape(jit_env.step, s, _straight(jit_env))
+    assert shape.info["mount"].shape == (2,)
+
+
 def _clear_scene(state):
     lay = state.info["layout"]
     return _with_layout(state, box_on=jp.zeros_like(lay.box_on),
