@@ -299,7 +299,8 @@ def test_to_dict_is_plain_json():
     d = C.to_dict(BASE)
     assert d["scene"]["goal_distance"] == [5.0, 30.0]
     assert d["camera"] == {"height": 64, "width": 64, "fov_deg": 90.0, "history": 10,
-                           "depth": True, "max_depth": 30.0}
+                           "depth": True, "max_depth": 30.0,
+                           "mount_height_jitter": 0.0, "mount_pitch_jitter_deg": 0.0}
     assert d["task"] == "both"
     assert json.loads(C.to_json(BASE)) == d
 
@@ -424,7 +425,7 @@ def test_describe_rows():
     assert rows["reward.scales.arrival"] == ("float", 2000.0)
     assert rows["task"][1] == "both"
     assert "camera" not in rows and "scene" not in rows  # sections are flattened
-    assert len(rows) == 14 + 13 + 6 + 12   # env, scene, camera, reward keys
+    assert len(rows) == 14 + 13 + 8 + 12   # env, scene, camera, reward keys
 
 
 # --------------------------------------------------------------------------- property
