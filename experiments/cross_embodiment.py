@@ -100,6 +100,25 @@ def paired(episodes: list[dict], controllers: list[str], robots: list[str]) -> s
     return "\n".join(lines) + "\n"
 
 
+def paired_controllers(episodes: list[dict], controllers: list[str], robots: list[str]) -> str:
+    """Per robot, every controller after the first against the first on the same episodes:
+    SR of both, the discordant counts and the exact McNemar p, per task and all."""
+    a = controllers[0]
+    lines = [f"| robot | controller vs {a} | task | n | SR {a} | SR controller | controller only "
+             f"| {a} only | p (exact McNemar) |", "|---|---|---|---:|---:|---:|---:|---:|---:|"]
+    for robot in robots:
+        by_ctrl: dict = defaultdict(dict)
+        for e in episodes:
+            if e["robot"] == robot:
+                by_ctrl[(e["task"], e["scene"], e["route"])][e["controller"]] = e["success"]
+        for b in controllers[1:]:
+            for r in compare(by_ctrl, a, b):
+                lines.append(f"| {robot} | {b} | {r['task']} | {r['n']} | {r['SR ' + a]:.2f} | "
+                             f"{r['SR ' + b]:.2f} | {r[b + ' only']} | {r[a + ' only']} | "
+                             f"{r['p (exact McNemar)']:.3g} |")
+    return "\n".join(lines) + "\n"
+
+
 def run(cfg: CrossEmbodimentConfig) -> dict:
     """``s2e eval`` on every robot, then the cross-embodiment tables in its run folder."""
     locomotion = {r: evaluate.robot_locomotion(r, cfg.locomotion) for r in cfg.robots}
@@ -117,6 +136,9 @@ def run(cfg: CrossEmbodimentConfig) -> dict:
     md = (head + "\n\n" + table(results, locomotion, cfg.tasks)
           + "\n### paired: each robot against " + cfg.robots[0] + "\n\n"
           + paired(episodes, list(results), list(cfg.robots)))
+    if len(results) > 1:
+        md += (f"\n### paired: each controller against {next(iter(results))}, per robot\n\n"
+               + paired_controllers(episodes, list(results), list(cfg.robots)))
     (run_dir / "cross_embodiment.md").write_text(md)
     print(md)
     print(f"cross-embodiment table: {run_dir / 'cross_embodiment.md'}")

@@ -41,6 +41,20 @@ def test_paired_robots_by_hand():
     assert [c.strip() for c in rows[1]][2] == "all"
 
 
+def test_paired_controllers_by_hand():
+    """Per robot: `rl` wins three episodes `bc` loses and loses none on the quadruped; on the
+    wheeled robot they tie."""
+    wins = {("bc", "wheeled"): [1, 0, 1], ("rl", "wheeled"): [1, 0, 1],
+            ("bc", "quadruped"): [0, 0, 0], ("rl", "quadruped"): [1, 1, 1]}
+    eps = [{"controller": c, "robot": r, "task": "both", "scene": i, "route": 0,
+            "success": float(s)} for (c, r), w in wins.items() for i, s in enumerate(w)]
+    md = xe.paired_controllers(eps, ["bc", "rl"], ["wheeled", "quadruped"])
+    rows = [[c.strip() for c in r.split("|")[1:-1]] for r in md.splitlines()[2:]]
+    assert rows[0] == ["wheeled", "rl", "both", "3", "0.67", "0.67", "0", "0", "1"]
+    assert rows[2] == ["quadruped", "rl", "both", "3", "0.00", "1.00", "3", "0", "0.25"]
+    assert [r[2] for r in rows] == ["both", "all", "both", "all"]   # exact: 2 / 2^3 = 0.25
+
+
 @pytest.mark.slow
 def test_tiny_run_on_two_robots(tmp_path):
     cfg = dataclasses.replace(xe.presets()["tiny"], out_dir=str(tmp_path),
@@ -51,6 +65,7 @@ def test_tiny_run_on_two_robots(tmp_path):
     (run,) = tmp_path.iterdir()
     md = (run / "cross_embodiment.md").read_text()
     assert "| quadruped (ideal) | straight | 2 |" in md and "### paired" in md
+    assert "### paired: each controller" not in md          # one controller: nothing to pair
     eps = [json.loads(x) for x in (run / "episodes.jsonl").read_text().splitlines()]
     assert {(e["robot"], e["locomotion"]) for e in eps} == {("wheeled", "ideal"),
                                                            ("quadruped", "ideal")}
