@@ -79,44 +79,36 @@ def table(results: dict, locomotion: dict[str, str], tasks: tuple[str, ...]) -> 
     return "\n".join(lines)
 
 
-def paired(episodes: list[dict], controllers: list[str], robots: list[str]) -> str:
-    """Per controller and robot after the first: SR of both robots on the same episodes
-    (task, scene, route), the discordant counts and the exact McNemar p, per task and all
-    (``experiments.paired_success.compare``, with the robots in the controllers' place)."""
-    lines = ["| controller | robot vs " + robots[0] + " | task | n | SR " + robots[0]
-             + " | SR robot | robot only | " + robots[0] + " only | p (exact McNemar) |",
-             "|---|---|---|---:|---:|---:|---:|---:|---:|"]
-    for ctrl in controllers:
-        by_robot: dict = defaultdict(dict)
+def _paired(episodes: list[dict], fixed: str, fixed_values: list[str], pair: str,
+            pair_values: list[str]) -> str:
+    """For each ``fixed`` value (a controller or a robot), every ``pair`` value after the
+    first against the first on the same episodes (task, scene, route): SR of both, the
+    discordant counts and the exact McNemar p, per task and all
+    (``experiments.paired_success.compare``)."""
+    a = pair_values[0]
+    lines = [f"| {fixed} | {pair} vs {a} | task | n | SR {a} | SR {pair} | {pair} only | "
+             f"{a} only | p (exact McNemar) |", "|---|---|---|---:|---:|---:|---:|---:|---:|"]
+    for f in fixed_values:
+        eps: dict = defaultdict(dict)
         for e in episodes:
-            if e["controller"] == ctrl:
-                by_robot[(e["task"], e["scene"], e["route"])][e["robot"]] = e["success"]
-        for robot in robots[1:]:
-            for r in compare(by_robot, robots[0], robot):
-                lines.append(f"| {ctrl} | {robot} | {r['task']} | {r['n']} | "
-                             f"{r['SR ' + robots[0]]:.2f} | {r['SR ' + robot]:.2f} | "
-                             f"{r[robot + ' only']} | {r[robots[0] + ' only']} | "
-                             f"{r['p (exact McNemar)']:.3g} |")
-    return "\n".join(lines) + "\n"
-
-
-def paired_controllers(episodes: list[dict], controllers: list[str], robots: list[str]) -> str:
-    """Per robot, every controller after the first against the first on the same episodes:
-    SR of both, the discordant counts and the exact McNemar p, per task and all."""
-    a = controllers[0]
-    lines = [f"| robot | controller vs {a} | task | n | SR {a} | SR controller | controller only "
-             f"| {a} only | p (exact McNemar) |", "|---|---|---|---:|---:|---:|---:|---:|---:|"]
-    for robot in robots:
-        by_ctrl: dict = defaultdict(dict)
-        for e in episodes:
-            if e["robot"] == robot:
-                by_ctrl[(e["task"], e["scene"], e["route"])][e["controller"]] = e["success"]
-        for b in controllers[1:]:
-            for r in compare(by_ctrl, a, b):
-                lines.append(f"| {robot} | {b} | {r['task']} | {r['n']} | {r['SR ' + a]:.2f} | "
+            if e[fixed] == f:
+                eps[(e["task"], e["scene"], e["route"])][e[pair]] = e["success"]
+        for b in pair_values[1:]:
+            for r in compare(eps, a, b):
+                lines.append(f"| {f} | {b} | {r['task']} | {r['n']} | {r['SR ' + a]:.2f} | "
                              f"{r['SR ' + b]:.2f} | {r[b + ' only']} | {r[a + ' only']} | "
                              f"{r['p (exact McNemar)']:.3g} |")
     return "\n".join(lines) + "\n"
+
+
+def paired(episodes: list[dict], controllers: list[str], robots: list[str]) -> str:
+    """Per controller, every robot after the first against the first."""
+    return _paired(episodes, "controller", controllers, "robot", robots)
+
+
+def paired_controllers(episodes: list[dict], controllers: list[str], robots: list[str]) -> str:
+    """Per robot, every controller after the first against the first."""
+    return _paired(episodes, "robot", robots, "controller", controllers)
 
 
 def run(cfg: CrossEmbodimentConfig) -> dict:
