@@ -1,7 +1,6 @@
 set -x
 cd /work/main
 export JAX_PLATFORMS=cpu
-while ! grep -q EVDONE /tmp/sw19/log.txt; do sleep 20; done
 J="camera.mount_height_jitter=0.3 camera.mount_pitch_jitter_deg=8"
 C="tasks=empty,obstacle,pedestrian,both episodes_per_task=120 worlds=40 steps=200 seed=2"
 time .venv/bin/s2e collect $C out=/tmp/sw19/train_base3x
