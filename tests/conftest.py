@@ -6,9 +6,12 @@ import tempfile
 
 os.environ.setdefault("JAX_PLATFORMS", "cpu")
 os.environ.setdefault("S2E_QUIET", "1")
-# LLVM at -O0: compiling dominates the suite (tiny shapes, short runs)
+# compiling dominates the suite (tiny shapes, short runs): LLVM at -O0, and XLA's CPU loop
+# emitters instead of its fusion emitters (an env rollout compiles in 10 s instead of 25 s,
+# BENCHMARKS.md "Test suite"). Subprocesses of the tests inherit these: append to them.
 os.environ["XLA_FLAGS"] = " ".join(
-    [os.environ.get("XLA_FLAGS", ""), "--xla_backend_optimization_level=0"]).strip()
+    [os.environ.get("XLA_FLAGS", ""), "--xla_backend_optimization_level=0",
+     "--xla_cpu_use_fusion_emitters=false"]).strip()
 
 import jax  # noqa: E402
 import pytest  # noqa: E402

@@ -10,6 +10,12 @@ import sys
 import pytest
 
 ROOT = pathlib.Path(__file__).resolve().parents[1]
+
+
+def _flags(devices: int) -> str:
+    """The suite's XLA_FLAGS (tests/conftest.py: the fast-compile ones) with ``devices``
+    fake CPU devices."""
+    return f"{os.environ.get('XLA_FLAGS', '')} --xla_force_host_platform_device_count={devices}"
 pytestmark = pytest.mark.slow   # job-level: `make test-fast` skips this file
 
 # a tiny model, a fixed random batch (the same in every process), its state and jitted step
@@ -48,7 +54,7 @@ print("OK", float(m1["loss/total"]), float(m4["loss/total"]))
 
 
 def test_four_devices_match_one():
-    env = dict(os.environ, XLA_FLAGS="--xla_force_host_platform_device_count=4",
+    env = dict(os.environ, XLA_FLAGS=_flags(4),
                JAX_PLATFORMS="cpu", PYTHONPATH=str(ROOT))
     r = subprocess.run([sys.executable, "-c", SETUP + SCRIPT], env=env, capture_output=True,
                        text=True, timeout=600)
@@ -95,7 +101,7 @@ def test_two_processes_over_loopback_match_one_device():
     with socket.socket() as s:
         s.bind(("127.0.0.1", 0))
         port = s.getsockname()[1]
-    env = dict(os.environ, XLA_FLAGS="--xla_force_host_platform_device_count=2",
+    env = dict(os.environ, XLA_FLAGS=_flags(2),
                JAX_PLATFORMS="cpu", PYTHONPATH=str(ROOT))
     code = JOIN + SETUP + WORKER
     procs = [subprocess.Popen([sys.executable, "-c", code, str(i), f"127.0.0.1:{port}"],
@@ -150,7 +156,7 @@ print("OK", float(m1["ppo/loss"]), float(m4["ppo/loss"]))
 
 def test_ppo_iteration_on_four_devices_matches_one():
     """RAM-PPO: worlds sharded over 4 fake CPU devices, the same iteration as on one."""
-    env = dict(os.environ, XLA_FLAGS="--xla_force_host_platform_device_count=4",
+    env = dict(os.environ, XLA_FLAGS=_flags(4),
                JAX_PLATFORMS="cpu", PYTHONPATH=str(ROOT))
     r = subprocess.run([sys.executable, "-c", PPO_SCRIPT], env=env, capture_output=True,
                        text=True, timeout=900)

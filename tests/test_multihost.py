@@ -12,6 +12,12 @@ import sys
 import pytest
 
 ROOT = pathlib.Path(__file__).resolve().parents[1]
+
+
+def _flags(devices: int) -> str:
+    """The suite's XLA_FLAGS (tests/conftest.py: the fast-compile ones) with ``devices``
+    fake CPU devices."""
+    return f"{os.environ.get('XLA_FLAGS', '')} --xla_force_host_platform_device_count={devices}"
 pytestmark = pytest.mark.slow   # job-level: `make test-fast` skips this file
 
 
@@ -29,7 +35,7 @@ def _run_together(script: str, jobs, timeout: float = 900) -> list[str]:
     waits for all of them, checks that each exited 0 -> their stdouts."""
     procs = []
     for devices, argv in jobs:
-        env = dict(os.environ, XLA_FLAGS=f"--xla_force_host_platform_device_count={devices}",
+        env = dict(os.environ, XLA_FLAGS=_flags(devices),
                    JAX_PLATFORMS="cpu", PYTHONPATH=str(ROOT), S2E_QUIET="1")
         procs.append(subprocess.Popen([sys.executable, "-c", script, *map(str, argv)], env=env,
                                       stdout=subprocess.PIPE, stderr=subprocess.PIPE,
