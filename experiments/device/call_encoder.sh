@@ -7,7 +7,7 @@
 # PRE_MIN as call_bc.sh (the same for both). Policies come back in 15 MB parts.
 # Prepare here, then carry [".whlmin", ".devw"]:
 #   ../shared/device/fetch_wheels.sh && mkdir -p .whlmin .devw && cp .whl/*.whl .whlmin/ &&
-#   rm .whlmin/{pyopengl,glfw,websockets,mujoco_studio_wasm}-*.whl &&
+#   rm .whlmin/{pyopengl,glfw,websockets,mujoco_studio,mujoco_studio_wasm}-*.whl &&
 #   cp $(.venv/bin/python -c "from s2e_jax.models.efficientnet import packaged_weights as p; print(p())") .devw/
 BUDGET=${BUDGET:-575} source experiments/device/common.sh
 WEIGHTS=$(ls .devw/efficientnet-lite0-*.pth | head -1)

@@ -3,9 +3,10 @@
 # what is left of the BUDGET deadline, if less), `t NAME` (log the stage's duration), `$L`
 # (the log under $OUT), `bc_policy` (the BC export of call_bc.sh: from /tmp on a warm
 # machine, else carried as .devpol/bc_small.msgpack, else reassembled from carried parts).
-# Carry .whlmin, not .whl: the tracked tree (about 22 MB) plus all of .whl (43 MB) passes the
-# device's 64 MiB limit. Make it with
-#   mkdir -p .whlmin && cp .whl/*.whl .whlmin/ && rm .whlmin/{pyopengl,glfw,websockets,mujoco_studio_wasm}-*.whl
+# Carry .whlmin (28 MB), not .whl: the tracked tree (about 24 MB) plus all of .whl (43 MB)
+# passes the device's 64 MiB limit. `import mujoco` runs without the viewer (mujoco_studio)
+# and the OpenGL wheels (it catches their ImportError). Make it with
+#   mkdir -p .whlmin && cp .whl/*.whl .whlmin/ && rm .whlmin/{pyopengl,glfw,websockets,mujoco_studio,mujoco_studio_wasm}-*.whl
 set -x
 W=${W:-.whlmin}
 python3 -m pip install -q --no-index --no-deps --no-compile --no-cache-dir --upgrade --target /tmp/site $W/*.whl
