@@ -9,4 +9,4 @@ R=$(ls -d /tmp/sw20/rl/full-cpu-* | tail -1); s2e export $R out=/tmp/sw20/rl_ful
 s2e eval --preset quick image_size=64 references= plots_per_task=0 policy=bc=$P,full=/tmp/sw20/rl_full_cpu.msgpack out_dir=/tmp/sw20/evrl name=heldout
 s2e eval --preset quick image_size=64 references= plots_per_task=0 bench.split=train policy=bc=$P,full=/tmp/sw20/rl_full_cpu.msgpack out_dir=/tmp/sw20/evrl name=train
 for N in heldout train; do E=$(ls -d /tmp/sw20/evrl/$N-* | tail -1); python -m experiments.paired_success $E/episodes.jsonl a=bc b=full > paired_$N.md; done
-python -m experiments.ram_gate_stats /tmp/sw20/rl_full_cpu.msgpack bc= out_dir=/tmp/sw20/gate   # -> ram_gate_stats.md
+python -m experiments.ram_gate_stats /tmp/sw20/rl_full_cpu.msgpack bc=$P out_dir=/tmp/sw20/gate   # -> ram_gate_stats.md
