@@ -54,17 +54,10 @@ if which == "env":
         return jax.lax.scan(body, s, None, length=4)[1]
     args = (jax.random.split(jax.random.PRNGKey(0), 4),)
 else:
-    import numpy as np
     from s2e_jax import pretrain
+    from s2e_jax.bench_pretrain import random_batch
     cfg = pretrain.presets()["tiny"]
-    m, rng, b = cfg.model, np.random.default_rng(0), 4
-    s, k, t = m.image_size, m.context, m.horizon
-    batch = dict(frames=jp.asarray(rng.integers(0, 255, (b, k + 1, s, s, 3)), jp.uint8),
-                 goal_point=jp.asarray(rng.normal(size=(b, 2)), jp.float32),
-                 goal_image=jp.asarray(rng.integers(0, 255, (b, s, s, 3)), jp.uint8),
-                 waypoints=jp.asarray(np.cumsum(rng.normal(1, 0.3, (b, t, 2)), 1), jp.float32),
-                 velocity_scale=jp.asarray(rng.uniform(0.5, 1.5, b), jp.float32))
-    anchors = jp.asarray(rng.normal(size=(m.num_anchors, 2)) * 3, jp.float32)
+    batch, anchors = random_batch(cfg.model, 4)
     state = pretrain.init_state(cfg, anchors, None)
     fn = lambda st, bb: pretrain.train_step(cfg, st, bb, anchors)[1]
     args = (state, batch)

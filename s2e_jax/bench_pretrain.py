@@ -50,6 +50,19 @@ def presets() -> dict[str, BenchPretrainConfig]:
                                        dtypes=("float32",), steps=3)}
 
 
+def random_batch(model, batch: int, seed: int = 0) -> tuple[dict, jax.Array]:
+    """A random AGDM batch of ``batch`` samples for ``model`` (frames, goal, waypoints,
+    velocity scale) and random anchors ``[M, 2]``."""
+    rng = np.random.default_rng(seed)
+    s, k, t = model.image_size, model.context, model.horizon
+    b = dict(frames=jp.asarray(rng.integers(0, 255, (batch, k + 1, s, s, 3)), jp.uint8),
+             goal_point=jp.asarray(rng.normal(size=(batch, 2)), jp.float32),
+             goal_image=jp.asarray(rng.integers(0, 255, (batch, s, s, 3)), jp.uint8),
+             waypoints=jp.asarray(np.cumsum(rng.normal(1, 0.3, (batch, t, 2)), 1), jp.float32),
+             velocity_scale=jp.asarray(rng.uniform(0.5, 1.5, batch), jp.float32))
+    return b, jp.asarray(rng.normal(size=(model.num_anchors, 2)) * 3, jp.float32)
+
+
 def measure(model_name: str, per_device: int, dtype: str, steps: int, peak: float,
             devices: int = 1) -> dict:
     """One row: the jitted AGDM step on ``per_device`` x ``devices`` samples (batch sharded
@@ -57,14 +70,7 @@ def measure(model_name: str, per_device: int, dtype: str, steps: int, peak: floa
     batch = per_device * devices
     model = dataclasses.replace(named(model_name), dtype=dtype)
     cfg = dataclasses.replace(pretrain.presets()["small"], model=model)
-    rng = np.random.default_rng(0)
-    s, k, t = model.image_size, model.context, model.horizon
-    b = dict(frames=jp.asarray(rng.integers(0, 255, (batch, k + 1, s, s, 3)), jp.uint8),
-             goal_point=jp.asarray(rng.normal(size=(batch, 2)), jp.float32),
-             goal_image=jp.asarray(rng.integers(0, 255, (batch, s, s, 3)), jp.uint8),
-             waypoints=jp.asarray(np.cumsum(rng.normal(1, 0.3, (batch, t, 2)), 1), jp.float32),
-             velocity_scale=jp.asarray(rng.uniform(0.5, 1.5, batch), jp.float32))
-    anchors = jp.asarray(rng.normal(size=(model.num_anchors, 2)) * 3, jp.float32)
+    b, anchors = random_batch(model, batch)
     batch_sh, repl = parallel.shardings(parallel.data_mesh(devices))
     b = jax.device_put(b, batch_sh)
     state, anchors = jax.device_put((pretrain.init_state(cfg, anchors), anchors), repl)

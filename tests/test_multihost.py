@@ -12,13 +12,13 @@ import sys
 import pytest
 
 ROOT = pathlib.Path(__file__).resolve().parents[1]
+pytestmark = pytest.mark.slow   # job-level: `make test-fast` skips this file
 
 
 def _flags(devices: int) -> str:
     """The suite's XLA_FLAGS (tests/conftest.py: the fast-compile ones) with ``devices``
     fake CPU devices."""
     return f"{os.environ.get('XLA_FLAGS', '')} --xla_force_host_platform_device_count={devices}"
-pytestmark = pytest.mark.slow   # job-level: `make test-fast` skips this file
 
 
 def _coordinator() -> str:
