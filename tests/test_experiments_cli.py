@@ -63,3 +63,24 @@ def test_positional_arguments_fill_config_keys(capsys, tmp_path):
     shown = json.loads(capsys.readouterr().out)
     assert shown["episodes"] == ["x.jsonl", "y.jsonl"] and (shown["a"], shown["b"]) == (
         "bc", "full")
+
+
+@pytest.mark.slow
+def test_compile_flags_times_a_cold_compile_per_flag_set(tmp_path):
+    """experiments/compile_flags.py: one row per (program, flag set), each a cold compile in
+    its own process; equal flags give the same checksum; an unknown program is refused."""
+    from experiments import compile_flags
+    from s2e_jax.config import ConfigError
+
+    flags = "--xla_backend_optimization_level=0;--xla_backend_optimization_level=0"
+    text = compile_flags.run(compile_flags.CompileFlagsConfig(
+        out_dir=str(tmp_path), programs=("pretrain",), flags=flags,
+        out=str(tmp_path / "t.md")))
+    rows = [r.split("|")[1:-1] for r in text.splitlines()[2:]]
+    assert len(rows) == 2 and all(r[0].strip() == "pretrain" for r in rows)
+    assert all(float(r[3]) > 0 for r in rows)                  # compile seconds
+    assert rows[0][6] == rows[1][6]                            # same program, same outputs
+    assert (tmp_path / "t.md").read_text().strip() == text
+    assert len(list(tmp_path.glob("compile-flags-*/compile.md"))) == 1
+    with pytest.raises(ConfigError, match="unknown"):
+        compile_flags.run(compile_flags.CompileFlagsConfig(programs=("nope",)))
