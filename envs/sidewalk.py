@@ -419,17 +419,21 @@ class SidewalkEnv:
             # n_hold physics substeps
             (data, *rest), rstate = carry
             ctrl, rstate = self.robot.control(data, v_cmd, w_cmd, rstate)
-            inner, _ = jax.lax.scan(substep, (data, ctrl, *rest[1:]), None,
-                                    length=self.n_hold)
-            return (inner, rstate), None
+            (data, _, *rest), _ = jax.lax.scan(substep, (data, ctrl, *rest), None,
+                                               length=self.n_hold)
+            return ((data, *rest), rstate), None
 
-        f = jp.zeros((), bool)
+        # the accumulators start as 0 * yaw0 (exact zeros): under vmap they are then batched
+        # like the rest of the carry, and the scans' batching rule traces the substep once,
+        # not once per carry part that turns batched (1.4 s of a 12 s env trace on a CPU)
+        zero = 0.0 * yaw0
+        f = zero != 0.0
         ped_vel0 = (info["ped_vel"], info["ped_des"]) if reactive else info["ped_vel"]
         # the proxies' orientations follow the slots picked for this step, then stay
         _, mocap_quat = self._mocap(layout, info["ped_pos"], sel)
-        carry = (state.data.replace(mocap_quat=mocap_quat), jp.zeros(self.mj_model.nu),
-                 info["ped_pos"], ped_vel0, yaw0, jp.zeros(()), f, f)
-        ((data, _, ped_pos, ped_vel, _, turn, hit_o, hit_p), rstate), _ = jax.lax.scan(
+        carry = (state.data.replace(mocap_quat=mocap_quat), info["ped_pos"], ped_vel0, yaw0,
+                 zero, f, f)
+        ((data, ped_pos, ped_vel, _, turn, hit_o, hit_p), rstate), _ = jax.lax.scan(
             control_step, (carry, info["robot"]), None, length=self.n_sub // self.n_hold)
         ped_extra = {}
         if reactive:
