@@ -27,6 +27,26 @@ for _name, _value in (("jax_compilation_cache_dir", _CACHE),
     os.environ.setdefault(_name.upper(), str(_value))
 
 
+# Seconds per test file in a cold `make test` (2-core CPU, 2026-12-18, `--durations=0`):
+# `make test` runs whole files on its two workers (`--dist loadfile --no-loadscope-reorder`)
+# in this order, longest first, so that no long file starts when the other worker is nearly
+# done; files not listed follow in collection order. Only the order depends on these.
+FILE_SECONDS = {
+    "test_multihost.py": 528, "test_bc_vs_full.py": 391, "test_locomotion.py": 330,
+    "test_finetune.py": 293, "test_navbench.py": 206, "test_envs.py": 196,
+    "test_data_parallel.py": 188, "test_demo.py": 171, "test_pretrain.py": 137,
+    "test_ppo_rollout.py": 110, "test_anchors_collect.py": 69, "test_effnet.py": 61,
+    "test_robots.py": 56, "test_deploy.py": 51, "test_social.py": 34,
+    "test_path_tracking.py": 32, "test_experiments_cli.py": 32, "test_jitter_coverage.py": 28,
+    "test_cross_embodiment.py": 28, "test_augment.py": 24, "test_ppo.py": 21,
+    "test_model.py": 20}
+
+
+def pytest_collection_modifyitems(config, items):
+    """Longest files first (``FILE_SECONDS``); a stable sort keeps each file's own order."""
+    items.sort(key=lambda item: -FILE_SECONDS.get(item.path.name, 0))
+
+
 def _log_compiles(path: str) -> None:
     """``S2E_COMPILE_LOG=FILE make test``: one JSON line per XLA compile of this process
     (test id, program, seconds; persistent-cache loads included) appended to FILE, for
