@@ -107,7 +107,14 @@ def reset_forward(m: mjx.Model, data: mjx.Data, full: bool) -> mjx.Data:
 
 
 class SidewalkEnv:
-    """``reset(rng) -> State``; ``step(state, action [horizon, 2]) -> State``."""
+    """``reset(rng) -> State``; ``step(state, action [horizon, 2]) -> State``.
+
+    ``reset``, ``reset_to`` and ``step`` are jitted module functions of the env (a static
+    argument; envs are equal when their type and config are), so the programs of a process
+    that hold equal envs trace the MJX physics once: a later program reuses the traced
+    step, and under ``vmap`` the batched one of the same batch size. XLA inlines the call,
+    so the compiled programs are those of the unjitted code.
+    """
 
     def __init__(self, cfg: EnvConfig):
         if cfg.physics_dt <= 0 or cfg.control_dt < cfg.physics_dt:
@@ -269,6 +276,12 @@ class SidewalkEnv:
         return yaw_rotate(layout.goal - xy, -yaw)
 
     # -- api ------------------------------------------------------------------------------
+    def __hash__(self) -> int:
+        return hash((type(self), self.cfg))
+
+    def __eq__(self, other) -> bool:
+        return type(other) is type(self) and other.cfg == self.cfg
+
     def reset(self, rng: jax.Array) -> State:
         """A new episode of the configured task in a freshly sampled scene (``mixed``: each
         episode draws one of the four tasks uniformly).
@@ -279,6 +292,9 @@ class SidewalkEnv:
         Returns:
             the first ``State``; its frame history holds the first frame ``k + 1`` times.
         """
+        return _jit_reset(self, rng)
+
+    def _reset(self, rng: jax.Array) -> State:
         k_layout, k_next = jax.random.split(rng)
         task = self.cfg.task
         if task == "mixed":     # a stream apart from the layout's own draws
@@ -290,6 +306,9 @@ class SidewalkEnv:
                  rng: jax.Array) -> State:
         """An episode in a given scene (street), route and task index (``TASKS``), e.g. one
         NavBench-MJX episode; ``rng`` seeds what the episode draws later."""
+        return _jit_reset_to(self, scene_key, route_key, task, rng)
+
+    def _reset_to(self, scene_key, route_key, task, rng) -> State:
         layout = scene_lib.sample_layout(scene_key, self.cfg.scene, task, self.cfg.split,
                                          route_key=route_key)
         return self.reset_layout(layout, rng)
@@ -349,6 +368,9 @@ class SidewalkEnv:
             arrival, leaving the walkable area, a fall, or in training a collision; reason in
             ``info["terminal_reason"]``), ``metrics`` (``reward/*``, ``episode/*``, ``cmd/*``).
         """
+        return _jit_step(self, state, action)
+
+    def _step(self, state: State, action: jax.Array) -> State:
         cfg, info = self.cfg, state.info
         layout = info["layout"]
         action = jp.nan_to_num(jp.asarray(action, jp.float32).reshape(cfg.horizon, 2))
@@ -462,3 +484,9 @@ class SidewalkEnv:
         c = self.cfg.camera
         return {"frames": (c.history + 1, c.height, c.width, 3), "depth": (c.height, c.width),
                 "goal_point": (2,), "goal_image": (c.height, c.width, 3)}
+
+
+# the env's public functions, traced once per (env, argument shapes) in a process
+_jit_reset = jax.jit(lambda env, rng: env._reset(rng), static_argnums=0)
+_jit_reset_to = jax.jit(lambda env, *args: env._reset_to(*args), static_argnums=0)
+_jit_step = jax.jit(lambda env, state, action: env._step(state, action), static_argnums=0)

@@ -8,6 +8,7 @@ is also timed with physics only (no render) and the render alone.
 
 from __future__ import annotations
 
+import copy
 import dataclasses
 import json
 import time
@@ -65,6 +66,15 @@ def _scanned(env, action, steps: int):
     return jax.jit(lambda s: jax.lax.scan(body, s, None, length=steps)[0])
 
 
+class _Blind(SidewalkEnv):
+    """A ``SidewalkEnv`` whose camera returns blank frames (another type, so its jitted step
+    is traced apart from the rendering env's)."""
+
+    def render(self, layout, ped_pos, cam_pos, cam_mat):
+        blank = jp.zeros((self.cfg.camera.height, self.cfg.camera.width, 3), jp.uint8)
+        return blank, jp.zeros(blank.shape[:2])
+
+
 def measure(env, n: int, steps: int, repeats: int, split: bool) -> dict:
     keys = jax.random.split(jax.random.PRNGKey(0), n)
     state = jax.jit(jax.vmap(env.reset))(keys)
@@ -83,13 +93,9 @@ def measure(env, n: int, steps: int, repeats: int, split: bool) -> dict:
                                           + state.info["layout"].round_on.sum(-1)).mean())
     out["active_pedestrians_mean"] = float(state.info["layout"].ped_on.sum(-1).mean())
     if split:
-        no_render = env.render
-        blank = jp.zeros((env.cfg.camera.height, env.cfg.camera.width, 3), jp.uint8)
-        env.render = lambda *a: (blank, jp.zeros(blank.shape[:2]))
-        try:
-            _, best_p = _time(_scanned(env, action, steps), state, repeats=repeats)
-        finally:
-            env.render = no_render
+        blind = copy.copy(env)          # the same env with blank frames: physics alone
+        blind.__class__ = _Blind
+        _, best_p = _time(_scanned(blind, action, steps), state, repeats=repeats)
         cam = jax.vmap(lambda lay, pp, xp, xm: render_lib.render(lay, pp, xp, xm,
                                                                  env.cfg.camera))
 

@@ -167,6 +167,25 @@ def test_reset_step_shapes_finite(env, fns, state0):
     assert 0.05 < moved < 0.5      # from standstill, 0.2 s
 
 
+def test_equal_envs_share_one_traced_step(env, state0, monkeypatch):
+    """Envs are equal by type and config, and ``step`` is a jitted function of the env: a
+    second program over an equal env (another instance, another batch of the same size)
+    reuses the traced physics instead of tracing it again; another config traces its own."""
+    twin = SidewalkEnv(TINY)
+    other = dataclasses.replace(TINY, task="empty")
+    assert twin == env and hash(twin) == hash(env) and twin is not env
+    assert SidewalkEnv(other) != env and SidewalkEnv(TINY) != "not an env"
+    traces = []
+    body = SidewalkEnv._step
+    monkeypatch.setattr(SidewalkEnv, "_step", lambda self, *a: traces.append(1) or body(self, *a))
+    batch = jax.tree.map(lambda x: jp.stack([x, x]), state0)
+    act = jp.zeros((2, env.cfg.horizon, 2))
+    jax.jit(lambda s, a: jax.vmap(env.step)(s, a).reward).trace(batch, act)
+    first = len(traces)                       # 0 if an earlier test traced this one
+    jax.jit(lambda s, a: jax.vmap(twin.step)(s, a).obs).trace(batch, act)
+    assert first <= 1 and len(traces) == first
+
+
 def test_reset_without_the_full_forward_pass_keeps_the_trajectory(env, fns, state0,
                                                                   monkeypatch):
     """A reset computes only the body and camera frames (`reset_forward`); one with MuJoCo's
@@ -176,7 +195,9 @@ def test_reset_without_the_full_forward_pass_keeps_the_trajectory(env, fns, stat
 
     full = sidewalk.reset_forward
     monkeypatch.setattr(sidewalk, "reset_forward", lambda m, d, _: full(m, d, True))
-    ref = jax.jit(lambda k: env.reset(k))(jax.random.PRNGKey(3))     # a trace of its own
+    # `env.reset` is traced once per env and shape (a jitted module function): the unjitted
+    # body is traced anew, with the patched forward pass
+    ref = jax.jit(lambda k: env._reset(k))(jax.random.PRNGKey(3))
     assert not env.robot.reads_derived
     a, b = state0, ref
     # the two resets differ where only the whole pass writes (gravity's generalised force)
