@@ -11,6 +11,8 @@ size of the k nearest scene slots at every navigation step (the camera still see
 
 from __future__ import annotations
 
+import dataclasses
+
 import jax
 import jax.numpy as jp
 import mujoco
@@ -112,8 +114,9 @@ class SidewalkEnv:
     ``reset``, ``reset_to`` and ``step`` are jitted module functions of the env (a static
     argument; envs are equal when their type and config are), so the programs of a process
     that hold equal envs trace the MJX physics once: a later program reuses the traced
-    step, and under ``vmap`` the batched one of the same batch size. XLA inlines the call,
-    so the compiled programs are those of the unjitted code.
+    step, and under ``vmap`` the batched one of the same batch size. The step is shared
+    wider, by envs that differ only in their split or task (those steer resets only). XLA
+    inlines the call, so the compiled programs are those of the unjitted code.
     """
 
     def __init__(self, cfg: EnvConfig):
@@ -368,7 +371,7 @@ class SidewalkEnv:
             arrival, leaving the walkable area, a fall, or in training a collision; reason in
             ``info["terminal_reason"]``), ``metrics`` (``reward/*``, ``episode/*``, ``cmd/*``).
         """
-        return _jit_step(self, state, action)
+        return _jit_step(_StepKey(self), state, action)
 
     def _step(self, state: State, action: jax.Array) -> State:
         cfg, info = self.cfg, state.info
@@ -486,7 +489,24 @@ class SidewalkEnv:
                 "goal_point": (2,), "goal_image": (c.height, c.width, 3)}
 
 
+class _StepKey:
+    """The jitted step's static argument: equal for envs whose step is the same program
+    (the same type and config but for the split and task, which only resets read)."""
+
+    __slots__ = ("env", "key")
+
+    def __init__(self, env: SidewalkEnv):
+        self.env = env
+        self.key = (type(env), dataclasses.replace(env.cfg, split="train", task="both"))
+
+    def __hash__(self) -> int:
+        return hash(self.key)
+
+    def __eq__(self, other) -> bool:
+        return isinstance(other, _StepKey) and other.key == self.key
+
+
 # the env's public functions, traced once per (env, argument shapes) in a process
 _jit_reset = jax.jit(lambda env, rng: env._reset(rng), static_argnums=0)
 _jit_reset_to = jax.jit(lambda env, *args: env._reset_to(*args), static_argnums=0)
-_jit_step = jax.jit(lambda env, state, action: env._step(state, action), static_argnums=0)
+_jit_step = jax.jit(lambda k, state, action: k.env._step(state, action), static_argnums=0)

@@ -169,8 +169,9 @@ def test_reset_step_shapes_finite(env, fns, state0):
 
 def test_equal_envs_share_one_traced_step(env, state0, monkeypatch):
     """Envs are equal by type and config, and ``step`` is a jitted function of the env: a
-    second program over an equal env (another instance, another batch of the same size)
-    reuses the traced physics instead of tracing it again; another config traces its own."""
+    second program over an equal env (another instance, another batch of the same size) or
+    over one of another split or task (which only resets read) reuses the traced physics
+    instead of tracing it again; another mode (collisions terminal or not) traces its own."""
     twin = SidewalkEnv(TINY)
     other = dataclasses.replace(TINY, task="empty")
     assert twin == env and hash(twin) == hash(env) and twin is not env
@@ -184,6 +185,14 @@ def test_equal_envs_share_one_traced_step(env, state0, monkeypatch):
     first = len(traces)                       # 0 if an earlier test traced this one
     jax.jit(lambda s, a: jax.vmap(twin.step)(s, a).obs).trace(batch, act)
     assert first <= 1 and len(traces) == first
+    held = SidewalkEnv(dataclasses.replace(TINY, split="heldout", task="mixed"))
+    assert held != env
+    jax.jit(lambda s, a: jax.vmap(held.step)(s, a).done).trace(batch, act)
+    assert len(traces) == first
+    from envs.sidewalk import _StepKey
+
+    # what the jitted step's cache is keyed on: another mode is another program
+    assert _StepKey(SidewalkEnv(dataclasses.replace(TINY, mode="eval"))) != _StepKey(env)
 
 
 def test_reset_without_the_full_forward_pass_keeps_the_trajectory(env, fns, state0,
