@@ -116,7 +116,9 @@ class SidewalkEnv:
     that hold equal envs trace the MJX physics once: a later program reuses the traced
     step, and under ``vmap`` the batched one of the same batch size. The step is shared
     wider, by envs that differ only in their split or task (those steer resets only). XLA
-    inlines the call, so the compiled programs are those of the unjitted code.
+    inlines the call, so the compiled programs are those of the unjitted code. Equality by
+    config assumes the files it names (a locomotion policy) do not change within a process;
+    ``jax.clear_caches()`` drops the traces.
     """
 
     def __init__(self, cfg: EnvConfig):

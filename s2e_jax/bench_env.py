@@ -8,7 +8,6 @@ is also timed with physics only (no render) and the render alone.
 
 from __future__ import annotations
 
-import copy
 import dataclasses
 import json
 import time
@@ -93,8 +92,7 @@ def measure(env, n: int, steps: int, repeats: int, split: bool) -> dict:
                                           + state.info["layout"].round_on.sum(-1)).mean())
     out["active_pedestrians_mean"] = float(state.info["layout"].ped_on.sum(-1).mean())
     if split:
-        blind = copy.copy(env)          # the same env with blank frames: physics alone
-        blind.__class__ = _Blind
+        blind = _Blind(env.cfg)         # the same env with blank frames: physics alone
         _, best_p = _time(_scanned(blind, action, steps), state, repeats=repeats)
         cam = jax.vmap(lambda lay, pp, xp, xm: render_lib.render(lay, pp, xp, xm,
                                                                  env.cfg.camera))
