@@ -32,11 +32,14 @@ import jax
 import jax.numpy as jp
 import mujoco
 import numpy as np
+
+from envs._mjx import mjx  # before brax, which imports mujoco.mjx (envs/_mjx.py)
+
+# isort: split
 from brax.envs.base import Env, State
 from brax.training.acme import running_statistics, specs
 from brax.training.agents.ppo import networks as ppo_networks
 from flax import serialization
-from mujoco import mjx
 
 from envs.robots.base import RobotModelError, assets_dir
 from envs.typed_config import from_dict

@@ -18,11 +18,11 @@ import jax.numpy as jp
 import mujoco
 import numpy as np
 from flax import struct
-from mujoco import mjx
 
 from envs import metrics as metrics_lib
 from envs import render as render_lib
 from envs import scene as scene_lib
+from envs._mjx import mjx
 from envs.config import TASKS, EnvConfig
 from envs.robots import make_robot
 

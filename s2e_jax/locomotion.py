@@ -26,6 +26,10 @@ from typing import Any, Literal
 import jax
 import jax.numpy as jp
 import numpy as np
+
+import envs._mjx  # noqa: F401  before brax: mujoco.mjx without its Warp message
+
+# isort: split
 from brax.training.agents.ppo import networks as ppo_networks
 
 import envs

@@ -17,3 +17,19 @@ def test_every_package_is_installed():
     assert found <= listed, f"missing from pyproject packages: {sorted(found - listed)}"
     assert cfg["package-dir"]["envs.assets"] == "assets"
     assert (ROOT / "assets" / "wheeled_robot.xml").is_file()
+
+
+def test_importing_the_physics_prints_nothing_to_stdout():
+    """mujoco.mjx prints two lines to stdout when the optional Warp backend is absent (as it
+    is here); envs/_mjx.py drops them, so a CLI's stdout carries only its own output. A
+    fresh interpreter, because the print happens once, at the first import."""
+    import os
+    import subprocess
+    import sys
+
+    code = "import envs.sidewalk, envs.robots.walking, envs.locomotion, s2e_jax.locomotion"
+    env = dict(os.environ, PYTHONPATH=str(ROOT), JAX_PLATFORMS="cpu")
+    out = subprocess.run([sys.executable, "-c", code], env=env, capture_output=True,
+                         text=True, check=True)
+    assert out.stdout == "", out.stdout
+    assert "Failed to import warp" not in out.stderr

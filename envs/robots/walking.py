@@ -15,9 +15,9 @@ from __future__ import annotations
 import jax
 import jax.numpy as jp
 import mujoco
-from mujoco import mjx
 
 from envs import locomotion as loco
+from envs._mjx import mjx
 from envs.robots.base import Robot
 
 
