@@ -514,6 +514,13 @@ def make_networks(policy_hidden, value_hidden, obs_size: dict, action_size: int)
         policy_obs_key="state", value_obs_key="privileged_state")
 
 
+def inference_fn(policy_hidden, value_hidden, obs_size: dict, action_size: int, params):
+    """The deterministic actor of ``params`` ((normaliser, policy) or with the value too):
+    ``fn(obs, key) -> (action, extras)``."""
+    nets = make_networks(policy_hidden, value_hidden, obs_size, action_size)
+    return ppo_networks.make_inference_fn(nets)(params, deterministic=True)
+
+
 def init_params(policy_hidden, value_hidden, obs_size: dict, action_size: int,
                 key: jax.Array):
     """(normaliser, policy, value) parameters of fresh networks (the checkpoint template)."""
@@ -562,8 +569,7 @@ class LocoPolicy:
     @functools.cached_property
     def _policy(self):
         env = JoystickEnv(self.env_cfg)
-        nets = make_networks(*self.hidden, env.observation_size, env.action_size)
-        return ppo_networks.make_inference_fn(nets)(self.params, deterministic=True)
+        return inference_fn(*self.hidden, env.observation_size, env.action_size, self.params)
 
     def act(self, obs: dict[str, jax.Array]) -> jax.Array:
         return self._policy(obs, jax.random.PRNGKey(0))[0]

@@ -27,16 +27,12 @@ import jax
 import jax.numpy as jp
 import numpy as np
 
-import envs._mjx  # noqa: F401  before brax: mujoco.mjx without its Warp message
-
-# isort: split
-from brax.training.agents.ppo import networks as ppo_networks
-
 import envs
 from envs.locomotion import (
     JoystickEnv,
     LocomotionConfig,
     body_velocity,
+    inference_fn,
     init_params,
     load_params,
     load_policy,
@@ -352,9 +348,8 @@ def tracking_report(commands: np.ndarray, res: dict[str, np.ndarray]) -> dict[st
 
 
 def _card(cfg, env, params, steps, run_dir) -> dict:
-    nets = make_networks(cfg.ppo.policy_hidden, cfg.ppo.value_hidden, env.observation_size,
-                         env.action_size)
-    policy = ppo_networks.make_inference_fn(nets)((params[0], params[1]), deterministic=True)
+    policy = inference_fn(cfg.ppo.policy_hidden, cfg.ppo.value_hidden, env.observation_size,
+                          env.action_size, (params[0], params[1]))
     act = lambda obs: policy(obs, jax.random.PRNGKey(0))[0]   # noqa: E731
     cmds = eval_commands(cfg.env)
     t = time.monotonic()

@@ -22,14 +22,15 @@ def test_every_package_is_installed():
 def test_importing_the_physics_prints_nothing_to_stdout():
     """mujoco.mjx prints two lines to stdout when the optional Warp backend is absent (as it
     is here); envs/_mjx.py drops them, so a CLI's stdout carries only its own output. A
-    fresh interpreter, because the print happens once, at the first import."""
+    fresh interpreter per first import (the print happens once): the sidewalk envs (mjx)
+    and the locomotion job (brax, which imports mjx too)."""
     import os
     import subprocess
     import sys
 
-    code = "import envs.sidewalk, envs.robots.walking, envs.locomotion, s2e_jax.locomotion"
     env = dict(os.environ, PYTHONPATH=str(ROOT), JAX_PLATFORMS="cpu")
-    out = subprocess.run([sys.executable, "-c", code], env=env, capture_output=True,
-                         text=True, check=True)
-    assert out.stdout == "", out.stdout
-    assert "Failed to import warp" not in out.stderr
+    for module in ("envs.sidewalk", "s2e_jax.locomotion"):
+        out = subprocess.run([sys.executable, "-c", f"import {module}"], env=env,
+                             capture_output=True, text=True, check=True)
+        assert out.stdout == "", (module, out.stdout)
+        assert "Failed to import warp" not in out.stderr, module

@@ -10,5 +10,8 @@ s2e finetune policy=$P mode=ram envs=32 iterations=100000 ppo.minibatches=2 ppo.
 R=$(ls -d $W/rl/full-cpu-* | tail -1); s2e export $R out=$W/rl_full_cpu.msgpack
 s2e eval --preset quick image_size=64 references= plots_per_task=0 policy=bc=$P,full=$W/rl_full_cpu.msgpack out_dir=$W/evrl name=heldout
 s2e eval --preset quick image_size=64 references= plots_per_task=0 bench.split=train policy=bc=$P,full=$W/rl_full_cpu.msgpack out_dir=$W/evrl name=train
-for N in heldout train; do E=$(ls -d $W/evrl/$N-* | tail -1); python -m experiments.paired_success $E/episodes.jsonl a=bc b=full > paired_$N.md; done
-python -m experiments.ram_gate_stats $W/rl_full_cpu.msgpack bc=$P out_dir=$W/gate   # -> ram_gate_stats.md
+D=$(dirname "$0")
+for N in heldout train; do E=$(ls -d $W/evrl/$N-* | tail -1); python -m experiments.paired_success $E/episodes.jsonl a=bc b=full > $D/paired_$N.md; done
+python -m experiments.ram_gate_stats $W/rl_full_cpu.msgpack bc=$P out_dir=$W/gate   # stats.md -> ram_gate_stats_100min.md
+# the 35- and 70-minute rows: while the run trained, `s2e export $R out=$W/rl_full_cpu_${M}min.msgpack`
+# at M = 35 and 70 minutes after its start (steps 400 and 753), then the same ram_gate_stats on each
