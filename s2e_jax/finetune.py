@@ -117,6 +117,9 @@ class Setup:
                               "scenes are reserved for evaluation (NavBench-MJX)")
         if cfg.dtype != "policy":
             self.model_cfg = dataclasses.replace(self.model_cfg, dtype=cfg.dtype)
+        if cfg.ppo.kl_budget == "per_part" and cfg.ppo.ratio != "factored":
+            raise ConfigError("ppo.kl_budget=per_part splits the surrogate into its mode and "
+                              "shape parts: set ppo.ratio=factored too")
         m = self.model_cfg
         n = cfg.envs * cfg.ppo.horizon
         if cfg.ppo.minibatches > 0 and n % cfg.ppo.minibatches:
@@ -168,8 +171,8 @@ def place(cfg: FinetuneConfig, ts: ppo.TrainState, env_state, devices: int = 0):
 def init_state(cfg: FinetuneConfig, s: Setup):
     train, _, _ = ppo.split(s.params, s.mask)
     key, k_env = jax.random.split(jax.random.PRNGKey(cfg.seed + 1))
-    ts = ppo.TrainState(params=s.params, opt_state=ppo.optimizer(cfg.ppo).init(train),
-                        lr=jp.asarray(cfg.ppo.lr, jp.float32), rng=key,
+    opt_state, lr = ppo.init_optimizer(cfg.ppo, train)
+    ts = ppo.TrainState(params=s.params, opt_state=opt_state, lr=lr, rng=key,
                         iteration=jp.zeros((), jp.int32))
     env_state = jax.jit(s.env.reset)(jax.random.split(k_env, cfg.envs))
     return ts, env_state
@@ -296,24 +299,35 @@ def update(cfg: FinetuneConfig, s: Setup, ts: ppo.TrainState, flat, k_perm):
             memory, kmask = tr.memory, tr.mask
         gmm, _, value = s.rl.apply({"params": params}, memory, kmask, s.anchors,
                                    method=RLPolicy.heads)
-        return ppo.ppo_loss(gmm, value, tr, a, r, pc)
+        return ppo.ppo_loss(gmm, value, tr, a, r, pc, parts=per_part)
+
+    per_part = pc.kl_budget == "per_part"
+    if per_part:   # [rest, mode] losses -> every leaf's gradient as [2, ...]
+        def loss_and_grads(train, mb):
+            grads, (parts, m) = jax.jacrev(lambda t: (lambda o: (o[0], o))(loss_fn(t, mb)),
+                                           has_aux=True)(train)
+            return (parts.sum(), {**m, "ppo/policy_loss_mode": parts[1]}), grads
+    else:
+        loss_and_grads = jax.value_and_grad(loss_fn, has_aux=True)
 
     def body(carry, ix):
         train, opt_state, lr = carry
         mb = jax.tree.map(lambda x: x[ix], flat)
-        (loss, m), grads = jax.value_and_grad(loss_fn, has_aux=True)(train, mb)
-        pairs = list(zip(grads, critic, strict=True))
+        (loss, m), grads = loss_and_grads(train, mb)
+        total = [g.sum(0) for g in grads] if per_part else grads
+        pairs = list(zip(total, critic, strict=True))
         m["ppo/grad_norm_value"] = optax.global_norm([g for g, c in pairs if c])
         m["ppo/grad_norm_policy"] = optax.global_norm([g for g, c in pairs if not c])
-        updates, new_opt = ppo.optimizer(pc).update(grads, opt_state, train)
-        new_train = ppo.adamw_step(train, updates, lr, pc.weight_decay)
+        new_train, new_opt, new_lr = ppo.apply_update(train, grads, opt_state, lr, m, pc)
         # a minibatch with a non-finite loss or gradient is skipped (parameters, moments and
         # learning rate kept) and counted
         ok = jp.isfinite(loss) & jp.all(jp.stack([jp.isfinite(g).all() for g in grads]))
         keep = lambda new, old: jax.tree.map(lambda a, b: jp.where(ok, a, b), new, old)  # noqa: E731
         train, opt_state = keep(new_train, train), keep(new_opt, opt_state)
-        lr = jp.where(ok, ppo.adapt_lr(lr, m["ppo/approx_kl"], pc), lr)
-        m["ppo/loss"], m["ppo/lr"] = loss, lr
+        lr = jp.where(ok, new_lr, lr)
+        m["ppo/loss"], m["ppo/lr"] = loss, lr[0] if per_part else lr
+        if per_part:
+            m["ppo/lr_mode"] = lr[1]
         m = {k: jp.where(ok, v, 0.0) for k, v in m.items()}
         m["ppo/ok"] = ok.astype(jp.float32)
         return (train, opt_state, lr), m

@@ -49,6 +49,15 @@ class PPOConfig:
     # their surrogates summed; to first order the same gradient, but a shape step that leaves
     # the trust region no longer zeroes the mode's gradient (needs the stored log q).
     ratio: Literal["joint", "factored"] = "joint"
+    # "joint": one learning rate, adapted on the joint KL (the paper). "per_part" (an
+    # ablation, ours; needs ratio="factored"): the mode surrogate and the rest of the loss
+    # (shape surrogate, value, entropy) each get their own Adam moments and learning rate.
+    # The rest's adapts on the joint KL as before; the mode's on the mode KL around
+    # kl_target_mode, and it also shrinks while the joint KL is above 2 kl_target. Why:
+    # the shape's log-density gradient (~1/sigma) sets the joint step, at which the mode
+    # weights barely move (RESULTS.md, "Where a PPO update changes the policy").
+    kl_budget: Literal["joint", "per_part"] = "joint"
+    kl_target_mode: float = 0.002
 
 
 def minibatch_size(cfg: PPOConfig, envs: int) -> int:
@@ -107,7 +116,7 @@ def _k3(log_ratio: jax.Array) -> jax.Array:
 
 
 def ppo_loss(gmm: dist.GMM, value: jax.Array, batch: Transition, adv: jax.Array,
-             returns: jax.Array, cfg: PPOConfig):
+             returns: jax.Array, cfg: PPOConfig, parts: bool = False):
     """Clipped surrogate + value_coef * value loss - entropy_coef * entropy estimate.
 
     Args:
@@ -118,9 +127,12 @@ def ppo_loss(gmm: dist.GMM, value: jax.Array, batch: Transition, adv: jax.Array,
         adv: GAE advantages ``[N]`` (normalised here); returns: value targets ``[N]``.
         cfg: ``clip``, ``value_coef``, ``entropy_coef``, ``ratio`` (``joint`` | ``factored``:
             the mode and shape ratios clipped apart).
+        parts: return the loss as ``[rest, mode]`` (``[2]``, summing to the scalar loss):
+            the mode ratio's surrogate apart (``factored`` only; ``kl_budget=per_part``).
 
     Returns:
-        ``(loss [], metrics)``; metrics ``ppo/*`` (losses, entropy, approx KL, clip fraction).
+        ``(loss [] or [2], metrics)``; metrics ``ppo/*`` (losses, entropy, approx KL, clip
+        fraction).
     """
     logp = joint_log_prob(gmm, batch.mode, batch.shape)
     log_ratio = logp - batch.logp
@@ -133,8 +145,10 @@ def ppo_loss(gmm: dist.GMM, value: jax.Array, batch: Transition, adv: jax.Array,
         if batch.log_q is None:
             raise ValueError("ppo.ratio='factored' needs the rollout's log q (Transition.log_q)")
         r_q, r_s = jp.exp(log_ratio_q), jp.exp(log_ratio - log_ratio_q)
-        surrogate = (jp.minimum(r_q * adv, jp.clip(r_q, lo, hi) * adv)
-                     + jp.minimum(r_s * adv, jp.clip(r_s, lo, hi) * adv))
+        surrogate_q = jp.minimum(r_q * adv, jp.clip(r_q, lo, hi) * adv)
+        surrogate = surrogate_q + jp.minimum(r_s * adv, jp.clip(r_s, lo, hi) * adv)
+    elif parts:
+        raise ValueError("ppo_loss(parts=True) needs ratio='factored'")
     else:
         surrogate = jp.minimum(ratio * adv, jp.clip(ratio, lo, hi) * adv)
     policy_loss = -surrogate.mean()
@@ -148,13 +162,19 @@ def ppo_loss(gmm: dist.GMM, value: jax.Array, batch: Transition, adv: jax.Array,
         metrics["ppo/clip_frac_mode"] = (jp.abs(jp.exp(log_ratio_q) - 1) > cfg.clip).mean()
         metrics["ppo/approx_kl_mode"] = _k3(log_ratio_q)
         metrics["ppo/approx_kl_shape"] = _k3(log_ratio - log_ratio_q)
+    if parts:
+        mode_loss = -surrogate_q.mean()
+        return jp.stack([loss - mode_loss, mode_loss]), metrics
     return loss, metrics
 
 
-def adapt_lr(lr: jax.Array, kl: jax.Array, cfg: PPOConfig) -> jax.Array:
-    """Adaptive schedule on the KL threshold (x/÷1.5 outside [target/2, 2 target])."""
-    lr = jp.where(kl > 2.0 * cfg.kl_target, lr / 1.5, lr)
-    lr = jp.where((kl < 0.5 * cfg.kl_target) & (kl > 0.0), lr * 1.5, lr)
+def adapt_lr(lr: jax.Array, kl: jax.Array, cfg: PPOConfig,
+             target: float | None = None) -> jax.Array:
+    """Adaptive schedule on the KL threshold (x/÷1.5 outside [target/2, 2 target]);
+    ``target`` defaults to ``cfg.kl_target``."""
+    target = cfg.kl_target if target is None else target
+    lr = jp.where(kl > 2.0 * target, lr / 1.5, lr)
+    lr = jp.where((kl < 0.5 * target) & (kl > 0.0), lr * 1.5, lr)
     return jp.clip(lr, cfg.lr_min, cfg.lr_max)
 
 
@@ -188,6 +208,39 @@ def optimizer(cfg: PPOConfig) -> optax.GradientTransformation:
 
 def adamw_step(train, updates, lr, wd):
     return [p - lr * (u + wd * p) for p, u in zip(train, updates, strict=True)]
+
+
+def init_optimizer(cfg: PPOConfig, train) -> tuple[Any, jax.Array]:
+    """(Adam state, learning rate) at the start: one of each (``joint``), or ``(rest, mode)``
+    moments and an ``lr`` of ``[2]`` (``per_part``)."""
+    opt = optimizer(cfg)
+    if cfg.kl_budget == "per_part":
+        return (opt.init(train), opt.init(train)), jp.full((2,), cfg.lr, jp.float32)
+    return opt.init(train), jp.asarray(cfg.lr, jp.float32)
+
+
+def apply_update(train, grads, opt_state, lr, metrics, cfg: PPOConfig):
+    """One AdamW step with the adaptive learning rate(s) -> (train, opt_state, lr).
+
+    ``grads``: the trainable leaves' gradients; under ``per_part`` each leaf is ``[2, ...]``
+    (the rest's gradient, the mode surrogate's), each through its own clip and moments,
+    the weight decay applied once. ``metrics``: ``ppo/approx_kl`` (and ``_mode``) of the
+    minibatch, which set the next learning rate(s).
+    """
+    opt = optimizer(cfg)
+    if cfg.kl_budget != "per_part":
+        updates, opt_state = opt.update(grads, opt_state, train)
+        return (adamw_step(train, updates, lr, cfg.weight_decay), opt_state,
+                adapt_lr(lr, metrics["ppo/approx_kl"], cfg))
+    u_rest, o_rest = opt.update([g[0] for g in grads], opt_state[0], train)
+    u_mode, o_mode = opt.update([g[1] for g in grads], opt_state[1], train)
+    new = [p - lr[0] * (a + cfg.weight_decay * p) - lr[1] * b
+           for p, a, b in zip(train, u_rest, u_mode, strict=True)]
+    kl = metrics["ppo/approx_kl"]
+    lr_mode = adapt_lr(lr[1], metrics["ppo/approx_kl_mode"], cfg, cfg.kl_target_mode)
+    lr_mode = jp.where(kl > 2.0 * cfg.kl_target, jp.clip(lr[1] / 1.5, cfg.lr_min, None),
+                       lr_mode)   # the mode's step must not push the joint KL out
+    return new, (o_rest, o_mode), jp.stack([adapt_lr(lr[0], kl, cfg), lr_mode])
 
 
 MODES = Literal["ram", "decft", "full"]

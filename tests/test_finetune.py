@@ -158,6 +158,33 @@ def test_init_log_std_sets_the_exploration_sigma(exported, tmp_path):
 
 
 
+def test_per_part_kl_budget_keeps_two_learning_rates(exported, tmp_path):
+    """ppo.kl_budget=per_part needs ratio=factored (a ConfigError before any compile); its
+    state holds (rest, mode) Adam moments and lr [2]; an update keeps the frozen leaves
+    bitwise, moves the RAM branch and logs the mode's lr and surrogate."""
+    base = _cfg(exported[0], tmp_path, 1)
+    with pytest.raises(ConfigError, match="ratio=factored"):
+        finetune.Setup(dataclasses.replace(base, ppo=dataclasses.replace(
+            base.ppo, kl_budget="per_part")))
+    cfg = dataclasses.replace(base, ppo=dataclasses.replace(
+        base.ppo, kl_budget="per_part", ratio="factored"))
+    s = finetune.Setup(cfg)
+    ts, env = finetune.init_state(cfg, s)
+    assert ts.lr.shape == (2,) and len(ts.opt_state) == 2
+    _, flat, _, (_, k_perm) = jax.jit(lambda t, e: finetune.rollout(cfg, s, t, e))(ts, env)
+    params, _, lr, m = jax.jit(lambda t, f, k: finetune.update(cfg, s, t, f, k))(ts, flat,
+                                                                               k_perm)
+    assert lr.shape == (2,) and int(m["ppo/skipped_updates"]) == 0
+    for k in ("ppo/lr_mode", "ppo/policy_loss_mode", "ppo/approx_kl_mode"):
+        assert np.isfinite(float(m[k])), k
+    assert cfg.ppo.lr_min <= float(m["ppo/lr_mode"]) <= cfg.ppo.lr_max
+    moved = [not np.array_equal(np.asarray(a), np.asarray(b)) for a, b in zip(
+        jax.tree.leaves(ts.params), jax.tree.leaves(params), strict=True)]
+    flags = jax.tree.leaves(s.mask)
+    assert any(mv for mv, f in zip(moved, flags, strict=True) if f)
+    assert not any(mv for mv, f in zip(moved, flags, strict=True) if not f)
+
+
 def test_bfloat16_compute_keeps_float32_params_and_heads(exported, tmp_path):
     """dtype=bfloat16: parameters and the GMM stay float32; the outputs differ from the
     float32 policy's (bf16 compute) but agree to bf16 precision."""

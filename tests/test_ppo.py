@@ -104,6 +104,15 @@ def test_clipped_objective_and_kl():
     assert float(loss_f) == pytest.approx(-sur_f.mean(), rel=1e-5)
     with pytest.raises(ValueError, match="log q"):
         ppo.ppo_loss(gmm, jp.zeros(4), batch, adv, jp.zeros(4), fac)
+    # parts=True (kl_budget=per_part): [rest, mode], the mode ratio's surrogate apart
+    parts, _ = ppo.ppo_loss(gmm, jp.zeros(4), batch.replace(log_q=jp.log(0.5 / r_q)), adv,
+                            jp.zeros(4), fac, parts=True)
+    sur_q = np.minimum(rq * a, np.clip(rq, 0.8, 1.2) * a)
+    np.testing.assert_allclose(np.asarray(parts), [-(sur_f - sur_q).mean(), -sur_q.mean()],
+                               rtol=1e-5)
+    with pytest.raises(ValueError, match="factored"):
+        ppo.ppo_loss(gmm, jp.zeros(4), batch.replace(log_q=jp.log(0.5 / r_q)), adv,
+                     jp.zeros(4), cfg, parts=True)
 
 
 def test_factored_ratio_has_the_joint_gradient_at_the_old_policy():
@@ -136,6 +145,89 @@ def test_adaptive_lr():
     assert float(ppo.adapt_lr(jp.asarray(1e-5), jp.asarray(0.001), c)) == pytest.approx(1.5e-5)
     assert float(ppo.adapt_lr(jp.asarray(1e-5), jp.asarray(0.01), c)) == pytest.approx(1e-5)
     assert float(ppo.adapt_lr(jp.asarray(1e-6), jp.asarray(1.0), c)) == pytest.approx(1e-6)
+
+
+def test_per_part_step_and_schedules_by_hand():
+    """kl_budget=per_part: Adam's first step is g / |g| per coordinate (bias-corrected
+    moments), so each part moves every parameter by its own lr; the mode lr follows the
+    mode KL around kl_target_mode and shrinks whenever the joint KL is above 2 kl_target."""
+    c = ppo.PPOConfig(lr=1e-3, kl_target=0.01, kl_budget="per_part", ratio="factored",
+                      kl_target_mode=0.002, weight_decay=0.0, lr_max=1.0)
+    w = [jp.array([1.0, -2.0, 0.5])]
+    opt, lr = ppo.init_optimizer(c, w)
+    np.testing.assert_allclose(np.asarray(lr), [1e-3, 1e-3])
+    lr = jp.array([1e-3, 4e-3])
+    grads = [jp.array([[0.3, -0.1, 0.0], [-5.0, -7.0, 2.0]])]   # [rest, mode] of the leaf
+    kl = {"ppo/approx_kl": jp.asarray(0.01), "ppo/approx_kl_mode": jp.asarray(0.0001)}
+    (new,), _, lr2 = ppo.apply_update(w, grads, opt, lr, kl, c)
+    np.testing.assert_allclose(np.asarray(new), [1.0 - 1e-3 + 4e-3, -2.0 + 1e-3 + 4e-3,
+                                                 0.5 - 4e-3], rtol=1e-5)
+    np.testing.assert_allclose(np.asarray(lr2), [1e-3, 6e-3], rtol=1e-6)   # mode KL low: x1.5
+    kl_hi = {"ppo/approx_kl": jp.asarray(0.03), "ppo/approx_kl_mode": jp.asarray(0.0001)}
+    _, _, lr3 = ppo.apply_update(w, grads, opt, lr, kl_hi, c)
+    np.testing.assert_allclose(np.asarray(lr3), [1e-3 / 1.5, 4e-3 / 1.5], rtol=1e-6)
+    kl_mode_hi = {"ppo/approx_kl": jp.asarray(0.01), "ppo/approx_kl_mode": jp.asarray(0.005)}
+    _, _, lr4 = ppo.apply_update(w, grads, opt, lr, kl_mode_hi, c)
+    np.testing.assert_allclose(np.asarray(lr4), [1e-3, 4e-3 / 1.5], rtol=1e-6)
+
+
+def _shared_toy(seed=0, modes=4, dim=200, sigma=0.05):
+    """A GMM whose logits and means both read one shared vector ``w [dim]`` (as the RAM
+    residual feeds both frozen heads), trajectories drawn at a small sigma, mode 0 favoured
+    by the advantages. ``dim`` above the 40 mean coordinates leaves directions that move the
+    logits without the means, as the real decoder's width does."""
+    rng = np.random.default_rng(seed)
+    A = jp.asarray(rng.normal(size=(modes, dim)))          # logits = A w
+    B = jp.asarray(rng.normal(size=(modes, 5, 2, dim)))    # means = B w (5 waypoints)
+    n = 256
+
+    def gmm(w):
+        return dist.GMM(logits=jp.broadcast_to(A @ w, (n, modes)),
+                        mean=jp.broadcast_to(B @ w, (n, modes, 5, 2)),
+                        log_std=jp.full((n, modes, 5, 2), np.log(sigma)),
+                        rho=jp.zeros((n, modes, 5)))
+
+    w0 = jp.zeros(dim)
+    shape, mode = dist.sample(gmm(w0), jax.random.PRNGKey(seed))
+    adv = jp.where(mode == 0, 1.0, -0.3) + 0.1 * jp.asarray(rng.normal(size=n))
+    batch = ppo.Transition(memory=None, mask=None, mode=mode, shape=shape,
+                           logp=ppo.joint_log_prob(gmm(w0), mode, shape), value=jp.zeros(n),
+                           reward=jp.zeros(n), done=jp.zeros(n), truncation=jp.zeros(n),
+                           log_q=ppo.mode_log_weight(gmm(w0), mode))
+    return gmm, w0, batch, adv
+
+
+@pytest.mark.parametrize("seed", [0, 1])
+def test_per_part_budget_moves_the_mode_weights_the_joint_one_leaves(seed):
+    """The mechanism of RESULTS.md on a toy: with the shape's 1/sigma gradient on shared
+    parameters, 40 steps of the joint budget barely move the mode weights (mode KL ~1e-5);
+    the per-part budget moves the favoured mode's weight 5x more (mode KL 20x). Its price,
+    measured and not asserted: the joint KL ends 2-3x higher, as the mode's steps also move
+    the means."""
+    gmm, w0, batch, adv = _shared_toy(seed)
+    n = adv.shape[0]
+
+    def run(budget, ratio):
+        c = ppo.PPOConfig(lr=1e-5, kl_budget=budget, ratio=ratio, entropy_coef=0.0,
+                          value_coef=0.0, weight_decay=0.0)
+        parts = budget == "per_part"
+
+        def f(w):
+            return ppo.ppo_loss(gmm(w[0]), jp.zeros(n), batch, adv, jp.zeros(n), c,
+                                parts=parts)
+
+        grad = jax.jit(jax.jacrev(f, has_aux=True) if parts else jax.grad(f, has_aux=True))
+        w, (opt, lr) = [w0], ppo.init_optimizer(c, [w0])
+        for _ in range(40):
+            g, m = grad(w)
+            w, opt, lr = ppo.apply_update(w, g, opt, lr, m, c)
+        q = [jax.nn.softmax(gmm(x).logits[0])[0] for x in (w0, w[0])]
+        return float(q[1] - q[0]), float(m["ppo/approx_kl_mode"])
+
+    (dq_joint, kl_joint), (dq_part, kl_part) = run("joint", "joint"), run("per_part",
+                                                                          "factored")
+    assert dq_part > 0.005 and dq_part > 5 * abs(dq_joint), (dq_part, dq_joint)
+    assert kl_part > 20 * kl_joint, (kl_part, kl_joint)
 
 
 @pytest.fixture(scope="module")
