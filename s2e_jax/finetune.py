@@ -304,8 +304,11 @@ def update(cfg: FinetuneConfig, s: Setup, ts: ppo.TrainState, flat, k_perm):
     per_part = pc.kl_budget == "per_part"
     if per_part:   # [rest, mode] losses -> every leaf's gradient as [2, ...]
         def loss_and_grads(train, mb):
-            grads, (parts, m) = jax.jacrev(lambda t: (lambda o: (o[0], o))(loss_fn(t, mb)),
-                                           has_aux=True)(train)
+            def parts_and_aux(t):
+                parts, m = loss_fn(t, mb)
+                return parts, (parts, m)
+
+            grads, (parts, m) = jax.jacrev(parts_and_aux, has_aux=True)(train)
             return (parts.sum(), {**m, "ppo/policy_loss_mode": parts[1]}), grads
     else:
         loss_and_grads = jax.value_and_grad(loss_fn, has_aux=True)

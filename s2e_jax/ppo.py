@@ -234,8 +234,8 @@ def apply_update(train, grads, opt_state, lr, metrics, cfg: PPOConfig):
                 adapt_lr(lr, metrics["ppo/approx_kl"], cfg))
     u_rest, o_rest = opt.update([g[0] for g in grads], opt_state[0], train)
     u_mode, o_mode = opt.update([g[1] for g in grads], opt_state[1], train)
-    new = [p - lr[0] * (a + cfg.weight_decay * p) - lr[1] * b
-           for p, a, b in zip(train, u_rest, u_mode, strict=True)]
+    new = [p - lr[1] * b for p, b in zip(adamw_step(train, u_rest, lr[0], cfg.weight_decay),
+                                         u_mode, strict=True)]
     kl = metrics["ppo/approx_kl"]
     lr_mode = adapt_lr(lr[1], metrics["ppo/approx_kl_mode"], cfg, cfg.kl_target_mode)
     lr_mode = jp.where(kl > 2.0 * cfg.kl_target, jp.clip(lr[1] / 1.5, cfg.lr_min, None),
