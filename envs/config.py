@@ -107,6 +107,12 @@ class EnvConfig:
     horizon: int = 10                # waypoints per action, 0.2 s apart
     pd_index: int = 1                # waypoint the PD controller tracks (0-based)
     goal_radius: float = 1.0
+    # the goal the policy sees (point and image): False, the episode's goal; True, the next
+    # waypoint of the planned route (its turns onto and off the crosswalk, then the goal;
+    # scene.route_waypoints), switched once the robot's progress along the path is within
+    # goal_radius of it: the paper's local navigation between consecutive waypoints, chained
+    # along a planner's route. Success, rewards and metrics still read the episode's goal.
+    route_goals: bool = False
     max_collisions: int = 3          # eval success needs fewer than this many collisions
     scene: SceneConfig = SceneConfig()
     camera: CameraConfig = CameraConfig()

@@ -353,6 +353,37 @@ def path_point_at(path: jax.Array, s: jax.Array) -> jax.Array:
     return _interp_path(path, _arc_lengths(path), s)
 
 
+ROUTE_WAYPOINTS = 3       # a route's planner waypoints: its turns (two on a crossing) and the goal
+
+
+def route_waypoints(layout: Layout) -> tuple[jax.Array, jax.Array, jax.Array]:
+    """The route as a path planner hands it to a local navigation policy: its turns and the
+    goal -> ``points [3, 2]``, ``yaws [3]`` (heading of the leg arriving there) and arc
+    lengths ``s [3]`` along ``layout.path``. A crossing route turns onto the crosswalk at
+    ``(cross_x, y_start)`` and off it at ``(cross_x, y_goal)``; a route along one sidewalk
+    has no turn, so all three are the goal."""
+    start, goal = layout.start, layout.goal
+    crossing = jp.sign(start[1]) != jp.sign(goal[1])
+    c1 = jp.stack([layout.cross_x, start[1]])
+    c2 = jp.stack([layout.cross_x, goal[1]])
+    points = jp.where(crossing, jp.stack([c1, c2, goal]), jp.stack([goal, goal, goal]))
+    prev = jp.where(crossing, jp.stack([start, c1, c2]), jp.stack([start, start, start]))
+    leg = points - prev
+    yaws = jp.arctan2(leg[:, 1], leg[:, 0])
+    s = jp.where(crossing, jp.cumsum(jp.linalg.norm(leg, axis=-1)), layout.path_len)
+    return points, yaws, s * (layout.path_len / jp.maximum(s[-1], 1e-6))
+
+
+def route_target(layout: Layout, xy: jax.Array, reach: float) -> jax.Array:
+    """Index of the route waypoint the robot at ``xy [2]`` heads for: the first whose arc
+    length lies more than ``reach`` metres beyond the robot's progress along the path (the
+    goal once every turn is behind it) -> int32 []."""
+    _, _, s = route_waypoints(layout)
+    progress, _ = path_progress(layout.path, xy)
+    ahead = s[:-1] > progress + reach
+    return jp.where(ahead.any(), jp.argmax(ahead), ROUTE_WAYPOINTS - 1).astype(jp.int32)
+
+
 def _path_point(path: jax.Array, q: jax.Array) -> jax.Array:
     """The point of ``path`` at the fraction ``q`` of its length -> ``[2]``."""
     cum = _arc_lengths(path)

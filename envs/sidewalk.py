@@ -266,19 +266,30 @@ class SidewalkEnv:
         rot = jp.array([[1.0, 0.0, 0.0], [0.0, c, -s], [0.0, s, c]])
         return pos + jp.array([0.0, 0.0, 1.0]) * dz, mat @ rot
 
-    def _goal_camera(self, layout):
-        """The camera pose of the robot standing at the goal, facing along the path."""
-        yaw = layout.goal_yaw
+    def _goal_camera(self, layout, goal=None, yaw=None):
+        """The camera pose of the robot standing at the goal (or at ``goal [2]`` facing
+        ``yaw``), facing along the path."""
+        goal = layout.goal if goal is None else goal
+        yaw = layout.goal_yaw if yaw is None else yaw
         c, s = jp.cos(yaw), jp.sin(yaw)
         body = jp.array(self.mj_model.cam_pos[self._cam])
-        pos = jp.concatenate([layout.goal + yaw_rotate(body[:2], yaw),
+        pos = jp.concatenate([goal + yaw_rotate(body[:2], yaw),
                               body[2:] + self.robot.spawn_z])
         mat = jp.stack([jp.stack([s, -c, 0.0]), jp.array([0.0, 0.0, 1.0]),
                         jp.stack([-c, -s, 0.0])], 1)
         return pos, mat
 
+    def _target(self, layout, xy):
+        """Index of the route waypoint the policy is shown (``cfg.route_goals``)."""
+        return scene_lib.route_target(layout, xy, self.cfg.goal_radius)
+
     def _goal_point(self, layout, xy, yaw):
-        return yaw_rotate(layout.goal - xy, -yaw)
+        """The goal the policy sees in the robot frame: the episode's goal, or with
+        ``cfg.route_goals`` the route's next waypoint -> ``[2]``."""
+        goal = layout.goal
+        if self.cfg.route_goals:
+            goal = scene_lib.route_waypoints(layout)[0][self._target(layout, xy)]
+        return yaw_rotate(goal - xy, -yaw)
 
     # -- api ------------------------------------------------------------------------------
     def __hash__(self) -> int:
@@ -330,8 +341,17 @@ class SidewalkEnv:
         mount = {"mount": self._draw_mount(rng)} if self._jitters_mount else {}
         rgb, depth = self.render(layout, layout.ped_pos, *self._camera(
             mount, data.cam_xpos[self._cam], data.cam_xmat[self._cam].reshape(3, 3)))
-        goal_rgb, _ = self.render(layout, layout.ped_pos,
-                                  *self._camera(mount, *self._goal_camera(layout)))
+        goals = {}
+        if cfg.route_goals:      # one goal image per route waypoint, the current one shown
+            points, yaws, _ = scene_lib.route_waypoints(layout)
+            cams = jax.vmap(lambda p, y: self._camera(mount, *self._goal_camera(layout, p, y)))(
+                points, yaws)
+            goals["goal_images"] = jax.vmap(
+                lambda p, m: self.render(layout, layout.ped_pos, p, m)[0])(*cams)
+            goal_rgb = goals["goal_images"][self._target(layout, layout.start)]
+        else:
+            goal_rgb, _ = self.render(layout, layout.ped_pos,
+                                      *self._camera(mount, *self._goal_camera(layout)))
         frames = jp.tile(rgb[None], (cfg.camera.history + 1, 1, 1, 1))
         obs = dict(frames=frames, depth=depth, goal_point=self._goal_point(
             layout, layout.start, layout.start_yaw), goal_image=goal_rgb)
@@ -340,7 +360,7 @@ class SidewalkEnv:
                     steps=jp.zeros((), jp.int32), **metrics_lib.init(),
                     terminal_reason=jp.zeros((), jp.int32),
                     last_action=jp.zeros((cfg.horizon, 2)), robot=self.robot.control_state(),
-                    **mount)
+                    **mount, **goals)
         if cfg.scene.pedestrians == "reactive":     # the scripted (desired) velocity
             info["ped_des"] = layout.ped_vel
         metrics = {f"reward/{k}": zero for k in self.reward_names()}
@@ -469,12 +489,15 @@ class SidewalkEnv:
 
     def _observe(self, state: State, layout, data, ped_pos, xy, yaw) -> dict:
         """The next observation: the camera frame pushed onto the history, the goal point
-        in the robot frame, the episode's goal image."""
+        in the robot frame, the episode's goal image (``route_goals``: the waypoint's)."""
         rgb, depth = self.render(layout, ped_pos, *self._camera(
             state.info, data.cam_xpos[self._cam], data.cam_xmat[self._cam].reshape(3, 3)))
         frames = jp.concatenate([state.obs["frames"][1:], rgb[None]])
+        goal_rgb = state.obs["goal_image"]
+        if self.cfg.route_goals:
+            goal_rgb = state.info["goal_images"][self._target(layout, xy)]
         return dict(frames=frames, depth=depth, goal_point=self._goal_point(layout, xy, yaw),
-                    goal_image=state.obs["goal_image"])
+                    goal_image=goal_rgb)
 
     @property
     def camera_id(self) -> int:

@@ -13,15 +13,18 @@ from s2e_jax.models import inference
 
 def eval_env(image_size: int = 64, history: int = 10, horizon: int = 10, *,
              robot: str = "wheeled", task: str = "both", split: str = "heldout",
-             locomotion: str = "ideal", pedestrians: str = "scripted") -> EnvConfig:
+             locomotion: str = "ideal", pedestrians: str = "scripted",
+             route_goals: bool = False) -> EnvConfig:
     """An eval-mode env with the given camera and action horizon (waypoints per action);
     ``locomotion="legged"``: legged robots walk on simulated legs; ``pedestrians``: the
-    scene's pedestrian model (``scripted`` or ``reactive``)."""
+    scene's pedestrian model (``scripted`` or ``reactive``); ``route_goals``: the policy
+    sees the route's next waypoint (``EnvConfig.route_goals``)."""
     cam = dataclasses.replace(EnvConfig().camera, height=image_size, width=image_size,
                               history=history)
     scene = dataclasses.replace(EnvConfig().scene, pedestrians=pedestrians)
     return EnvConfig(robot=robot, task=task, split=split, mode="eval", camera=cam,
-                     horizon=horizon, locomotion=locomotion, scene=scene)
+                     horizon=horizon, locomotion=locomotion, scene=scene,
+                     route_goals=route_goals)
 
 
 def env_for(model_cfg, task: str, split: str = "heldout") -> EnvConfig:
@@ -39,7 +42,8 @@ def controller(kind: str, params, anchors, model_cfg, env_cfg: EnvConfig, spacin
     (the CNN sees one image per step instead of k + 2; same actions)."""
     kw = dict(spacing=spacing, goal=goal, sample=sample)
     if cache:
-        policy = inference.make_cached_policy(model_cfg, params, anchors, kind=kind, **kw)
+        policy = inference.make_cached_policy(model_cfg, params, anchors, kind=kind,
+                                              goal_changes=env_cfg.route_goals, **kw)
     elif kind == "rl":
         policy = inference.make_rl_policy(model_cfg, params, anchors, **kw)
     else:

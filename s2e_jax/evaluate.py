@@ -63,6 +63,11 @@ class NavBenchConfig:
     # the pedestrian model (same layouts): "reactive" social-force pedestrians run the suite
     # as VERSION + "-reactive"
     pedestrians: Literal["scripted", "reactive"] = "scripted"
+    # the goal the policies see: "final", the episode's goal (the benchmark); "route", the
+    # next waypoint of the planned route (its turns onto and off the crosswalk, then the
+    # goal; env.route_goals), the paper's chaining of local navigation along a planner's
+    # waypoints: the suite runs as VERSION + "-route" (same episodes, same success test)
+    goals: Literal["final", "route"] = "final"
 
 
 @dataclasses.dataclass(frozen=True)
@@ -120,12 +125,13 @@ def suite(bench: NavBenchConfig, tasks: tuple[str, ...] = TASKS) -> dict[str, np
 
 def bench_env(robot: str = "wheeled", image_size: int = 64, history: int = 10,
               horizon: int = 10, split: str = "heldout", locomotion: str = "ideal",
-              pedestrians: str = "scripted") -> EnvConfig:
+              pedestrians: str = "scripted", goals: str = "final") -> EnvConfig:
     """The env of the suite: held-out split (or ``split``), evaluation mode, the given camera
     and action horizon (waypoints per action), the legged robots' ``locomotion``, the
-    ``pedestrians`` model."""
+    ``pedestrians`` model, the ``goals`` shown (``final`` or ``route``)."""
     return closed_loop.eval_env(image_size, history, horizon, robot=robot, split=split,
-                                locomotion=locomotion, pedestrians=pedestrians)
+                                locomotion=locomotion, pedestrians=pedestrians,
+                                route_goals=goals == "route")
 
 
 def robot_locomotion(robot: str, mode: str) -> str:
@@ -141,9 +147,10 @@ def robot_locomotion(robot: str, mode: str) -> str:
 
 
 def suite_name(bench: NavBenchConfig) -> str:
-    """``VERSION`` (``-reactive`` with reactive pedestrians), marked when the episodes are not
-    the benchmark's held-out styles."""
-    version = VERSION + ("-reactive" if bench.pedestrians == "reactive" else "")
+    """``VERSION`` (``-reactive`` with reactive pedestrians, ``-route`` with route goals),
+    marked when the episodes are not the benchmark's held-out styles."""
+    version = VERSION + ("-reactive" if bench.pedestrians == "reactive" else "") + (
+        "-route" if bench.goals == "route" else "")
     return version if bench.split == "heldout" else f"{version} ({bench.split} styles)"
 
 
@@ -311,13 +318,13 @@ def check_policy(path: str) -> None:
 
 def load_driver(path: str, robot: str, goal: str, spacing: float, sample: bool = False,
                 split: str = "heldout", locomotion: str = "ideal",
-                pedestrians: str = "scripted") -> tuple[Driver, dict]:
+                pedestrians: str = "scripted", goals: str = "final") -> tuple[Driver, dict]:
     """``(driver, header)`` of a BC or RL policy, with an env matching its camera and horizon."""
     import jax.numpy as jp
 
     params, anchors, model, header = load_any(path)
     env_cfg = bench_env(robot, model.image_size, model.context, model.horizon, split,
-                        locomotion, pedestrians)
+                        locomotion, pedestrians, goals)
     weights = {"params": params, "anchors": jp.asarray(anchors)}
     return Driver(kind=header["kind"], env_cfg=env_cfg, model=model,
                   spacing=spacing or header["spacing"], goal=goal, sample=sample,
@@ -450,10 +457,11 @@ def run(cfg: EvalConfig) -> dict:
             if path is None:
                 driver = Driver(kind=label, env_cfg=bench_env(
                     robot, cfg.image_size, split=cfg.bench.split, locomotion=loco,
-                    pedestrians=cfg.bench.pedestrians))
+                    pedestrians=cfg.bench.pedestrians, goals=cfg.bench.goals))
             else:
                 driver, _ = load_driver(path, robot, cfg.goal, cfg.spacing, cfg.sample,
-                                        cfg.bench.split, loco, cfg.bench.pedestrians)
+                                        cfg.bench.split, loco, cfg.bench.pedestrians,
+                                        cfg.bench.goals)
             print(f"[{i + 1}/{len(jobs)}] {label} ({driver.kind}) on {robot} ({loco}): "
                   f"{n} episodes")
             metrics, traj, lay = run_suite(driver, episodes, cfg.bench.steps, width,

@@ -115,12 +115,15 @@ def make_policy(cfg: ModelConfig, params, anchors: jax.Array, *, spacing: float 
 
 
 def make_cached_policy(cfg: ModelConfig, params, anchors: jax.Array, *, kind: str = "bc",
-                       spacing: float = 0.25, goal: str = "both", sample: bool = False):
+                       spacing: float = 0.25, goal: str = "both", sample: bool = False,
+                       goal_changes: bool = False):
     """The policy of ``make_policy`` (``kind="bc"``) or ``make_rl_policy`` (``"rl"``) as
     ``(start(obs) -> cache, step(obs, cache, rng) -> (waypoints [B, T, 2], cache))`` for one
     episode: the CNN sees the current frame only; the past frames' pooled features
-    ``[B, k, C]`` and the goal image's feature map come from the cache. Same actions as the
-    stateless policy while the env shifts its frame history by one per step."""
+    ``[B, k, C]`` and the goal image's feature map come from the cache (``goal_changes``: an
+    env whose goal image changes within the episode, e.g. ``route_goals``; the goal image is
+    encoded every step beside the frame). Same actions as the stateless policy while the env
+    shifts its frame history by one per step."""
     goal_mode = int(GoalMode.parse(goal))
     model = policy_module(cfg, kind)
     variables = {"params": params}
@@ -133,10 +136,16 @@ def make_cached_policy(cfg: ModelConfig, params, anchors: jax.Array, *, kind: st
         return dict(past=f[:, :k].mean((2, 3)), goal=f[:, k])
 
     def step(obs, cache, rng):
-        now = frame_maps(model, variables, obs["frames"][:, -1:])[:, 0]     # [B, h, w, C]
+        if goal_changes:
+            f = frame_maps(model, variables, jp.stack([obs["frames"][:, -1], obs["goal_image"]],
+                                                      1))
+            now, goal_map = f[:, 0], f[:, 1]
+        else:
+            now = frame_maps(model, variables, obs["frames"][:, -1:])[:, 0]  # [B, h, w, C]
+            goal_map = cache["goal"]
         o = model_obs(obs, spacing)
         b = now.shape[0]
-        memory, mask, past = encode_cached(model, variables, cache["past"], now, cache["goal"],
+        memory, mask, past = encode_cached(model, variables, cache["past"], now, goal_map,
                                            o["goal_point"], jp.full((b,), goal_mode))
         if kind == "rl":
             gmm, scale, _ = model.apply(variables, memory, mask, anchors, method=RLPolicy.heads)
