@@ -9,7 +9,8 @@
 # (full suite) of BC and every run under /tmp/rl (REFS=expert adds the expert), SAMPLE=1 a
 # second time with actions drawn from the mixtures (`eval sample=true`, as RL trains), and
 # EXPORT=1 brings the RL policies back in 15 MB parts (`cat rl_<run>.part-* > policy.msgpack`).
-# NAME names the run (default METHOD), EXTRA adds finetune overrides (e.g. env.mode=eval).
+# NAME names the run (default METHOD), EXTRA adds finetune overrides (e.g. env.mode=eval or
+# env.route_goals=true), EVAL_EXTRA eval overrides (e.g. bench.goals=route).
 # $OUT takes 8 files: sr.png stays behind (`evaluate.sr_plot` redraws it from results.json);
 # episodes.jsonl comes back for the paired test (`python -m experiments.paired_success`).
 BUDGET=${BUDGET:-575} source experiments/device/common.sh
@@ -30,7 +31,7 @@ fi
 RUNS=$(ls -d /tmp/rl/*-2* | grep -v -e navbench -e sampled)
 P=""; for R in $RUNS; do N=$(basename $R); cp $R/metrics.jsonl $OUT/${N%%-2*}_metrics.jsonl; P="$P --policy ${N%%-2*}=$R"; done
 if [ -n "${EVAL:-}" ]; then
-  timeout $(left 400) $S2E eval out_dir=/tmp/rl name=navbench --policy bc=$POL $P references=${REFS:-} plots_per_task=0 2>&1 | grep -v -i warp | grep -v "it/s" | tail -14 | tee -a $L; t eval
+  timeout $(left 400) $S2E eval out_dir=/tmp/rl name=navbench --policy bc=$POL $P references=${REFS:-} plots_per_task=0 ${EVAL_EXTRA:-} 2>&1 | grep -v -i warp | grep -v "it/s" | tail -14 | tee -a $L; t eval
   E=$(ls -d /tmp/rl/navbench-* | tail -1); cp $E/results.md $E/results.json $E/episodes.jsonl $OUT/ 2>/dev/null
 fi
 if [ -n "${SAMPLE:-}" ]; then
