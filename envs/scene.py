@@ -371,7 +371,7 @@ def route_waypoints(layout: Layout) -> tuple[jax.Array, jax.Array, jax.Array]:
     leg = points - prev
     yaws = jp.arctan2(leg[:, 1], leg[:, 0])
     s = jp.where(crossing, jp.cumsum(jp.linalg.norm(leg, axis=-1)), layout.path_len)
-    return points, yaws, s * (layout.path_len / jp.maximum(s[-1], 1e-6))
+    return points, yaws, s
 
 
 def route_target(layout: Layout, xy: jax.Array, reach: float) -> jax.Array:

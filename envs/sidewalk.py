@@ -280,15 +280,15 @@ class SidewalkEnv:
         return pos, mat
 
     def _target(self, layout, xy):
-        """Index of the route waypoint the policy is shown (``cfg.route_goals``)."""
-        return scene_lib.route_target(layout, xy, self.cfg.goal_radius)
-
-    def _goal_point(self, layout, xy, yaw):
-        """The goal the policy sees in the robot frame: the episode's goal, or with
-        ``cfg.route_goals`` the route's next waypoint -> ``[2]``."""
-        goal = layout.goal
+        """Index of the route waypoint the policy is shown (``cfg.route_goals``), else None."""
         if self.cfg.route_goals:
-            goal = scene_lib.route_waypoints(layout)[0][self._target(layout, xy)]
+            return scene_lib.route_target(layout, xy, self.cfg.goal_radius)
+        return None
+
+    def _goal_point(self, layout, xy, yaw, target=None):
+        """The goal the policy sees in the robot frame -> ``[2]``: the episode's goal, or the
+        route waypoint ``target`` (``_target``)."""
+        goal = layout.goal if target is None else scene_lib.route_waypoints(layout)[0][target]
         return yaw_rotate(goal - xy, -yaw)
 
     # -- api ------------------------------------------------------------------------------
@@ -341,20 +341,20 @@ class SidewalkEnv:
         mount = {"mount": self._draw_mount(rng)} if self._jitters_mount else {}
         rgb, depth = self.render(layout, layout.ped_pos, *self._camera(
             mount, data.cam_xpos[self._cam], data.cam_xmat[self._cam].reshape(3, 3)))
-        goals = {}
-        if cfg.route_goals:      # one goal image per route waypoint, the current one shown
+        goals, target = {}, self._target(layout, layout.start)
+        if target is not None:   # one goal image per route waypoint, the current one shown
             points, yaws, _ = scene_lib.route_waypoints(layout)
             cams = jax.vmap(lambda p, y: self._camera(mount, *self._goal_camera(layout, p, y)))(
                 points, yaws)
             goals["goal_images"] = jax.vmap(
                 lambda p, m: self.render(layout, layout.ped_pos, p, m)[0])(*cams)
-            goal_rgb = goals["goal_images"][self._target(layout, layout.start)]
+            goal_rgb = goals["goal_images"][target]
         else:
             goal_rgb, _ = self.render(layout, layout.ped_pos,
                                       *self._camera(mount, *self._goal_camera(layout)))
         frames = jp.tile(rgb[None], (cfg.camera.history + 1, 1, 1, 1))
         obs = dict(frames=frames, depth=depth, goal_point=self._goal_point(
-            layout, layout.start, layout.start_yaw), goal_image=goal_rgb)
+            layout, layout.start, layout.start_yaw, target), goal_image=goal_rgb)
         zero = jp.zeros(())
         info = dict(layout=layout, ped_pos=layout.ped_pos, ped_vel=layout.ped_vel, rng=k_next,
                     steps=jp.zeros((), jp.int32), **metrics_lib.init(),
@@ -493,11 +493,10 @@ class SidewalkEnv:
         rgb, depth = self.render(layout, ped_pos, *self._camera(
             state.info, data.cam_xpos[self._cam], data.cam_xmat[self._cam].reshape(3, 3)))
         frames = jp.concatenate([state.obs["frames"][1:], rgb[None]])
-        goal_rgb = state.obs["goal_image"]
-        if self.cfg.route_goals:
-            goal_rgb = state.info["goal_images"][self._target(layout, xy)]
-        return dict(frames=frames, depth=depth, goal_point=self._goal_point(layout, xy, yaw),
-                    goal_image=goal_rgb)
+        target = self._target(layout, xy)
+        goal_rgb = state.obs["goal_image"] if target is None else state.info["goal_images"][target]
+        return dict(frames=frames, depth=depth,
+                    goal_point=self._goal_point(layout, xy, yaw, target), goal_image=goal_rgb)
 
     @property
     def camera_id(self) -> int:
