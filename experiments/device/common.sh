@@ -3,10 +3,14 @@
 # what is left of the BUDGET deadline, if less), `t NAME` (log the stage's duration), `$L`
 # (the log under $OUT), `bc_policy` (the BC export of call_bc.sh: from /tmp on a warm
 # machine, else carried as .devpol/bc_small.msgpack, else reassembled from carried parts).
-# Carry .whlmin (28 MB), not .whl: the tracked tree (about 24 MB) plus all of .whl (43 MB)
+# Carry .whlmin (28 MB), not .whl: the tracked tree (about 37 MB) plus all of .whl (43 MB)
 # passes the device's 64 MiB limit. `import mujoco` runs without the viewer (mujoco_studio)
 # and the OpenGL wheels (it catches their ImportError). Make it with
 #   mkdir -p .whlmin && cp .whl/*.whl .whlmin/ && rm .whlmin/{pyopengl,glfw,websockets,mujoco_studio,mujoco_studio_wasm}-*.whl
+# Once the tracked tree passes about 35 MiB, .whlmin no longer fits either: calls that read no
+# shards (RL from a carried BC, locomotion, env benches) carry .whlrl with W=.whlrl instead,
+# .whlmin without array_record (19 MB; grain and array_record are imported lazily):
+#   mkdir -p .whlrl && cp .whlmin/*.whl .whlrl/ && rm .whlrl/array_record-*.whl
 set -x
 W=${W:-.whlmin}
 python3 -m pip install -q --no-index --no-deps --no-compile --no-cache-dir --upgrade --target /tmp/site $W/*.whl
