@@ -10,7 +10,10 @@ supervision)::
     L_cls = -log q_h                       (S2E-Discrete: classification over anchors only)
     L_reg = (v_h - v)^2                    (every variant)
 
-and the loss is their mean over layers and batch.
+and the loss is their mean over layers and batch; ``cls_weight`` (default 1, the paper's
+loss) multiplies ``L_cls`` in the sum: in the shared encoder the 20-dimensional NLL's
+gradient is 10-500x the classification's, which leaves the mode choice (swerve or not) to
+the few parameters of the score head.
 """
 
 from __future__ import annotations
@@ -40,7 +43,8 @@ def layer_gmm(out: dict, layer: int) -> dist.GMM:
                     log_std=out["log_std"][layer], rho=out["rho"][layer])
 
 
-def agdm_loss(out: dict, batch: dict, anchors: jax.Array, variant: str = "gmm"):
+def agdm_loss(out: dict, batch: dict, anchors: jax.Array, variant: str = "gmm",
+              cls_weight: float = 1.0):
     """Anchor-guided distribution matching, averaged over the decoder layers.
 
     Each sample is assigned the anchor nearest its end point (in trajectory-shape space); the
@@ -53,9 +57,10 @@ def agdm_loss(out: dict, batch: dict, anchors: jax.Array, variant: str = "gmm"):
         batch: ``waypoints [B, T, 2]`` (normalised by the spacing), ``velocity_scale [B]``.
         anchors: ``[M, 2]`` K-means end points of the trajectory shapes.
         variant: ``gmm`` | ``single`` | ``discrete``.
+        cls_weight: the weight of the cross-entropy in the sum.
 
     Returns:
-        ``(loss [], metrics)``; metrics ``loss/{total,nll,cls,reg}``.
+        ``(loss [], metrics)``; metrics ``loss/{total,nll,cls,reg}`` (the parts unweighted).
     """
     shape = target_shape(batch["waypoints"], batch["velocity_scale"])
     h = assign_modes(anchors, shape)
@@ -71,7 +76,7 @@ def agdm_loss(out: dict, batch: dict, anchors: jax.Array, variant: str = "gmm"):
             nll = jp.zeros_like(cls)
         else:
             nll = -dist.mode_log_prob(gmm, shape, h)
-        total = total + (nll + cls + reg).mean()
+        total = total + (nll + cls_weight * cls + reg).mean()
         for k, v in (("nll", nll), ("cls", cls), ("reg", reg)):
             parts[k] = parts[k] + v.mean()
     metrics = {f"loss/{k}": v / n_layers for k, v in parts.items()}

@@ -75,6 +75,9 @@ class PretrainConfig:
     # photometric augmentation strength in [0, 1] (s2e_jax/augment.py): one random colour
     # transform per sample on its frames and goal image; 0: off (the rng stream is unchanged)
     color_jitter: float = 0.0
+    # weight of the mode cross-entropy in the training loss (1: the paper's AGDM loss); the
+    # eval loss stays unweighted, so runs compare
+    cls_weight: float = 1.0
     log_every: int = 50
     eval_every: int = 1000
     eval_batches: int = 8
@@ -173,7 +176,7 @@ def train_step(cfg: PretrainConfig, state: TrainState, batch: dict, anchors: jax
 
     def loss_fn(params):
         out = model.apply({"params": params}, batch, anchors, goal_mode, train=True)
-        return losses.agdm_loss(out, batch, anchors, cfg.model.variant)
+        return losses.agdm_loss(out, batch, anchors, cfg.model.variant, cfg.cls_weight)
 
     (_, metrics), grads = jax.value_and_grad(loss_fn, has_aux=True)(state.params)
     updates, opt_state = optimizer(cfg).update(grads, state.opt_state, state.params)
@@ -325,6 +328,8 @@ def run(cfg: PretrainConfig) -> RunResult:
     encoder = None if cfg.init else pretrained_encoder(cfg.model)
     if not 0.0 <= cfg.color_jitter <= 1.0:
         raise ConfigError(f"color_jitter={cfg.color_jitter} must lie in [0, 1]")
+    if not cfg.cls_weight > 0.0:
+        raise ConfigError(f"cls_weight={cfg.cls_weight} must be > 0")
     start_distributed(cfg.distributed)
     if cfg.data.batch_size % jax.device_count():
         raise ConfigError(f"data.batch_size={cfg.data.batch_size} must be a multiple of the "

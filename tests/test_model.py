@@ -86,6 +86,10 @@ def test_agdm_loss_hand_computed():
     # the discrete variant drops the NLL
     loss_d, _ = losses.agdm_loss(out, batch, anchors, "discrete")
     assert float(loss_d) == pytest.approx(cls + reg, rel=1e-5)
+    # cls_weight scales the cross-entropy alone; the reported parts stay unweighted
+    loss_w, m_w = losses.agdm_loss(out, batch, anchors, cls_weight=4.0)
+    assert float(loss_w) == pytest.approx(nll + 4.0 * cls + reg, rel=1e-5)
+    assert float(m_w["loss/cls"]) == pytest.approx(cls, rel=1e-5)
 
 
 def test_ram_at_init_equals_pretrained(model_params):

@@ -229,3 +229,10 @@ def test_every_eval_scores_the_same_samples(shards_dir):
     again = pretrain.evaluate(cfg, params, loader, anchors, eval_fn, 2, start=start)
     assert again == first
     assert drawn_on["eval/min_ade_m"] != first["eval/min_ade_m"]
+
+
+def test_a_non_positive_cls_weight_is_refused_before_anything_runs(tmp_path):
+    cfg = dataclasses.replace(pretrain.presets()["tiny"], cls_weight=0.0, out_dir=str(tmp_path))
+    with pytest.raises(ConfigError, match="cls_weight"):
+        pretrain.run(cfg)
+    assert not list(tmp_path.iterdir())
