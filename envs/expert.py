@@ -119,6 +119,14 @@ def _lookup(p: Plan, xy: jax.Array, grid: jax.Array | None = None, outside=jp.in
 
 def act(env: SidewalkEnv, state: State, p: Plan) -> jax.Array:
     """The expert's action ``[horizon, 2]`` (robot frame, metres) for one world."""
+    local, cost, _ = scores(env, state, p)
+    return local[jp.argmin(cost)]
+
+
+def scores(env: SidewalkEnv, state: State, p: Plan):
+    """The candidate arcs ``[K, horizon, 2]``, their costs ``[K]`` and ``unsafe [K]``: whether
+    an arc hits a static obstacle, leaves the walkable area or comes within 0.05 m of a
+    pedestrian's predicted path within 1.2 s."""
     cfg = env.cfg
     layout = state.info["layout"]
     xy, yaw = env.robot.pose(state.data.qpos)
@@ -132,7 +140,8 @@ def act(env: SidewalkEnv, state: State, p: Plan) -> jax.Array:
     here = _lookup(p, xy)
     end = jp.where(blocked[:, -1], jp.where(jp.isfinite(here), here, 1e3) + 5.0, f[:, -1])
     cost = end + 0.2 * jp.where(blocked, 5.0, f - end[:, None]).mean(-1)
-    cost += 100.0 * (blocked & soon).any(-1) + 10.0 * blocked.mean(-1)
+    unsafe = (blocked & soon).any(-1)
+    cost += 100.0 * unsafe + 10.0 * blocked.mean(-1)
     cost += 1.5 * _lookup(p, world, p.near, 1.0).mean(-1)
     # near the goal the field is flat inside its 0.6 m disc: aim at the goal itself
     cost += 0.5 * jp.linalg.norm(world[:, -1] - layout.goal, axis=-1) * (here < 1.5)
@@ -147,9 +156,10 @@ def act(env: SidewalkEnv, state: State, p: Plan) -> jax.Array:
     d_ped = jp.where(layout.ped_on, jp.linalg.norm(centres[..., None, :] - ped_t[None, :, None],
                                                    axis=-1) - scene_lib.PED_RADIUS, 1e3)
     clear = d_ped.min(-1).min(-1) - 0.3                              # [K, T]
-    cost += 60.0 * ((clear < 0.05) & soon).any(-1) + 20.0 * (clear < 0.0).mean(-1)
+    near_ped = ((clear < 0.05) & soon).any(-1)
+    cost += 60.0 * near_ped + 20.0 * (clear < 0.0).mean(-1)
     cost += 2.0 * jp.maximum(0.4 - clear, 0.0).mean(-1)
-    return local[jp.argmin(cost)]
+    return local, cost, unsafe | near_ped
 
 
 def straight_to_goal(env: SidewalkEnv, state: State, _=None) -> jax.Array:
@@ -170,11 +180,53 @@ def random_policy(env: SidewalkEnv, state: State, _=None) -> jax.Array:
 
 class Controller(NamedTuple):
     """``init(env, state) -> carry`` once per episode; ``act(env, state, carry) -> [T, 2]``,
-    or ``-> ([T, 2], next carry)`` when ``carries`` (e.g. a policy's feature cache)."""
+    or ``-> ([T, 2], next carry)`` when ``carries`` (e.g. a policy's feature cache);
+    ``record(carry) -> {name: []}`` extra per-step outputs of a rollout (None: none)."""
 
     init: Any
     act: Any
     carries: bool = False
+    record: Any = None
+
+
+# -- the lapsing expert: perturbed states with the expert's recovery from them ----------------
+
+
+class Lapse(NamedTuple):
+    """Carry of the lapsing expert: the plan, steps of the lapse left, its arc, whether the
+    last action was a lapse (an arc the expert would not have chosen)."""
+
+    plan: Plan
+    left: jax.Array
+    arc: jax.Array
+    lapsed: jax.Array
+
+
+def lapsing(prob: float, steps: int = 3) -> Controller:
+    """The expert with lapses (DART-style recovery data): at each step not in a lapse it starts
+    one with probability ``prob``, driving a random arc of its fan for ``steps`` steps, except
+    where that arc would collide or leave the walkable area within 1.2 s (the lapse then ends).
+    ``record`` gives ``lapse``: whether the step's action was a lapse, for cutting the labels
+    that would teach it (``s2e_jax.data.collect.segments``)."""
+
+    def init(env, state):
+        return Lapse(plan(env, state), jp.int32(0), jp.int32(0), jp.bool_(False))
+
+    def act_(env, state, c: Lapse):
+        local, cost, unsafe = scores(env, state, c.plan)
+        key = jax.random.fold_in(jax.random.fold_in(state.info["rng"], state.info["steps"]), 1)
+        k_start, k_arc = jax.random.split(key)
+        start = (c.left == 0) & (jax.random.uniform(k_start) < prob)
+        arc = jp.where(start, jax.random.randint(k_arc, (), 0, local.shape[0]), c.arc)
+        left = jp.where(start, steps, c.left)
+        best = jp.argmin(cost)
+        ok = (left > 0) & ~unsafe[arc]
+        chosen = jp.where(ok, arc, best)
+        nxt = Lapse(c.plan, jp.where(ok, left - 1, 0).astype(jp.int32), arc.astype(jp.int32),
+                    ok & (chosen != best))
+        return local[chosen], nxt
+
+    return Controller(init, act_, carries=True, record=lambda c: {"lapse": c.lapsed})
 
 
 def _no_init(env, state):

@@ -46,6 +46,8 @@ def episodes_from(env, controller, state, steps: int, record: bool = True):
         out = dict(xy=xy, yaw=yaw, ped=s.info["ped_pos"], done=finished)
         if record:
             out["frame"] = s.obs["frames"][:, -1]
+        if controller.record is not None:
+            out.update(jax.vmap(controller.record)(plan))
         return (s, finished, plan), out
 
     finished = jp.zeros(state.done.shape[0], bool)

@@ -183,3 +183,22 @@ def test_bench_data_tiny(tmp_path):
     rows = bench.run(cfg)
     assert [r["frames"] for r in rows] == ["decode", "index"]
     assert all(r["samples_per_s"] > 0 and r["batch_size"] == 8 for r in rows)
+
+
+def test_lapse_segments_hand_values():
+    """Cuts before every lapse action: no segment's future poses hold a lapse."""
+    f, t = False, True
+    assert collect.segments(np.array([f, f, t, t, t, f, f, f])) == [(0, 2), (2, 3), (3, 4),
+                                                                    (4, 8)]
+    assert collect.segments(np.array([t, f, f])) == [(0, 3)]
+    assert collect.segments(np.zeros(5, bool)) == [(0, 5)]
+
+
+@pytest.mark.parametrize("override,match", [({"lapse": 1.0}, "lapse=1.0"),
+                                            ({"lapse_steps": 0}, "lapse_steps=0"),
+                                            ({"lapse": 0.1, "policy": "p.msgpack"}, "policy=")])
+def test_collect_refuses_bad_lapse_settings(tmp_path, override, match):
+    cfg = dataclasses.replace(collect.presets()["tiny"], out=str(tmp_path / "sim"), **override)
+    with pytest.raises(ValueError, match=match):
+        collect.run(cfg)
+    assert not (tmp_path / "sim").exists()

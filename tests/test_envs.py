@@ -502,3 +502,30 @@ def test_nearest_contact_slots_keep_the_trajectories():
     assert err.max() <= 2 * np.abs(xy_ref - xy_shift).max() + 1e-3
     with pytest.raises(ValueError, match="contact_nearest"):
         SidewalkEnv(dataclasses.replace(base, contact_nearest=-1))
+
+
+@pytest.mark.slow
+def test_lapsing_expert_is_the_expert_outside_its_lapses(eval_env):
+    """``expert.lapsing``: outside a lapse its action is the expert's; inside one it is another
+    arc of the fan that is not unsafe; ``record`` puts the flag into the rollout's outputs."""
+    lap = expert.lapsing(0.3, steps=2)
+
+    def act(env, state, c):
+        a, nxt = lap.act(env, state, c[0])
+        local, _, unsafe = expert.scores(env, state, c[0].plan)
+        idx = jp.argmin(jp.abs(local - a).sum((-1, -2)))
+        return a, (nxt, expert.act(env, state, c[0].plan), a, unsafe[idx])
+
+    probe = expert.Controller(
+        lambda env, s: (lap.init(env, s), jp.zeros((env.cfg.horizon, 2)),
+                        jp.zeros((env.cfg.horizon, 2)), jp.bool_(False)),
+        act, carries=True,
+        record=lambda c: {"lapse": c[0].lapsed, "left": c[0].left,
+                          "agree": jp.all(c[1] == c[2]), "unsafe": c[3]})
+    keys = jax.random.split(jax.random.PRNGKey(3), 4)
+    _, traj, _ = jax.jit(lambda k: rollout.episodes(eval_env, probe, k, 12, record=False))(keys)
+    lapse, agree = np.asarray(traj["lapse"]), np.asarray(traj["agree"])
+    assert lapse.shape == (12, 4) and 3 <= lapse.sum() <= 40
+    assert agree[~lapse].all() and not agree[lapse].any()
+    assert not np.asarray(traj["unsafe"])[lapse].any()
+    assert (np.asarray(traj["left"]) <= 1).all()

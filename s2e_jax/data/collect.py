@@ -4,6 +4,13 @@ Like the paper's offline data these are passive logs of competent driving along 
 with the robot's own camera: the privileged expert drives, each 5 Hz step stores the camera
 frame and the robot pose; episodes that ended in a collision or off the walkable area are
 dropped (they are not competent driving), as are episodes shorter than ``min_steps``.
+
+With ``lapse > 0`` the expert lapses now and then (``envs.expert.lapsing``): it drives a random
+safe arc for a few steps and then recovers. The episode is cut into segments before every
+lapse action, so a label (the next ``horizon`` poses of a segment) never holds a lapse, while
+the states a lapse left the robot in start the next segment with the expert's recovery as
+their label: the off-course states a policy reaches on its own, which clean driving never
+shows (DART-style recovery data, without querying the expert off the logged path).
 """
 
 from __future__ import annotations
@@ -46,6 +53,19 @@ class CollectConfig:
     # drive with an exported policy instead of the expert (S2E-SFT: rollouts of the pretrained
     # policy); the camera then follows the policy's model
     policy: str = ""
+    # per-step probability that the expert starts a lapse of `lapse_steps` steps (0: none)
+    lapse: float = 0.0
+    lapse_steps: int = 3
+
+
+def validate(cfg: CollectConfig) -> None:
+    """Refuse bad values by name before anything is compiled."""
+    if not 0.0 <= cfg.lapse < 1.0:
+        raise ValueError(f"collect: lapse={cfg.lapse} must be in [0, 1)")
+    if cfg.lapse_steps < 1:
+        raise ValueError(f"collect: lapse_steps={cfg.lapse_steps} must be >= 1")
+    if cfg.lapse > 0 and cfg.policy:
+        raise ValueError("collect: lapse is for the expert; it cannot be set with policy=")
 
 
 def presets() -> dict[str, CollectConfig]:
@@ -60,6 +80,7 @@ def trajectories(cfg: CollectConfig, progress=None):
     """Yield ``Trajectory`` objects (or ``(name, reason)`` for dropped episodes)."""
     import jax
 
+    validate(cfg)
     driver = None if not cfg.policy else _policy_driver(cfg)
     for task_id, task in enumerate(cfg.tasks):
         if driver is None:
@@ -67,7 +88,8 @@ def trajectories(cfg: CollectConfig, progress=None):
                                              mode="train", camera=cfg.camera,
                                              locomotion=cfg.locomotion,
                                              scene=SceneConfig(train_styles=cfg.styles)),
-                                   expert.CONTROLLERS["expert"])
+                                   expert.lapsing(cfg.lapse, cfg.lapse_steps) if cfg.lapse > 0
+                                   else expert.CONTROLLERS["expert"])
         else:
             env_cfg, controller = driver(task)
         env = SidewalkEnv(env_cfg)
@@ -91,12 +113,31 @@ def trajectories(cfg: CollectConfig, progress=None):
                 if n < cfg.min_steps:
                     yield name, f"too short ({n} steps)"
                     continue
-                yield Trajectory(positions=np.asarray(traj["xy"][:n, i], np.float64),
-                                 yaw=wrap(np.asarray(traj["yaw"][:n, i], np.float64)),
-                                 timestamps=np.arange(n) * env.cfg.control_dt,
-                                 frames=np.asarray(traj["frame"][:n, i]),
-                                 dataset=cfg.dataset or f"sim_{cfg.robot}",
-                                 spacing=cfg.spacing, name=name)
+                lapse = traj["lapse"][:n, i] if "lapse" in traj else np.zeros(n, bool)
+                cuts = segments(lapse)
+                for k, (a, z) in enumerate(cuts):
+                    part = name if len(cuts) == 1 else f"{name}.{k}"
+                    if z - a < cfg.min_steps:      # inside or between close lapses
+                        continue
+                    yield Trajectory(positions=np.asarray(traj["xy"][a:z, i], np.float64),
+                                     yaw=wrap(np.asarray(traj["yaw"][a:z, i], np.float64)),
+                                     timestamps=np.arange(a, z) * env.cfg.control_dt,
+                                     frames=np.asarray(traj["frame"][a:z, i]),
+                                     dataset=cfg.dataset or f"sim_{cfg.robot}",
+                                     spacing=cfg.spacing, name=part)
+
+
+def segments(lapse: np.ndarray) -> list[tuple[int, int]]:
+    """``[start, end)`` index ranges of an episode cut before every lapse action.
+
+    ``lapse [T]``: whether the action that led to pose ``t`` was a lapse. A segment ends at the
+    pose before a lapse action and the next one starts at the pose that action led to, so no
+    segment's future poses hold a lapse; single-pose segments inside a lapse are kept here
+    and dropped, with every segment shorter than ``min_steps``, by the caller.
+    """
+    starts = [0] + [int(j) for j in np.flatnonzero(np.asarray(lapse, bool)) if j > 0]
+    ends = starts[1:] + [len(lapse)]
+    return list(zip(starts, ends, strict=True))
 
 
 def _policy_driver(cfg: CollectConfig):
@@ -115,11 +156,13 @@ def _policy_driver(cfg: CollectConfig):
 
 
 def run(cfg: CollectConfig) -> dict:
+    validate(cfg)
     manifest = shards.convert(trajectories(cfg, progress), cfg.out, max_reject_fraction=1.0,
                               overwrite=cfg.overwrite, frames_per_shard=cfg.frames_per_shard,
                               extra={"source": "s2e collect", "tasks": list(cfg.tasks),
                                      "driver": cfg.policy or "expert", "robot": cfg.robot,
-                                     "styles": cfg.styles})
+                                     "styles": cfg.styles, "lapse": cfg.lapse,
+                                     "lapse_steps": cfg.lapse_steps})
     print(f"collected {manifest['num_trajectories']} trajectories, {manifest['num_frames']} "
           f"frames ({manifest['num_rejected']} episodes dropped) -> {cfg.out}")
     return manifest
