@@ -4,7 +4,7 @@
 # every lapse action, so no label shows a lapse. Same BC config, cls_weight=10, steps and seed as
 # bc_cls10; then NavBench-MJX held-out and train styles, quick suite (route 0 of every scene;
 # the CPU was half as fast as on the 18th, so the full suite did not fit), each paired against
-# bc_cls10's episodes of the same episodes, and the obstacle diagnosis. The BC run hit its
+# bc_cls10's episodes of the same episodes (the obstacle diagnosis was stopped for time). The BC run hit its
 # 60-minute box and was resumed to 4,500 steps (an exact resume).
 set -x
 export JAX_PLATFORMS=cpu
@@ -23,4 +23,3 @@ python -m experiments.paired_success $C/episodes_heldout_full.jsonl $D/episodes_
 s2e eval --preset quick image_size=64 references= bench.split=train policy=lapse=$D/bc_lapse.msgpack out_dir=$W/ev name=train
 cp $(ls -d $W/ev/train-* | tail -1)/episodes.jsonl $D/episodes_train_quick.jsonl
 python -m experiments.paired_success $C/episodes_train_quick.jsonl $D/episodes_train_quick.jsonl a=cls10 b=lapse out=$D/paired_train_quick.md
-python -m experiments.obstacle_gap policy=$D/bc_lapse.msgpack drive=policy out=$D/gap_policy_drives.md
