@@ -24,6 +24,7 @@ from envs import expert, rollout
 from envs.config import CameraConfig, EnvConfig, SceneConfig
 from envs.sidewalk import SidewalkEnv
 from s2e_jax import closed_loop
+from s2e_jax.config import ConfigError
 from s2e_jax.data import shards
 from s2e_jax.data.record import Trajectory, wrap
 from s2e_jax.restore import load_any
@@ -61,11 +62,11 @@ class CollectConfig:
 def validate(cfg: CollectConfig) -> None:
     """Refuse bad values by name before anything is compiled."""
     if not 0.0 <= cfg.lapse < 1.0:
-        raise ValueError(f"collect: lapse={cfg.lapse} must be in [0, 1)")
+        raise ConfigError(f"lapse={cfg.lapse} must be in [0, 1)")
     if cfg.lapse_steps < 1:
-        raise ValueError(f"collect: lapse_steps={cfg.lapse_steps} must be >= 1")
+        raise ConfigError(f"lapse_steps={cfg.lapse_steps} must be >= 1")
     if cfg.lapse > 0 and cfg.policy:
-        raise ValueError("collect: lapse is for the expert; it cannot be set with policy=")
+        raise ConfigError("lapse is for the expert; it cannot be set with policy=")
 
 
 def presets() -> dict[str, CollectConfig]:
@@ -77,10 +78,10 @@ def presets() -> dict[str, CollectConfig]:
 
 
 def trajectories(cfg: CollectConfig, progress=None):
-    """Yield ``Trajectory`` objects (or ``(name, reason)`` for dropped episodes)."""
+    """Yield ``Trajectory`` objects (or ``(name, reason)`` for dropped episodes) of a
+    ``validate``d config."""
     import jax
 
-    validate(cfg)
     driver = None if not cfg.policy else _policy_driver(cfg)
     for task_id, task in enumerate(cfg.tasks):
         if driver is None:
