@@ -1,11 +1,13 @@
 """What a RAM-PPO run's residual branches add to the frozen decoder (CPU or GPU, a minute).
 
     python -m experiments.ram_gate_stats runs/finetune-<stamp> [envs=16] [out=stats.md]
-    python -m experiments.ram_gate_stats rl.msgpack bc=bc.msgpack [task=mixed]
+    python -m experiments.ram_gate_stats rl.msgpack bc=bc.msgpack [task=mixed] [split=heldout]
 
 Observations: one rollout (``ppo.horizon`` steps in ``envs`` worlds of the run's own train
 scenes and task, or for an exported RL policy the default finetune scenes of ``task``
-from its BC policy ``bc``) of the run's latest checkpoint. Per decoder layer (means over the
+from its BC policy ``bc``) of the run's latest checkpoint; ``split=heldout`` rolls out in the
+held-out (benchmark) styles and layouts instead, to see what the branches add off the RL
+training distribution. Per decoder layer (means over the
 rollout's samples):
 
 - ``|W_in|``, ``|W_out|``: Frobenius norms of the zero-initialised gates (and their biases);
@@ -35,6 +37,8 @@ import sys
 
 import numpy as np
 
+from envs import wrappers
+from envs.sidewalk import SidewalkEnv
 from s2e_jax import cli, finetune
 from s2e_jax import config as config_lib
 from s2e_jax.models.rl import RLPolicy
@@ -51,6 +55,7 @@ class RamGateStatsConfig:
     bc: str = ""            # with an exported policy: the BC it started from
     task: str = "mixed"     # with an exported policy: env.task
     envs: int = 16          # worlds of the one rollout
+    split: str = "train"    # the rollout's scenes: "train" (as RL trains) or "heldout"
     seed: int = 0
     out: str = ""           # also write the tables to this Markdown file
 
@@ -78,9 +83,10 @@ def _ram_off(params):
 
 
 def stats(run: str, envs: int = 16, seed: int = 0, bc: str = "",
-          task: str = "mixed") -> tuple[list[dict], dict]:
+          task: str = "mixed", split: str = "train") -> tuple[list[dict], dict]:
     """(per-layer rows, head row) of ``run`` (a finetune run folder with checkpoints/, or an
-    exported RL policy with the BC export ``bc`` it started from)."""
+    exported RL policy with the BC export ``bc`` it started from), on one rollout in the
+    ``split`` scenes."""
     import jax
     from scipy.special import log_softmax
 
@@ -98,6 +104,9 @@ def stats(run: str, envs: int = 16, seed: int = 0, bc: str = "",
     cfg = dataclasses.replace(cfg, envs=envs, seed=seed, resume="",
                               distributed=DistributedConfig())
     s = finetune.Setup(cfg)
+    if split != "train":    # finetuning refuses the held-out scenes; a diagnostic may look
+        s.env_cfg = dataclasses.replace(s.env_cfg, split=split)
+        s.env = wrappers.wrap_for_training(SidewalkEnv(s.env_cfg))
     ts, env_state = finetune.init_state(cfg, s)
     ts = ts.replace(params=params)
     _, (traj, _, _), _, _ = jax.jit(lambda t, e: finetune.rollout(cfg, s, t, e))(ts, env_state)
@@ -210,7 +219,9 @@ def table(rows: list[dict], head: dict) -> str:
 def run(cfg: RamGateStatsConfig) -> str:
     if not cfg.run:
         raise config_lib.ConfigError("run: give a RAM-PPO run folder or its exported policy")
-    rows, head = stats(cfg.run, cfg.envs, cfg.seed, cfg.bc, cfg.task)
+    if cfg.split not in ("train", "heldout"):
+        raise config_lib.ConfigError(f"split={cfg.split!r}: 'train' or 'heldout'")
+    rows, head = stats(cfg.run, cfg.envs, cfg.seed, cfg.bc, cfg.task, cfg.split)
     text = table(rows, head)
     with Run(cfg.out_dir, cfg.name, cfg, tensorboard=False) as run_:
         run_.path("stats.md").write_text(text)

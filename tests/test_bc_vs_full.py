@@ -71,6 +71,14 @@ def test_full_from_a_bc_export_trains_evaluates_and_summarises(exported, tmp_pat
     assert "| policy head" in ram_gate_stats.table(layers, head)
 
 
+def test_ram_gate_stats_refuses_an_unknown_split():
+    from experiments import ram_gate_stats
+    from s2e_jax.config import ConfigError
+
+    with pytest.raises(ConfigError, match="split='val'"):
+        ram_gate_stats.run(ram_gate_stats.RamGateStatsConfig(run="rl.msgpack", split="val"))
+
+
 def test_shared_fraction_by_hand():
     from experiments.ram_gate_stats import _shared
 
