@@ -7,12 +7,15 @@
 # iterations under /tmp/rl), STAGE=resume continues it for RL_MIN more minutes (RL_MIN counts
 # the whole finetune command, setup and compile included); EVAL=1 then runs NavBench-MJX
 # (full suite) of BC and every run under /tmp/rl (REFS=expert adds the expert), SAMPLE=1 a
-# second time with actions drawn from the mixtures (`eval sample=true`, as RL trains), and
+# second time with actions drawn from the mixtures (`eval sample=true`, as RL trains;
+# episodes_sampled.jsonl), TRAIN_STYLES=1 on the same episodes in the train styles
+# (`bench.split=train`; episodes_train.jsonl), and
 # EXPORT=1 brings the RL policies back in 15 MB parts (`cat rl_<run>.part-* > policy.msgpack`).
 # NAME names the run (default METHOD), EXTRA adds finetune overrides (e.g. env.mode=eval or
 # env.route_goals=true), EVAL_EXTRA eval overrides (e.g. bench.goals=route).
 # $OUT takes 8 files: sr.png stays behind (`evaluate.sr_plot` redraws it from results.json);
-# episodes.jsonl comes back for the paired test (`python -m experiments.paired_success`).
+# episodes*.jsonl come back for the paired test (`python -m experiments.paired_success`).
+# RL in the wide train styles (RESULTS.md 2026-12-19): EXTRA="env.scene.train_styles=wide" NAME=wide.
 BUDGET=${BUDGET:-575} source experiments/device/common.sh
 bc_policy
 M=${METHOD:-full}
@@ -28,15 +31,19 @@ else
   timeout $(left 570) $S2E finetune $ARGS resume=$R max_minutes=${RL_MIN:-4.0} 2>&1 | grep -v -i warp | grep -v "it/s" | tail -4 | tee -a $L; t ${M}_resume
 fi
 # the training runs (not the eval folders): their metrics come back, they are the policies
-RUNS=$(ls -d /tmp/rl/*-2* | grep -v -e navbench -e sampled)
+RUNS=$(ls -d /tmp/rl/*-2* | grep -v -e navbench -e sampled -e trainstyles)
 P=""; for R in $RUNS; do N=$(basename $R); cp $R/metrics.jsonl $OUT/${N%%-2*}_metrics.jsonl; P="$P --policy ${N%%-2*}=$R"; done
 if [ -n "${EVAL:-}" ]; then
   timeout $(left 400) $S2E eval out_dir=/tmp/rl name=navbench --policy bc=$POL $P references=${REFS:-} plots_per_task=0 ${EVAL_EXTRA:-} 2>&1 | grep -v -i warp | grep -v "it/s" | tail -14 | tee -a $L; t eval
   E=$(ls -d /tmp/rl/navbench-* | tail -1); cp $E/results.md $E/results.json $E/episodes.jsonl $OUT/ 2>/dev/null
 fi
 if [ -n "${SAMPLE:-}" ]; then
-  timeout $(left 400) $S2E eval out_dir=/tmp/rl name=sampled sample=true --policy bc=$POL $P references= plots_per_task=0 2>&1 | grep -v -i warp | grep -v "it/s" | tail -8 | tee -a $L; t eval_sampled
-  E=$(ls -d /tmp/rl/sampled-* | tail -1); cp $E/results.md $OUT/results_sampled.md 2>/dev/null
+  timeout $(left 400) $S2E eval out_dir=/tmp/rl name=sampled sample=true --policy bc=$POL $P references= plots_per_task=0 ${EVAL_EXTRA:-} 2>&1 | grep -v -i warp | grep -v "it/s" | tail -8 | tee -a $L; t eval_sampled
+  E=$(ls -d /tmp/rl/sampled-* | tail -1); cp $E/episodes.jsonl $OUT/episodes_sampled.jsonl 2>/dev/null
+fi
+if [ -n "${TRAIN_STYLES:-}" ]; then   # the same episodes in the train styles (a diagnostic)
+  timeout $(left 400) $S2E eval out_dir=/tmp/rl name=trainstyles bench.split=train --policy bc=$POL $P references= plots_per_task=0 ${EVAL_EXTRA:-} 2>&1 | grep -v -i warp | grep -v "it/s" | tail -8 | tee -a $L; t eval_train_styles
+  E=$(ls -d /tmp/rl/trainstyles-* | tail -1); cp $E/episodes.jsonl $OUT/episodes_train.jsonl 2>/dev/null
 fi
 if [ -n "${EXPORT:-}" ]; then
   for R in $RUNS; do N=$(basename $R)
