@@ -41,7 +41,7 @@ from envs import wrappers
 from envs.sidewalk import SidewalkEnv
 from s2e_jax import cli, finetune
 from s2e_jax import config as config_lib
-from s2e_jax.models.rl import RLPolicy
+from s2e_jax.models.rl import RLPolicy, ram_off
 from s2e_jax.parallel import DistributedConfig
 from s2e_jax.restore import load_any
 from s2e_jax.run import Run
@@ -67,19 +67,6 @@ def presets() -> dict[str, RamGateStatsConfig]:
 COMMAND = cli.Command("experiments.ram_gate_stats", __doc__.split("\n")[0],
                       "experiments.ram_gate_stats:presets", "experiments.ram_gate_stats:run",
                       ("run",))
-
-
-def _ram_off(params):
-    """``params`` with every RAM branch's output gate zeroed: the pretrained policy's outputs."""
-    import jax
-
-    base = dict(params["base"])
-    for name, layer in base.items():
-        if isinstance(layer, dict) and "ram" in layer:
-            ram = dict(layer["ram"])
-            ram["gate_out"] = jax.tree.map(lambda x: x * 0, ram["gate_out"])
-            base[name] = dict(layer, ram=ram)
-    return dict(params, base=base)
 
 
 def stats(run: str, envs: int = 16, seed: int = 0, bc: str = "",
@@ -121,7 +108,7 @@ def stats(run: str, envs: int = 16, seed: int = 0, bc: str = "",
         return out
 
     (gmm, scale, _), inter = jax.jit(heads)(params)
-    (gmm0, scale0, _), _ = jax.jit(heads)(_ram_off(params))
+    (gmm0, scale0, _), _ = jax.jit(heads)(ram_off(params))
     inter = inter["intermediates"]["base"]
     m = s.model_cfg
     n_tok = np.asarray(mask).sum(-1).astype(np.float64)                        # [B]

@@ -34,18 +34,22 @@ def env_for(model_cfg, task: str, split: str = "heldout") -> EnvConfig:
 
 
 def controller(kind: str, params, anchors, model_cfg, env_cfg: EnvConfig, spacing: float,
-               goal: str = "both", sample: bool = False, cache: bool = True):
+               goal: str = "both", sample: bool = False, cache: bool = True,
+               modes: str = "policy"):
     """The controller of an exported policy of ``kind`` ``bc`` or ``rl`` (``load_any``; an
     RL draw uses its finetuned std head). ``sample``: act with a draw from the mixture (as
     RL does) instead of the most likely trajectory; the draw's key is the episode's rng
     folded with the step. ``cache``: carry the past frames' features from step to step
-    (the CNN sees one image per step instead of k + 2; same actions)."""
+    (the CNN sees one image per step instead of k + 2; same actions). ``modes="base"``: an
+    RL policy chooses among its trajectories with the frozen BC base's mode weights."""
+    inference.check_modes(kind, modes)
     kw = dict(spacing=spacing, goal=goal, sample=sample)
     if cache:
         policy = inference.make_cached_policy(model_cfg, params, anchors, kind=kind,
-                                              goal_changes=env_cfg.route_goals, **kw)
+                                              goal_changes=env_cfg.route_goals, modes=modes,
+                                              **kw)
     elif kind == "rl":
-        policy = inference.make_rl_policy(model_cfg, params, anchors, **kw)
+        policy = inference.make_rl_policy(model_cfg, params, anchors, modes=modes, **kw)
     else:
         policy = inference.make_policy(model_cfg, params, anchors, **kw)
     return inference.env_controller(policy, env_cfg, model_cfg)

@@ -88,6 +88,10 @@ class EvalConfig:
     # policies act with a draw from their mixture (mode from the scores, then the Gaussian;
     # an RL policy with its finetuned std), as in RL training; default: the most likely
     sample: bool = False
+    # how an RL policy chooses its mode: "policy", its own (finetuned) mode weights; "base",
+    # the frozen pretrained base's (every RAM gate off), with the finetuned trajectories: RL
+    # refines the trajectories, BC keeps the choice among them (BC policies ignore it)
+    rl_modes: Literal["policy", "base"] = "policy"
     spacing: float = 0.0           # waypoint spacing (m); 0 = the one stored with the policy
     image_size: int = 64           # camera of the references (a policy uses its own)
     batch: int = 2048              # worlds per jitted call (the suite is run in chunks)
@@ -191,6 +195,7 @@ class Driver:
     sample: bool = False           # act with a draw from the mixture (EvalConfig.sample)
     weights: object = None         # {"params", "anchors"} of a policy
     cache: bool = True             # carry the past frames' features (same actions, faster)
+    modes: str = "policy"          # an RL policy's mode weights (EvalConfig.rl_modes)
 
 
 def driver_controller(d: Driver, weights, sample=None):
@@ -200,7 +205,7 @@ def driver_controller(d: Driver, weights, sample=None):
         return expert.CONTROLLERS[d.kind]
     return closed_loop.controller(d.kind, weights["params"], weights["anchors"], d.model,
                                   d.env_cfg, d.spacing, d.goal,
-                                  d.sample if sample is None else sample, d.cache)
+                                  d.sample if sample is None else sample, d.cache, d.modes)
 
 
 @functools.lru_cache(maxsize=16)
@@ -316,10 +321,18 @@ def check_policy(path: str) -> None:
                               f"with checkpoints/")
 
 
+def rl_modes_note(rl_modes: str) -> str:
+    """The results header's words for ``EvalConfig.rl_modes``."""
+    return (" (RL policies: the BC base's mode weights over their finetuned trajectories)"
+            if rl_modes == "base" else "")
+
+
 def load_driver(path: str, robot: str, goal: str, spacing: float, sample: bool = False,
                 split: str = "heldout", locomotion: str = "ideal",
-                pedestrians: str = "scripted", goals: str = "final") -> tuple[Driver, dict]:
-    """``(driver, header)`` of a BC or RL policy, with an env matching its camera and horizon."""
+                pedestrians: str = "scripted", goals: str = "final",
+                rl_modes: str = "policy") -> tuple[Driver, dict]:
+    """``(driver, header)`` of a BC or RL policy, with an env matching its camera and horizon;
+    ``rl_modes`` applies to an RL policy (``EvalConfig.rl_modes``), a BC policy ignores it."""
     import jax.numpy as jp
 
     params, anchors, model, header = load_any(path)
@@ -328,7 +341,8 @@ def load_driver(path: str, robot: str, goal: str, spacing: float, sample: bool =
     weights = {"params": params, "anchors": jp.asarray(anchors)}
     return Driver(kind=header["kind"], env_cfg=env_cfg, model=model,
                   spacing=spacing or header["spacing"], goal=goal, sample=sample,
-                  weights=weights), header
+                  weights=weights, modes=rl_modes if header["kind"] == "rl" else "policy"), \
+        header
 
 
 def check(cfg: EvalConfig) -> None:
@@ -461,7 +475,7 @@ def run(cfg: EvalConfig) -> dict:
             else:
                 driver, _ = load_driver(path, robot, cfg.goal, cfg.spacing, cfg.sample,
                                         cfg.bench.split, loco, cfg.bench.pedestrians,
-                                        cfg.bench.goals)
+                                        cfg.bench.goals, cfg.rl_modes)
             print(f"[{i + 1}/{len(jobs)}] {label} ({driver.kind}) on {robot} ({loco}): "
                   f"{n} episodes")
             metrics, traj, lay = run_suite(driver, episodes, cfg.bench.steps, width,
@@ -493,7 +507,7 @@ def run(cfg: EvalConfig) -> dict:
                 f"per task, episodes of at most {cfg.bench.steps} steps "
                 f"({cfg.bench.steps / 5:.0f} s at 5 Hz); policies act with "
                 f"{'a draw from' if cfg.sample else 'the most likely trajectory of'} their "
-                f"mixture. SR with its Wilson 95% interval; RC, "
+                f"mixture{rl_modes_note(cfg.rl_modes)}. SR with its Wilson 95% interval; RC, "
                 f"CT, SPL: mean with a normal 95% interval.")
         table = markdown(results, head)
         run_.path("results.md").write_text(table)

@@ -282,3 +282,48 @@ def test_ram_masking_trains_only_ram_std_value(rl_setup):
             assert np.asarray(a).tobytes() == np.asarray(b).tobytes(), p
     with pytest.raises(ValueError, match="finetune mode"):
         trainable_mask(params, "lora")
+
+
+def test_rl_modes_base_takes_bc_mode_weights_and_rl_trajectories(rl_setup):
+    """``eval rl_modes=base``: the mode logits of the frozen BC (the pretrained S2EPolicy run
+    on its own), the mean trajectories and scales of the finetuned RAM policy."""
+    cfg, rl, params, obs, anchors = rl_setup
+    from s2e_jax.models import inference
+    from s2e_jax.models.policy import S2EPolicy
+
+    s = cfg.image_size
+    k1, k2 = jax.random.split(jax.random.PRNGKey(3))
+    obs = dict(frames=jax.random.randint(k1, (2, cfg.context + 1, s, s, 3), 0, 255, jp.uint8),
+               goal_point=jp.array([[2.0, 1.0], [1.0, -2.0]]),
+               goal_image=jax.random.randint(k2, (2, s, s, 3), 0, 255, jp.uint8))
+    pre = S2EPolicy(cfg).init(jax.random.PRNGKey(7), obs, anchors, jp.array([3, 3]))["params"]
+    merged = from_pretrained(params, pre)
+    # a trained RAM: non-zero gates on every layer move logits and trajectories away from BC
+    keys = iter(jax.random.split(jax.random.PRNGKey(11), 64))
+    merged = jax.tree_util.tree_map_with_path(
+        lambda p, x: x + 0.5 * jax.random.normal(next(keys), x.shape, x.dtype)
+        if any("gate_" in str(getattr(k, "key", k)) for k in p) else x, merged)
+    bc = S2EPolicy(cfg).apply({"params": pre}, inference.model_obs(obs, 1.0), anchors,
+                              jp.array([3, 3]))
+    kw = dict(kind="rl", spacing=1.0, goal="both")
+    gmm_rl, scale_rl = inference.make_mixture(cfg, merged, anchors, **kw)(obs)
+    gmm_b, scale_b = inference.make_mixture(cfg, merged, anchors, modes="base", **kw)(obs)
+    assert np.abs(np.asarray(gmm_rl.logits - bc["logits"][-1])).max() > 1e-3   # RAM moved them
+    assert np.abs(np.asarray(gmm_rl.mean - bc["mean"][-1])).max() > 1e-3
+    np.testing.assert_allclose(gmm_b.logits, bc["logits"][-1], atol=1e-5)
+    np.testing.assert_array_equal(gmm_b.mean, gmm_rl.mean)
+    np.testing.assert_array_equal(scale_b, scale_rl)
+    # the most likely waypoints: RL's mean of BC's argmax mode, times RL's scale of it
+    m = np.argmax(np.asarray(bc["logits"][-1]), -1)
+    want = np.asarray(gmm_rl.mean)[np.arange(2), m] * np.asarray(scale_rl)[np.arange(2), m,
+                                                                           None, None]
+    pol = inference.make_rl_policy(cfg, merged, anchors, spacing=1.0, modes="base")
+    np.testing.assert_allclose(pol(obs, jax.random.PRNGKey(0)), want, rtol=1e-5, atol=1e-6)
+    start, step = inference.make_cached_policy(cfg, merged, anchors, kind="rl", spacing=1.0,
+                                               modes="base")         # closed-loop eval's path
+    wp, _ = step(obs, start(obs), jax.random.PRNGKey(0))
+    np.testing.assert_allclose(wp, want, rtol=1e-4, atol=1e-5)
+    with pytest.raises(ValueError, match="rl_modes"):
+        inference.check_modes("bc", "base")
+    with pytest.raises(ValueError, match="unknown value 'bcmodes'"):
+        inference.check_modes("rl", "bcmodes")

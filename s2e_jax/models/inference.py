@@ -17,7 +17,9 @@ from s2e_jax import distributions as dist
 from s2e_jax import losses
 from s2e_jax.models.config import GoalMode, ModelConfig
 from s2e_jax.models.policy import S2EPolicy
-from s2e_jax.models.rl import RLPolicy
+from s2e_jax.models.rl import RLPolicy, base_modes, ram_off
+
+RL_MODES = ("policy", "base")
 
 
 def model_obs(obs: dict, spacing: float) -> dict:
@@ -116,17 +118,19 @@ def make_policy(cfg: ModelConfig, params, anchors: jax.Array, *, spacing: float 
 
 def make_cached_policy(cfg: ModelConfig, params, anchors: jax.Array, *, kind: str = "bc",
                        spacing: float = 0.25, goal: str = "both", sample: bool = False,
-                       goal_changes: bool = False):
+                       goal_changes: bool = False, modes: str = "policy"):
     """The policy of ``make_policy`` (``kind="bc"``) or ``make_rl_policy`` (``"rl"``) as
     ``(start(obs) -> cache, step(obs, cache, rng) -> (waypoints [B, T, 2], cache))`` for one
     episode: the CNN sees the current frame only; the past frames' pooled features
     ``[B, k, C]`` and the goal image's feature map come from the cache (``goal_changes``: an
     env whose goal image changes within the episode, e.g. ``route_goals``; the goal image is
     encoded every step beside the frame). Same actions as the stateless policy while the env
-    shifts its frame history by one per step."""
+    shifts its frame history by one per step. ``modes="base"`` (RL only): the mode weights of
+    the frozen pretrained base, the finetuned trajectories (:func:`rl_heads`)."""
     goal_mode = int(GoalMode.parse(goal))
     model = policy_module(cfg, kind)
     variables = {"params": params}
+    check_modes(kind, modes)
     anchors = jp.asarray(anchors)
     k = cfg.context
 
@@ -148,7 +152,7 @@ def make_cached_policy(cfg: ModelConfig, params, anchors: jax.Array, *, kind: st
         memory, mask, past = encode_cached(model, variables, cache["past"], now, goal_map,
                                            o["goal_point"], jp.full((b,), goal_mode))
         if kind == "rl":
-            gmm, scale, _ = model.apply(variables, memory, mask, anchors, method=RLPolicy.heads)
+            gmm, scale = rl_heads(model, params, memory, mask, anchors, modes)
             wp = gmm_action(gmm, scale, rng, sample)[0]
         else:
             out, _ = model.apply(variables, memory, mask, anchors, method=S2EPolicy.decode)
@@ -158,21 +162,46 @@ def make_cached_policy(cfg: ModelConfig, params, anchors: jax.Array, *, kind: st
     return start, step
 
 
+def check_modes(kind: str, modes: str) -> None:
+    """``modes`` is one of ``RL_MODES``; ``"base"`` needs an RL policy."""
+    if modes not in RL_MODES:
+        raise ValueError(f"rl_modes: unknown value {modes!r} (known: {', '.join(RL_MODES)})")
+    if modes == "base" and kind != "rl":
+        raise ValueError(f"rl_modes=base needs an RL policy, not kind {kind!r}")
+
+
+def rl_heads(model: RLPolicy, params, memory, mask, anchors, modes: str = "policy"):
+    """``(GMM [B], scale [B, M])`` of an RL policy's last decoder layer on the encoder
+    ``memory [B, L, d]``; ``modes="base"``: with the mode logits of the frozen pretrained
+    policy (every RAM gate off; one more decoder pass), so RL refines the trajectories but
+    leaves the choice among them to BC."""
+    gmm, scale, _ = model.apply({"params": params}, memory, mask, anchors,
+                                method=RLPolicy.heads)
+    if modes == "base":
+        gmm0, _, _ = model.apply({"params": ram_off(params)}, memory, mask, anchors,
+                                 method=RLPolicy.heads)
+        gmm = base_modes(gmm, gmm0.logits)
+    return gmm, scale
+
+
 def make_mixture(cfg: ModelConfig, params, anchors: jax.Array, *, kind: str = "bc",
-                 spacing: float = 0.25, goal: str = "both") -> Callable:
+                 spacing: float = 0.25, goal: str = "both", modes: str = "policy") -> Callable:
     """``mixture(obs) -> (GMM [B], scale [B, M])``: the last decoder layer's mixture over
     normalised trajectory shapes of a BC (``kind="bc"``, GMM variants) or RL policy (its
-    finetuned std, rho = 0), for analysis; waypoints = shape x scale x spacing."""
+    finetuned std, rho = 0; ``modes`` as in :func:`rl_heads`), for analysis; waypoints =
+    shape x scale x spacing."""
     goal_mode = int(GoalMode.parse(goal))
     anchors = jp.asarray(anchors)
+    check_modes(kind, modes)
 
     def mixture(obs):
         b = obs["frames"].shape[0]
         gm = jp.full((b,), goal_mode)
         if kind == "rl":
-            gmm, scale, _ = RLPolicy(cfg).apply({"params": params}, model_obs(obs, spacing),
-                                                gm, anchors)
-            return gmm, scale
+            model = RLPolicy(cfg)
+            memory, mask = model.apply({"params": params}, model_obs(obs, spacing), gm,
+                                       method=RLPolicy.encode)
+            return rl_heads(model, params, memory, mask, anchors, modes)
         out = S2EPolicy(cfg).apply({"params": params}, model_obs(obs, spacing), anchors, gm)
         return losses.layer_gmm(out, -1), out["scale"][-1]
 
@@ -219,9 +248,11 @@ def env_controller(policy, env_cfg, model_cfg: ModelConfig):
 
 
 def make_rl_policy(cfg: ModelConfig, rl_params, anchors: jax.Array, *, spacing: float = 0.25,
-                   goal: str = "both", sample: bool = False) -> Callable:
-    """``policy(obs, rng)`` of a RAM + PPO finetuned policy (``s2e_jax.models.rl``)."""
-    mixture = make_mixture(cfg, rl_params, anchors, kind="rl", spacing=spacing, goal=goal)
+                   goal: str = "both", sample: bool = False, modes: str = "policy") -> Callable:
+    """``policy(obs, rng)`` of a RAM + PPO finetuned policy (``s2e_jax.models.rl``);
+    ``modes`` as in :func:`rl_heads`."""
+    mixture = make_mixture(cfg, rl_params, anchors, kind="rl", spacing=spacing, goal=goal,
+                           modes=modes)
 
     def policy(obs, rng):
         return gmm_action(*mixture(obs), rng, sample)[0] * spacing

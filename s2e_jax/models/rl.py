@@ -79,6 +79,24 @@ def from_pretrained(rl_params: dict, pretrained: dict) -> dict:
     return dict(rl_params, base=base)
 
 
+def ram_off(params: dict) -> dict:
+    """RL ``params`` with every RAM branch's output gate zeroed: the frozen pretrained
+    policy's outputs (the RAM branches add exactly zero)."""
+    base = dict(params["base"])
+    for name, layer in base.items():
+        if isinstance(layer, dict) and "ram" in layer:
+            ram = dict(layer["ram"])
+            ram["gate_out"] = jax.tree.map(lambda x: x * 0, ram["gate_out"])
+            base[name] = dict(layer, ram=ram)
+    return dict(params, base=base)
+
+
+def base_modes(gmm: dist.GMM, base_logits: jax.Array) -> dist.GMM:
+    """``gmm`` with the mode logits ``[..., M]`` of the frozen base: the finetuned
+    trajectories, the pretrained mode choice (``eval rl_modes=base``)."""
+    return dist.GMM(logits=base_logits, mean=gmm.mean, log_std=gmm.log_std, rho=gmm.rho)
+
+
 def trainable_mask(params: dict, mode: str, cfg: ModelConfig | None = None) -> dict:
     """Which leaves train: ``ram`` (RAM branches + std head + critic), ``decft`` (decoder
     layers, heads, std head, critic) or ``full`` (everything); with the model config ``cfg``
