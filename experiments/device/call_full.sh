@@ -9,7 +9,9 @@
 # (full suite) of BC and every run under /tmp/rl (REFS=expert adds the expert), SAMPLE=1 a
 # second time with actions drawn from the mixtures (`eval sample=true`, as RL trains;
 # episodes_sampled.jsonl), TRAIN_STYLES=1 on the same episodes in the train styles
-# (`bench.split=train`; episodes_train.jsonl), and
+# (`bench.split=train`; episodes_train.jsonl), BASE_MODES=1 the RL policies held-out with the
+# BC base's mode weights (`eval rl_modes=base`; episodes_basemodes.jsonl; POLICIES="label=file
+# ..." adds carried RL exports to every eval), and
 # EXPORT=1 brings the RL policies back in 15 MB parts (`cat rl_<run>.part-* > policy.msgpack`).
 # NAME names the run (default METHOD), EXTRA adds finetune overrides (e.g. env.mode=eval or
 # env.route_goals=true), EVAL_EXTRA eval overrides (e.g. bench.goals=route).
@@ -31,8 +33,9 @@ else
   timeout $(left 570) $S2E finetune $ARGS resume=$R max_minutes=${RL_MIN:-4.0} 2>&1 | grep -v -i warp | grep -v "it/s" | tail -4 | tee -a $L; t ${M}_resume
 fi
 # the training runs (not the eval folders): their metrics come back, they are the policies
-RUNS=$(ls -d /tmp/rl/*-2* | grep -v -e navbench -e sampled -e trainstyles)
-P=""; for R in $RUNS; do N=$(basename $R); cp $R/metrics.jsonl $OUT/${N%%-2*}_metrics.jsonl; P="$P --policy ${N%%-2*}=$R"; done
+RUNS=$(ls -d /tmp/rl/*-2* | grep -v -e navbench -e sampled -e trainstyles -e basemodes)
+P=""; for X in ${POLICIES:-}; do P="$P --policy $X"; done
+for R in $RUNS; do N=$(basename $R); cp $R/metrics.jsonl $OUT/${N%%-2*}_metrics.jsonl; P="$P --policy ${N%%-2*}=$R"; done
 if [ -n "${EVAL:-}" ]; then
   timeout $(left 400) $S2E eval out_dir=/tmp/rl name=navbench --policy bc=$POL $P references=${REFS:-} plots_per_task=0 ${EVAL_EXTRA:-} 2>&1 | grep -v -i warp | grep -v "it/s" | tail -14 | tee -a $L; t eval
   E=$(ls -d /tmp/rl/navbench-* | tail -1); cp $E/results.md $E/results.json $E/episodes.jsonl $OUT/ 2>/dev/null
@@ -44,6 +47,10 @@ fi
 if [ -n "${TRAIN_STYLES:-}" ]; then   # the same episodes in the train styles (a diagnostic)
   timeout $(left 400) $S2E eval out_dir=/tmp/rl name=trainstyles bench.split=train --policy bc=$POL $P references= plots_per_task=0 ${EVAL_EXTRA:-} 2>&1 | grep -v -i warp | grep -v "it/s" | tail -8 | tee -a $L; t eval_train_styles
   E=$(ls -d /tmp/rl/trainstyles-* | tail -1); cp $E/episodes.jsonl $OUT/episodes_train.jsonl 2>/dev/null
+fi
+if [ -n "${BASE_MODES:-}" ]; then   # RL's trajectories under BC's mode choice
+  timeout $(left 400) $S2E eval out_dir=/tmp/rl name=basemodes rl_modes=base $P references= plots_per_task=0 ${EVAL_EXTRA:-} 2>&1 | grep -v -i warp | grep -v "it/s" | tail -8 | tee -a $L; t eval_base_modes
+  E=$(ls -d /tmp/rl/basemodes-* | tail -1); cp $E/episodes.jsonl $OUT/episodes_basemodes.jsonl 2>/dev/null
 fi
 if [ -n "${EXPORT:-}" ]; then
   for R in $RUNS; do N=$(basename $R)
