@@ -2,7 +2,8 @@
 is on NavBench-MJX observations (CPU or GPU, a few minutes).
 
     python -m experiments.mixture_stats policy=bc=BC.msgpack,full=runs/finetune-<stamp> \\
-        [steps=0,20,60] [scenes=26] [routes=1] [split=heldout|train] [out=stats.md]
+        [steps=0,20,60] [scenes=26] [routes=1] [split=heldout|train] [rl_modes=base]
+        [out=stats.md]
 
 Observations: the held-out suite's episodes driven by the first policy (its most likely
 trajectory) for each number of steps; episodes that ended before are left out. Per policy,
@@ -57,6 +58,8 @@ class MixtureStatsConfig:
     routes: int = 1
     # the suite's episodes in the held-out (benchmark) or the train styles
     split: Literal["heldout", "train"] = "heldout"
+    # RL policies' mode weights: their own, or the BC base's (``eval rl_modes``)
+    rl_modes: Literal["policy", "base"] = "policy"
     out: str = ""                       # also write the table to this file
     data: str = ""                      # a shard folder: its loader goal distances
     goal_max: int = 250                 # loader goal offset limit (steps)
@@ -112,16 +115,18 @@ def mixture_stats(gmm, scale, spacing: float, ref_mode=None, ref_last=None) -> d
 
 
 def stats_table(policies: list[tuple[str, str]], steps=(0, 20, 60), scenes: int = 26,
-                routes: int = 1, split: str = "heldout") -> str:
+                routes: int = 1, split: str = "heldout", rl_modes: str = "policy") -> str:
     """Markdown table of the statistics of every policy (the first drives), on the suite's
-    episodes in the held-out styles or (``split="train"``) the train styles."""
+    episodes in the held-out styles or (``split="train"``) the train styles; ``rl_modes``
+    as ``EvalConfig.rl_modes``."""
     import jax
 
     episodes = evaluate.suite(evaluate.NavBenchConfig(scenes=scenes, routes=routes))
-    drivers = [evaluate.load_driver(path, "wheeled", "both", 0.0, split=split)[0]
-               for _, path in policies]
+    drivers = [evaluate.load_driver(path, "wheeled", "both", 0.0, split=split,
+                                    rl_modes=rl_modes)[0] for _, path in policies]
     mixtures = [jax.jit(make_mixture(d.model, d.weights["params"], d.weights["anchors"],
-                                     kind=d.kind, spacing=d.spacing)) for d in drivers]
+                                     kind=d.kind, spacing=d.spacing, modes=d.modes))
+                for d in drivers]
     lines = ["| policy | steps | task | n | " + " | ".join(COLUMNS) + " |",
              "|---|---:|---|---:|" + "---:|" * len(COLUMNS)]
     pooled = {label: [] for label, _ in policies}          # (goal distance, q_max, H_mode)
@@ -166,7 +171,7 @@ def run(cfg: MixtureStatsConfig) -> str:
     if not cfg.policy:
         raise ConfigError("policy: give label=path policies (the first drives)")
     entries = policy_entries(cfg.policy)     # checked before anything compiles
-    table = stats_table(entries, cfg.steps, cfg.scenes, cfg.routes, cfg.split)
+    table = stats_table(entries, cfg.steps, cfg.scenes, cfg.routes, cfg.split, cfg.rl_modes)
     if cfg.data:
         table += "\n\n" + data_goal_distances(cfg.data, cfg.goal_max)
     with Run(cfg.out_dir, cfg.name, cfg, tensorboard=False) as run_:

@@ -122,10 +122,12 @@ def test_mixture_stats_runs_on_the_suite(exported, tmp_path):
     from experiments.mixture_stats import COLUMNS
 
     path = exported[0]
+    # rl_modes=base reaches the drivers; BC policies (these) keep their own mode weights
     assert mixture_stats.main([f"policy=a={path},b={path}", "steps=0,2", "scenes=1",
-                               "routes=1", f"out_dir={tmp_path}"]) == 0
+                               "routes=1", "rl_modes=base", f"out_dir={tmp_path}"]) == 0
     (run,) = tmp_path.glob("mixture-stats-*")
-    assert json.loads((run / "config.json").read_text())["steps"] == [0, 2]
+    config = json.loads((run / "config.json").read_text())
+    assert config["steps"] == [0, 2] and config["rl_modes"] == "base"
     table = (run / "stats.md").read_text()
     rows = [r for r in table.splitlines() if r.startswith("| a |") or r.startswith("| b |")]
     per_task = [r for r in rows if r.count("|") == 5 + len(COLUMNS)]
