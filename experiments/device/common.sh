@@ -2,7 +2,8 @@
 # import the project from the working tree, and the stage helpers: `left N` (N seconds or
 # what is left of the BUDGET deadline, if less), `t NAME` (log the stage's duration), `$L`
 # (the log under $OUT), `bc_policy` (the BC export of call_bc.sh: from /tmp on a warm
-# machine, else carried as .devpol/bc_small.msgpack, else reassembled from carried parts).
+# machine, else carried as .devpol/bc_small.msgpack, else reassembled from carried parts;
+# BC=path takes a tracked export instead, so nothing more is carried).
 # Carry .whlmin (28 MB), not .whl: the tracked tree (about 37 MB) plus all of .whl (43 MB)
 # passes the device's 64 MiB limit. `import mujoco` runs without the viewer (mujoco_studio)
 # and the OpenGL wheels (it catches their ImportError). Make it with
@@ -22,7 +23,8 @@ left() { local r=$(( END - $(date +%s) )); [ $r -lt $1 ] && echo $r || echo $1; 
 t() { echo "== $1: $(( $(date +%s) - T0 )) s" | tee -a $L; T0=$(date +%s); }
 POL=/tmp/bc_small.msgpack
 bc_policy() {
-  if [ -f $POL ]; then echo "policy: warm machine" | tee -a $L
+  if [ -n "${BC:-}" ]; then cp $BC $POL; echo "policy: $BC (tracked)" | tee -a $L
+  elif [ -f $POL ]; then echo "policy: warm machine" | tee -a $L
   elif [ -f .devpol/bc_small.msgpack ]; then cp .devpol/bc_small.msgpack $POL; echo "policy: carried .devpol" | tee -a $L
   elif ls experiments/device/bc_small.part-* >/dev/null 2>&1; then
     cat experiments/device/bc_small.part-* > $POL; echo "policy: carried parts" | tee -a $L
