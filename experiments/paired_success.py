@@ -7,13 +7,16 @@ Every ``s2e eval`` run writes one line per episode; runs of the same suite (and 
 the episodes (scene, route, task), so two controllers can come from one run or two. Per task
 and pooled: ``b_only`` (episodes only B succeeds in), ``a_only``, and the two-sided exact
 binomial p-value of b_only against a_only (McNemar's exact test; the episodes both or
-neither succeed in carry no information about the difference). The table is written to
+neither succeed in carry no information about the difference). A file may be gzipped
+(``episodes.jsonl.gz``, as kept under results/); a named ``X.jsonl`` that is missing is read
+from ``X.jsonl.gz`` if that exists. The table is written to
 ``runs/paired-success-<stamp>/paired.md`` beside its config.json (and to ``out``, if given).
 """
 
 from __future__ import annotations
 
 import dataclasses
+import gzip
 import json
 import math
 import pathlib
@@ -54,12 +57,24 @@ def mcnemar_exact(b: int, c: int) -> float:
     return min(1.0, 2 * tail)
 
 
+def read_lines(path) -> list[str]:
+    """The lines of a jsonl file, gzipped (``.gz``) or not; a missing ``X`` falls back to an
+    existing ``X.gz``."""
+    p = pathlib.Path(path)
+    if not p.exists() and p.with_name(p.name + ".gz").exists():
+        p = p.with_name(p.name + ".gz")
+    if p.suffix == ".gz":
+        with gzip.open(p, "rt") as f:
+            return f.read().splitlines()
+    return p.read_text().splitlines()
+
+
 def load(paths) -> dict:
     """``{(task, scene, route): {controller: success}}`` with the suite label checked."""
     eps: dict = defaultdict(dict)
     suites = set()
     for p in paths:
-        for n, line in enumerate(pathlib.Path(p).read_text().splitlines(), 1):
+        for n, line in enumerate(read_lines(p), 1):
             if not line.strip():
                 continue
             try:

@@ -37,6 +37,13 @@ def test_compare_counts_discordant_episodes(tmp_path):
     assert out["empty"]["SR b"] == 1.0 and out["obstacle"]["SR b"] == 0.0
     with pytest.raises(SystemExit, match="both 'a' and 'c'"):
         ps.compare(ps.load([f]), "a", "c")
+    # the gzipped copy (as kept under results/) reads the same, by its name or the plain one
+    import gzip
+
+    gz = tmp_path / "kept" / "episodes.jsonl.gz"
+    gz.parent.mkdir()
+    gz.write_bytes(gzip.compress(f.read_bytes()))
+    assert ps.load([gz]) == ps.load([f]) == ps.load([gz.parent / "episodes.jsonl"])
     bad = tmp_path / "bad.jsonl"
     bad.write_text('{"controller": "a"}\n')
     with pytest.raises(SystemExit, match="bad.jsonl:1"):

@@ -4,6 +4,7 @@ import json
 import sys
 
 from experiments.cross_embodiment import paired_controllers
+from experiments.paired_success import read_lines
 
 # args: OUT REF LABEL=FILE:CONTROLLER ...
 out, ref, specs = sys.argv[1], sys.argv[2], sys.argv[3:]
@@ -12,7 +13,7 @@ for s in specs:
     label, rest = s.split("=", 1)
     path, ctrl = rest.rsplit(":", 1)
     labels.append(label)
-    for line in open(path):
+    for line in read_lines(path):
         e = json.loads(line)
         if e["controller"] == ctrl:
             episodes.append({**e, "controller": label})

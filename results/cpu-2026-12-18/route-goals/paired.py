@@ -4,7 +4,7 @@ import json
 import pathlib
 import sys
 
-from experiments.paired_success import compare, table
+from experiments.paired_success import compare, read_lines, table
 from s2e_jax.evaluate import pin_path
 
 d = pathlib.Path(sys.argv[1])
@@ -12,7 +12,7 @@ crossing = {(e["task"], e["scene"], e["route"]): e["crossing"]
             for e in json.loads(pin_path().read_text())["episodes"]}
 rows = {}
 for goals in ("final", "route"):
-    for line in (d / f"episodes_{goals}.jsonl").read_text().splitlines():
+    for line in read_lines(d / f"episodes_{goals}.jsonl"):
         e = json.loads(line)
         key = (e["task"], e["scene"], e["route"])
         rows.setdefault(e["controller"], {}).setdefault(key, {})[goals] = e["success"]
