@@ -12,8 +12,8 @@
 # shards (RL from a carried BC, locomotion, env benches) carry .whlrl with W=.whlrl instead,
 # .whlmin without array_record (19 MB; grain and array_record are imported lazily):
 #   mkdir -p .whlrl && cp .whlmin/*.whl .whlrl/ && rm .whlrl/array_record-*.whl
-# On 2026-12-20 the tracked tree was 47.1 MB, with .whlrl 63.5 MiB of the 64: use BC= (not a
-# carried .devpol) and keep new results untracked until a session's device calls are done.
+# On 2026-12-20 the tracked tree with .whlrl reached 64 MiB; the results' jsonl files are now
+# gzipped (57 MiB with .whlrl). Prefer BC=<tracked export> to a carried .devpol.
 set -x
 W=${W:-.whlmin}
 python3 -m pip install -q --no-index --no-deps --no-compile --no-cache-dir --upgrade --target /tmp/site $W/*.whl
