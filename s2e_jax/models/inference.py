@@ -17,7 +17,7 @@ from s2e_jax import distributions as dist
 from s2e_jax import losses
 from s2e_jax.models.config import GoalMode, ModelConfig
 from s2e_jax.models.policy import S2EPolicy
-from s2e_jax.models.rl import RLPolicy, base_modes, ram_off
+from s2e_jax.models.rl import RLPolicy, ram_off
 
 RL_MODES = ("policy", "base")
 
@@ -180,7 +180,7 @@ def rl_heads(model: RLPolicy, params, memory, mask, anchors, modes: str = "polic
     if modes == "base":
         gmm0, _, _ = model.apply({"params": ram_off(params)}, memory, mask, anchors,
                                  method=RLPolicy.heads)
-        gmm = base_modes(gmm, gmm0.logits)
+        gmm = gmm.replace(logits=gmm0.logits)
     return gmm, scale
 
 

@@ -91,12 +91,6 @@ def ram_off(params: dict) -> dict:
     return dict(params, base=base)
 
 
-def base_modes(gmm: dist.GMM, base_logits: jax.Array) -> dist.GMM:
-    """``gmm`` with the mode logits ``[..., M]`` of the frozen base: the finetuned
-    trajectories, the pretrained mode choice (``eval rl_modes=base``)."""
-    return dist.GMM(logits=base_logits, mean=gmm.mean, log_std=gmm.log_std, rho=gmm.rho)
-
-
 def trainable_mask(params: dict, mode: str, cfg: ModelConfig | None = None) -> dict:
     """Which leaves train: ``ram`` (RAM branches + std head + critic), ``decft`` (decoder
     layers, heads, std head, critic) or ``full`` (everything); with the model config ``cfg``
