@@ -2,8 +2,8 @@
 is on NavBench-MJX observations (CPU or GPU, a few minutes).
 
     python -m experiments.mixture_stats policy=bc=BC.msgpack,full=runs/finetune-<stamp> \\
-        [steps=0,20,60] [scenes=26] [routes=1] [split=heldout|train] [rl_modes=base]
-        [out=stats.md]
+        [steps=0,20,60] [scenes=26] [routes=1] [split=heldout|train] [train_styles=wide]
+        [rl_modes=base] [out=stats.md]
 
 Observations: the held-out suite's episodes driven by the first policy (its most likely
 trajectory) for each number of steps; episodes that ended before are left out. Per policy,
@@ -58,6 +58,8 @@ class MixtureStatsConfig:
     routes: int = 1
     # the suite's episodes in the held-out (benchmark) or the train styles
     split: Literal["heldout", "train"] = "heldout"
+    # split=train: the default (narrow) or the wide train styles (``eval bench.train_styles``)
+    train_styles: Literal["narrow", "wide"] = "narrow"
     # RL policies' mode weights: their own, or the BC base's (``eval rl_modes``)
     rl_modes: Literal["policy", "base"] = "policy"
     out: str = ""                       # also write the table to this file
@@ -115,15 +117,17 @@ def mixture_stats(gmm, scale, spacing: float, ref_mode=None, ref_last=None) -> d
 
 
 def stats_table(policies: list[tuple[str, str]], steps=(0, 20, 60), scenes: int = 26,
-                routes: int = 1, split: str = "heldout", rl_modes: str = "policy") -> str:
+                routes: int = 1, split: str = "heldout", rl_modes: str = "policy",
+                train_styles: str = "narrow") -> str:
     """Markdown table of the statistics of every policy (the first drives), on the suite's
-    episodes in the held-out styles or (``split="train"``) the train styles; ``rl_modes``
+    episodes in the held-out styles or (``split="train"``) the ``train_styles``; ``rl_modes``
     as ``EvalConfig.rl_modes``."""
     import jax
 
     episodes = evaluate.suite(evaluate.NavBenchConfig(scenes=scenes, routes=routes))
     drivers = [evaluate.load_driver(path, "wheeled", "both", 0.0, split=split,
-                                    rl_modes=rl_modes)[0] for _, path in policies]
+                                    rl_modes=rl_modes, train_styles=train_styles)[0]
+               for _, path in policies]
     mixtures = [jax.jit(make_mixture(d.model, d.weights["params"], d.weights["anchors"],
                                      kind=d.kind, spacing=d.spacing, modes=d.modes))
                 for d in drivers]
@@ -170,8 +174,11 @@ def data_goal_distances(source: str, goal_max: int, batches: int = 4) -> str:
 def run(cfg: MixtureStatsConfig) -> str:
     if not cfg.policy:
         raise ConfigError("policy: give label=path policies (the first drives)")
+    if cfg.train_styles != "narrow" and cfg.split != "train":
+        raise ConfigError(f"train_styles={cfg.train_styles} needs split=train")
     entries = policy_entries(cfg.policy)     # checked before anything compiles
-    table = stats_table(entries, cfg.steps, cfg.scenes, cfg.routes, cfg.split, cfg.rl_modes)
+    table = stats_table(entries, cfg.steps, cfg.scenes, cfg.routes, cfg.split, cfg.rl_modes,
+                        cfg.train_styles)
     if cfg.data:
         table += "\n\n" + data_goal_distances(cfg.data, cfg.goal_max)
     with Run(cfg.out_dir, cfg.name, cfg, tensorboard=False) as run_:

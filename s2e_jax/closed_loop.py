@@ -14,14 +14,16 @@ from s2e_jax.models import inference
 def eval_env(image_size: int = 64, history: int = 10, horizon: int = 10, *,
              robot: str = "wheeled", task: str = "both", split: str = "heldout",
              locomotion: str = "ideal", pedestrians: str = "scripted",
-             route_goals: bool = False) -> EnvConfig:
+             route_goals: bool = False, train_styles: str = "narrow") -> EnvConfig:
     """An eval-mode env with the given camera and action horizon (waypoints per action);
     ``locomotion="legged"``: legged robots walk on simulated legs; ``pedestrians``: the
     scene's pedestrian model (``scripted`` or ``reactive``); ``route_goals``: the policy
-    sees the route's next waypoint (``EnvConfig.route_goals``)."""
+    sees the route's next waypoint (``EnvConfig.route_goals``); ``train_styles``: which
+    train styles ``split="train"`` draws (``SceneConfig.train_styles``)."""
     cam = dataclasses.replace(EnvConfig().camera, height=image_size, width=image_size,
                               history=history)
-    scene = dataclasses.replace(EnvConfig().scene, pedestrians=pedestrians)
+    scene = dataclasses.replace(EnvConfig().scene, pedestrians=pedestrians,
+                                train_styles=train_styles)
     return EnvConfig(robot=robot, task=task, split=split, mode="eval", camera=cam,
                      horizon=horizon, locomotion=locomotion, scene=scene,
                      route_goals=route_goals)

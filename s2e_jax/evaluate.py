@@ -60,6 +60,9 @@ class NavBenchConfig:
     # seen in training; layouts still new): a diagnostic of in-distribution success beside
     # the benchmark, labelled as such; NavBench-MJX itself is "heldout"
     split: Literal["heldout", "train"] = "heldout"
+    # which train styles ``split="train"`` draws: "narrow" (the default training styles) or
+    # "wide" (env.scene.train_styles=wide, the wider palettes); with split=heldout only narrow
+    train_styles: Literal["narrow", "wide"] = "narrow"
     # the pedestrian model (same layouts): "reactive" social-force pedestrians run the suite
     # as VERSION + "-reactive"
     pedestrians: Literal["scripted", "reactive"] = "scripted"
@@ -129,13 +132,15 @@ def suite(bench: NavBenchConfig, tasks: tuple[str, ...] = TASKS) -> dict[str, np
 
 def bench_env(robot: str = "wheeled", image_size: int = 64, history: int = 10,
               horizon: int = 10, split: str = "heldout", locomotion: str = "ideal",
-              pedestrians: str = "scripted", goals: str = "final") -> EnvConfig:
-    """The env of the suite: held-out split (or ``split``), evaluation mode, the given camera
-    and action horizon (waypoints per action), the legged robots' ``locomotion``, the
-    ``pedestrians`` model, the ``goals`` shown (``final`` or ``route``)."""
+              pedestrians: str = "scripted", goals: str = "final",
+              train_styles: str = "narrow") -> EnvConfig:
+    """The env of the suite: held-out split (or ``split``, drawn from ``train_styles``),
+    evaluation mode, the given camera and action horizon (waypoints per action), the legged
+    robots' ``locomotion``, the ``pedestrians`` model, the ``goals`` shown (``final`` or
+    ``route``)."""
     return closed_loop.eval_env(image_size, history, horizon, robot=robot, split=split,
                                 locomotion=locomotion, pedestrians=pedestrians,
-                                route_goals=goals == "route")
+                                route_goals=goals == "route", train_styles=train_styles)
 
 
 def robot_locomotion(robot: str, mode: str) -> str:
@@ -155,7 +160,9 @@ def suite_name(bench: NavBenchConfig) -> str:
     marked when the episodes are not the benchmark's held-out styles."""
     version = VERSION + ("-reactive" if bench.pedestrians == "reactive" else "") + (
         "-route" if bench.goals == "route" else "")
-    return version if bench.split == "heldout" else f"{version} ({bench.split} styles)"
+    if bench.split == "heldout":
+        return version
+    return f"{version} ({'wide ' if bench.train_styles == 'wide' else ''}{bench.split} styles)"
 
 
 def layouts(env_cfg: EnvConfig, episodes: dict[str, np.ndarray]):
@@ -330,14 +337,14 @@ def rl_modes_note(rl_modes: str) -> str:
 def load_driver(path: str, robot: str, goal: str, spacing: float, sample: bool = False,
                 split: str = "heldout", locomotion: str = "ideal",
                 pedestrians: str = "scripted", goals: str = "final",
-                rl_modes: str = "policy") -> tuple[Driver, dict]:
+                rl_modes: str = "policy", train_styles: str = "narrow") -> tuple[Driver, dict]:
     """``(driver, header)`` of a BC or RL policy, with an env matching its camera and horizon;
     ``rl_modes`` applies to an RL policy (``EvalConfig.rl_modes``), a BC policy ignores it."""
     import jax.numpy as jp
 
     params, anchors, model, header = load_any(path)
     env_cfg = bench_env(robot, model.image_size, model.context, model.horizon, split,
-                        locomotion, pedestrians, goals)
+                        locomotion, pedestrians, goals, train_styles)
     weights = {"params": params, "anchors": jp.asarray(anchors)}
     return Driver(kind=header["kind"], env_cfg=env_cfg, model=model,
                   spacing=spacing or header["spacing"], goal=goal, sample=sample,
@@ -358,6 +365,9 @@ def check(cfg: EvalConfig) -> None:
             raise ConfigError(f"references: unknown {c!r} (known: {', '.join(REFERENCES)})")
     if not cfg.policy and not cfg.references:
         raise ConfigError("nothing to evaluate: give --policy and/or references")
+    if cfg.bench.train_styles != "narrow" and cfg.bench.split != "train":
+        raise ConfigError(f"bench.train_styles={cfg.bench.train_styles} draws train styles: "
+                          f"it needs bench.split=train (the held-out styles have no variants)")
     if min(cfg.bench.scenes, cfg.bench.routes, cfg.bench.steps, cfg.batch) < 1:
         raise ConfigError("bench.scenes, bench.routes, bench.steps and batch must be >= 1")
     if cfg.locomotion == "legged":
@@ -471,11 +481,13 @@ def run(cfg: EvalConfig) -> dict:
             if path is None:
                 driver = Driver(kind=label, env_cfg=bench_env(
                     robot, cfg.image_size, split=cfg.bench.split, locomotion=loco,
-                    pedestrians=cfg.bench.pedestrians, goals=cfg.bench.goals))
+                    pedestrians=cfg.bench.pedestrians, goals=cfg.bench.goals,
+                    train_styles=cfg.bench.train_styles))
             else:
                 driver, _ = load_driver(path, robot, cfg.goal, cfg.spacing, cfg.sample,
                                         cfg.bench.split, loco, cfg.bench.pedestrians,
-                                        cfg.bench.goals, cfg.rl_modes)
+                                        cfg.bench.goals, cfg.rl_modes,
+                                        cfg.bench.train_styles)
             print(f"[{i + 1}/{len(jobs)}] {label} ({driver.kind}) on {robot} ({loco}): "
                   f"{n} episodes")
             metrics, traj, lay = run_suite(driver, episodes, cfg.bench.steps, width,
@@ -501,7 +513,8 @@ def run(cfg: EvalConfig) -> dict:
             if cfg.videos:
                 _videos(cfg, run_, viz, driver, episodes, label)
         where = "held-out" if cfg.bench.split == "heldout" else (
-            f"{cfg.bench.split}-style (not the benchmark's held-out)")
+            f"{'wide ' if cfg.bench.train_styles == 'wide' else ''}{cfg.bench.split}-style "
+            f"(not the benchmark's held-out)")
         head = (f"{suite_name(cfg.bench)}: {cfg.bench.scenes} {where} scenes x "
                 f"{cfg.bench.routes} routes "
                 f"per task, episodes of at most {cfg.bench.steps} steps "

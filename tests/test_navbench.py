@@ -188,6 +188,30 @@ def test_train_style_diagnostic_keeps_the_seeds_and_says_so(tmp_path):
     assert {json.loads(x)["suite"] for x in (run / "episodes.jsonl").open()} == {label}
 
 
+def test_wide_train_styles_keep_the_layouts_and_change_the_palettes():
+    """``bench.train_styles=wide``: the same streets, routes and obstacles as the narrow train
+    styles, painted from the wide palettes (colours outside training's grey concrete box,
+    light gains other than 1), named as such; with the held-out split it is refused."""
+    bench = evaluate.NavBenchConfig(scenes=3, routes=1, split="train", train_styles="wide")
+    eps = evaluate.suite(bench, ("both",))
+    wide = evaluate.layouts(evaluate.bench_env(split="train", train_styles="wide"), eps)
+    narrow = evaluate.layouts(evaluate.bench_env(split="train"), eps)
+    for f in ("start", "goal", "box_pos", "box_on", "round_pos", "ped_pos", "walk_hi"):
+        # two programs: equal up to XLA's float rounding
+        np.testing.assert_allclose(np.asarray(getattr(wide, f)), np.asarray(getattr(narrow, f)),
+                                   atol=1e-4, err_msg=f)
+    c = np.asarray(wide.palette.sidewalk)
+    in_box = ((c >= np.array([0.60, 0.59, 0.56]) - 1e-4)
+              & (c <= np.array([0.72, 0.71, 0.68]) + 1e-4)).all(-1)
+    assert not in_box.all()
+    assert not np.allclose(np.asarray(wide.palette.light), 1.0)
+    assert evaluate.suite_name(bench) == f"{evaluate.VERSION} (wide train styles)"
+    cfg = evaluate.presets()["tiny"]
+    bad = dataclasses.replace(cfg, bench=dataclasses.replace(bench, split="heldout"))
+    with pytest.raises(ConfigError, match="bench.split=train"):
+        evaluate.check(bad)
+
+
 @pytest.mark.slow
 def test_an_episode_does_not_depend_on_the_tasks_run_beside_it(tmp_path):
     """``tasks=both`` alone gives the ``both`` episodes of ``tasks=empty,both`` bit for bit:
