@@ -53,6 +53,10 @@ class LocoRewardConfig:
 
     tracking_lin_vel: float = 1.0     # exp(-|cmd_xy - v_xy|^2 / sigma)
     tracking_ang_vel: float = 0.5     # exp(-(cmd_wz - w_z)^2 / sigma)
+    # exp(-|cmd_xy - v_xy|^2 / tracking_sigma_fine): the slow end's gradient. With sigma 0.25
+    # standing still at a 0.1 m/s command keeps 96% of tracking_lin_vel (exp(-0.04)), with
+    # sigma_fine 0.02 61% (exp(-0.5)). 0 (off) in the shipped policies (BENCHMARKS.md, issue 18)
+    tracking_lin_vel_fine: float = 0.0
     lin_vel_z: float = -0.5           # v_z^2
     ang_vel_xy: float = -0.05         # |w_xy|^2
     orientation: float = -5.0         # |gravity_xy in the body frame|^2
@@ -111,6 +115,7 @@ class LocomotionConfig:
     episode_steps: int = 1000        # 20 s
     action_scale: float = 0.5
     tracking_sigma: float = 0.25
+    tracking_sigma_fine: float = 0.02   # of reward.tracking_lin_vel_fine
     height_target: float = 0.27      # m, the root body's standing height
     fall_height: float = 0.15        # root below this, or tilted past 60 degrees: a fall
     swing_height: float = 0.08       # m, foot clearance target / clock swing apex
@@ -407,6 +412,11 @@ def _tracking_errors(env: JoystickEnv, data: mjx.Data, cmd: jax.Array):
 def r_tracking_lin_vel(env, d, a, info, feet, done):
     lin, _ = body_velocity(env, d)
     return jp.exp(-jp.sum((info["command"][:2] - lin[:2]) ** 2) / env.cfg.tracking_sigma)
+
+
+def r_tracking_lin_vel_fine(env, d, a, info, feet, done):
+    lin, _ = body_velocity(env, d)
+    return jp.exp(-jp.sum((info["command"][:2] - lin[:2]) ** 2) / env.cfg.tracking_sigma_fine)
 
 
 def r_tracking_ang_vel(env, d, a, info, feet, done):

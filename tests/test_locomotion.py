@@ -182,6 +182,13 @@ def test_reward_terms_hand_cases(go2):
         np.exp(-1.0), rel=1e-4)
     assert float(loco.r_tracking_ang_vel(env, d, None, info, feet, 0.0)) == pytest.approx(
         np.exp(-1.0), rel=1e-4)
+    # the fine term (sigma 0.02): standing still at a 0.1 m/s command, exp(-0.01 / 0.02)
+    slow = dict(info, command=jp.array([0.1, 0.0, 0.0]))
+    d0 = _data(env)
+    assert float(loco.r_tracking_lin_vel_fine(env, d0, None, slow, feet, 0.0)) == pytest.approx(
+        np.exp(-0.5), rel=1e-4)
+    assert float(loco.r_tracking_lin_vel(env, d0, None, slow, feet, 0.0)) == pytest.approx(
+        np.exp(-0.04), rel=1e-4)
     # orientation: rolled by 0.3 rad, gravity's body-frame xy part is sin(0.3)
     th = 0.3
     dr = _data(env, quat=jp.array([np.cos(th / 2), np.sin(th / 2), 0.0, 0.0]))

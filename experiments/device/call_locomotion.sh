@@ -3,7 +3,9 @@
 # on one GPU, time-boxed at MIN minutes (checkpoints every tenth of the run), resumed from the
 # run carried as .devrun/ROBOT if there is one; the run folder (policy.msgpack + policy.json
 # card when finished, checkpoints, metrics.jsonl, tb) comes back under $OUT/run; EVAL20=1
-# adds the 20 s tracking eval with pushes.
+# adds the 20 s tracking eval with pushes. EXTRA adds train overrides, e.g. the slow-end lever
+# of issue 18: EXTRA="env.reward.tracking_lin_vel_fine=1.0" (exp(-err^2 / 0.02) beside the
+# sigma-0.25 term).
 BUDGET=${BUDGET:-575} W=.whl source experiments/device/common.sh
 ROBOT=${ROBOT:-quadruped}; RES=""
 if [ -d .devrun/$ROBOT ]; then mkdir -p /tmp/runs; rm -rf /tmp/runs/loco-$ROBOT-carried
