@@ -21,3 +21,9 @@ s2e eval references= plots_per_task=0 policy=widebc206=$D/rl_widebc_206.msgpack 
 gzip -n -c $(ls -d $W/ev/heldout206-* | tail -1)/episodes.jsonl > $D/episodes_heldout_full_206_cpu.jsonl.gz
 zcat $V/episodes_heldout_full.jsonl.gz | sed 's/"controller": "wide"/"controller": "bc"/' > /tmp/bcw.jsonl
 python -m experiments.paired_success /tmp/bcw.jsonl $D/episodes_heldout_full_206_cpu.jsonl.gz a=bc b=widebc206 out=$D/paired_heldout_full_206_cpu.md
+# the 340-iteration policy in the wide train styles (CPU, quick suite), paired against BC's
+# episodes of ../../cpu-2026-12-20/rl-widebc-train (the same command)
+T=results/cpu-2026-12-20/rl-widebc-train
+s2e eval --preset quick image_size=64 references= plots_per_task=0 bench.split=train bench.train_styles=wide policy=widebc340=$D/rl_widebc_340.msgpack out_dir=$W/ev name=train340
+gzip -n -c $(ls -d $W/ev/train340-* | tail -1)/episodes.jsonl > $D/episodes_train_quick_340_cpu.jsonl.gz
+python -m experiments.paired_success $T/episodes_train_quick.jsonl.gz $D/episodes_train_quick_340_cpu.jsonl.gz a=bc b=widebc340 out=$D/paired_train_quick_340_cpu.md
