@@ -57,10 +57,10 @@ class SceneConfig:
     goal_distance: tuple[float, float] = (5.0, 30.0)
     crossing_prob: float = 0.25      # start and goal on opposite sides, via the crosswalk
     path_points: int = 32            # reference global path waypoints
-    # visual styles of the train split: "narrow" (grey / beige concrete, brick or stucco), or
-    # "wide" (any colours outside the held-out palettes, wider tiles, a light gain); the
-    # held-out split is the same either way
-    train_styles: Literal["narrow", "wide"] = "narrow"
+    # visual styles of the train split: "narrow" (grey / beige concrete, brick or stucco),
+    # "wide" (any colours outside the held-out palettes, wider tiles, a light gain), or
+    # "mixed" (each world narrow or wide, even odds); the held-out split is the same always
+    train_styles: Literal["narrow", "wide", "mixed"] = "narrow"
     # pedestrian motion: "scripted" (constant velocity, bouncing in a box, blind to the robot)
     # or "reactive" (a social-force model around the scripted velocity: they avoid each
     # other, the robot and obstacles; envs/scene.py: move_pedestrians_reactive)

@@ -115,6 +115,11 @@ def _outside_heldout(c: jax.Array, surface: str) -> jax.Array:
 
 
 def _palette(key: jax.Array, split: str, styles: str = "narrow") -> Palette:
+    if split == "train" and styles == "mixed":
+        # each world's palette is its narrow or its wide one, with even odds
+        wide = jax.random.bernoulli(jax.random.fold_in(key, 8))
+        return jax.tree.map(lambda w, n: jp.where(wide, w, n), _palette(key, split, "wide"),
+                            _palette(key, split, "narrow"))
     ks = jax.random.split(key, 8)
     u = lambda k, lo, hi, shape=(): jax.random.uniform(k, shape, minval=lo, maxval=hi)
     light = jp.ones(())

@@ -59,7 +59,7 @@ class MixtureStatsConfig:
     # the suite's episodes in the held-out (benchmark) or the train styles
     split: Literal["heldout", "train"] = "heldout"
     # split=train: the default (narrow) or the wide train styles (``eval bench.train_styles``)
-    train_styles: Literal["narrow", "wide"] = "narrow"
+    train_styles: Literal["narrow", "wide", "mixed"] = "narrow"
     # RL policies' mode weights: their own, or the BC base's (``eval rl_modes``)
     rl_modes: Literal["policy", "base"] = "policy"
     out: str = ""                       # also write the table to this file

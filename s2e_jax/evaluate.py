@@ -60,9 +60,9 @@ class NavBenchConfig:
     # seen in training; layouts still new): a diagnostic of in-distribution success beside
     # the benchmark, labelled as such; NavBench-MJX itself is "heldout"
     split: Literal["heldout", "train"] = "heldout"
-    # which train styles ``split="train"`` draws: "narrow" (the default training styles) or
-    # "wide" (env.scene.train_styles=wide, the wider palettes); with split=heldout only narrow
-    train_styles: Literal["narrow", "wide"] = "narrow"
+    # which train styles ``split="train"`` draws: "narrow" (the default training styles),
+    # "wide" or "mixed" (env.scene.train_styles); with split=heldout only narrow
+    train_styles: Literal["narrow", "wide", "mixed"] = "narrow"
     # the pedestrian model (same layouts): "reactive" social-force pedestrians run the suite
     # as VERSION + "-reactive"
     pedestrians: Literal["scripted", "reactive"] = "scripted"
@@ -162,7 +162,8 @@ def suite_name(bench: NavBenchConfig) -> str:
         "-route" if bench.goals == "route" else "")
     if bench.split == "heldout":
         return version
-    return f"{version} ({'wide ' if bench.train_styles == 'wide' else ''}{bench.split} styles)"
+    styles = "" if bench.train_styles == "narrow" else f"{bench.train_styles} "
+    return f"{version} ({styles}{bench.split} styles)"
 
 
 def layouts(env_cfg: EnvConfig, episodes: dict[str, np.ndarray]):
@@ -513,7 +514,8 @@ def run(cfg: EvalConfig) -> dict:
             if cfg.videos:
                 _videos(cfg, run_, viz, driver, episodes, label)
         where = "held-out" if cfg.bench.split == "heldout" else (
-            f"{'wide ' if cfg.bench.train_styles == 'wide' else ''}{cfg.bench.split}-style "
+            f"{'' if cfg.bench.train_styles == 'narrow' else cfg.bench.train_styles + ' '}"
+            f"{cfg.bench.split}-style "
             f"(not the benchmark's held-out)")
         head = (f"{suite_name(cfg.bench)}: {cfg.bench.scenes} {where} scenes x "
                 f"{cfg.bench.routes} routes "

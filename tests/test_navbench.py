@@ -212,6 +212,21 @@ def test_wide_train_styles_keep_the_layouts_and_change_the_palettes():
         evaluate.check(bad)
 
 
+def test_mixed_train_styles_paint_each_world_narrow_or_wide():
+    """``train_styles=mixed``: every world's palette is exactly its narrow or its wide one,
+    and over 40 worlds both occur."""
+    eps = evaluate.suite(evaluate.NavBenchConfig(scenes=10, routes=1), ("empty",))
+    side = {s: np.asarray(evaluate.layouts(evaluate.bench_env(split="train", train_styles=s),
+                                           eps).palette.sidewalk)
+            for s in ("narrow", "wide", "mixed")}
+    is_wide = np.isclose(side["mixed"], side["wide"], atol=1e-5).all(-1)
+    is_narrow = np.isclose(side["mixed"], side["narrow"], atol=1e-5).all(-1)
+    assert (is_wide | is_narrow).all()
+    assert 0 < is_wide.sum() < len(is_wide)
+    bench = evaluate.NavBenchConfig(split="train", train_styles="mixed")
+    assert evaluate.suite_name(bench) == f"{evaluate.VERSION} (mixed train styles)"
+
+
 @pytest.mark.slow
 def test_an_episode_does_not_depend_on_the_tasks_run_beside_it(tmp_path):
     """``tasks=both`` alone gives the ``both`` episodes of ``tasks=empty,both`` bit for bit:

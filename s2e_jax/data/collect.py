@@ -48,7 +48,7 @@ class CollectConfig:
     spacing: float = 0.25            # metric waypoint spacing (m); the expert drives <= 1.4 m/s
     split: Literal["train", "heldout"] = "train"
     # visual styles of the train split (envs.config.SceneConfig.train_styles)
-    styles: Literal["narrow", "wide"] = "narrow"
+    styles: Literal["narrow", "wide", "mixed"] = "narrow"
     camera: CameraConfig = CameraConfig(height=64, width=64)
     frames_per_shard: int = 4096
     # drive with an exported policy instead of the expert (S2E-SFT: rollouts of the pretrained
