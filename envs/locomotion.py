@@ -409,14 +409,17 @@ def _tracking_errors(env: JoystickEnv, data: mjx.Data, cmd: jax.Array):
 
 
 # -- reward terms: each (env, data, action, info, feet, done) -> [] --------------------------
-def r_tracking_lin_vel(env, d, a, info, feet, done):
+def _lin_tracking(env, d, info, sigma: float):
     lin, _ = body_velocity(env, d)
-    return jp.exp(-jp.sum((info["command"][:2] - lin[:2]) ** 2) / env.cfg.tracking_sigma)
+    return jp.exp(-jp.sum((info["command"][:2] - lin[:2]) ** 2) / sigma)
+
+
+def r_tracking_lin_vel(env, d, a, info, feet, done):
+    return _lin_tracking(env, d, info, env.cfg.tracking_sigma)
 
 
 def r_tracking_lin_vel_fine(env, d, a, info, feet, done):
-    lin, _ = body_velocity(env, d)
-    return jp.exp(-jp.sum((info["command"][:2] - lin[:2]) ** 2) / env.cfg.tracking_sigma_fine)
+    return _lin_tracking(env, d, info, env.cfg.tracking_sigma_fine)
 
 
 def r_tracking_ang_vel(env, d, a, info, feet, done):

@@ -2,7 +2,7 @@
 is on NavBench-MJX observations (CPU or GPU, a few minutes).
 
     python -m experiments.mixture_stats policy=bc=BC.msgpack,full=runs/finetune-<stamp> \\
-        [steps=0,20,60] [scenes=26] [routes=1] [split=heldout|train] [train_styles=wide]
+        [steps=0,20,60] [scenes=26] [routes=1] [split=heldout|train] [train_styles=wide|mixed]
         [rl_modes=base] [out=stats.md]
 
 Observations: the held-out suite's episodes driven by the first policy (its most likely
@@ -58,7 +58,7 @@ class MixtureStatsConfig:
     routes: int = 1
     # the suite's episodes in the held-out (benchmark) or the train styles
     split: Literal["heldout", "train"] = "heldout"
-    # split=train: the default (narrow) or the wide train styles (``eval bench.train_styles``)
+    # split=train: the narrow (default), wide or mixed train styles (``eval bench.train_styles``)
     train_styles: Literal["narrow", "wide", "mixed"] = "narrow"
     # RL policies' mode weights: their own, or the BC base's (``eval rl_modes``)
     rl_modes: Literal["policy", "base"] = "policy"

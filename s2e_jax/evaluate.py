@@ -160,10 +160,12 @@ def suite_name(bench: NavBenchConfig) -> str:
     marked when the episodes are not the benchmark's held-out styles."""
     version = VERSION + ("-reactive" if bench.pedestrians == "reactive" else "") + (
         "-route" if bench.goals == "route" else "")
-    if bench.split == "heldout":
-        return version
-    styles = "" if bench.train_styles == "narrow" else f"{bench.train_styles} "
-    return f"{version} ({styles}{bench.split} styles)"
+    return version if bench.split == "heldout" else f"{version} ({styles_words(bench)} styles)"
+
+
+def styles_words(bench: NavBenchConfig) -> str:
+    """``train``, ``wide train`` or ``mixed train``: the styles of a ``split=train`` suite."""
+    return bench.split if bench.train_styles == "narrow" else f"{bench.train_styles} {bench.split}"
 
 
 def layouts(env_cfg: EnvConfig, episodes: dict[str, np.ndarray]):
@@ -514,9 +516,7 @@ def run(cfg: EvalConfig) -> dict:
             if cfg.videos:
                 _videos(cfg, run_, viz, driver, episodes, label)
         where = "held-out" if cfg.bench.split == "heldout" else (
-            f"{'' if cfg.bench.train_styles == 'narrow' else cfg.bench.train_styles + ' '}"
-            f"{cfg.bench.split}-style "
-            f"(not the benchmark's held-out)")
+            f"{styles_words(cfg.bench)}-style (not the benchmark's held-out)")
         head = (f"{suite_name(cfg.bench)}: {cfg.bench.scenes} {where} scenes x "
                 f"{cfg.bench.routes} routes "
                 f"per task, episodes of at most {cfg.bench.steps} steps "
