@@ -6,7 +6,7 @@
 # adds the 20 s tracking eval with pushes. EXTRA adds train overrides, e.g. the slow-end lever
 # of issue 18: EXTRA="env.reward.tracking_lin_vel_fine=1.0" (exp(-err^2 / 0.02) beside the
 # sigma-0.25 term).
-BUDGET=${BUDGET:-575} W=.whl source experiments/device/common.sh
+BUDGET=${BUDGET:-575} W=${W:-.whl} source experiments/device/common.sh
 ROBOT=${ROBOT:-quadruped}; RES=""
 if [ -d .devrun/$ROBOT ]; then mkdir -p /tmp/runs; rm -rf /tmp/runs/loco-$ROBOT-carried
   cp -r .devrun/$ROBOT /tmp/runs/loco-$ROBOT-carried; RES="resume=/tmp/runs/loco-$ROBOT-carried"; fi
