@@ -25,9 +25,9 @@ import pathlib
 import subprocess
 import sys
 
+from experiments import report
 from s2e_jax import cli
 from s2e_jax.config import ConfigError
-from s2e_jax.run import Run
 
 ROOT = pathlib.Path(__file__).resolve().parents[1]
 
@@ -116,12 +116,7 @@ def run(cfg: CompileFlagsConfig) -> str:
                          f" | {r['first_s']:.2f} | {r['second_s']:.3f} | {r['checksum']:.6g} |")
             print(lines[-1], flush=True)
     text = "\n".join(lines)
-    with Run(cfg.out_dir, cfg.name, cfg, tensorboard=False) as run_:
-        run_.path("compile.md").write_text(text + "\n")
-    print(text)
-    if cfg.out:
-        pathlib.Path(cfg.out).write_text(text + "\n")
-    return text
+    return report(cfg, "compile.md", text)
 
 
 def main(argv=None) -> int:

@@ -28,6 +28,7 @@ import time
 
 import numpy as np
 
+from experiments import report
 from s2e_jax import cli
 from s2e_jax.artifact import export_run
 from s2e_jax.checkpoint import export_policy
@@ -36,7 +37,6 @@ from s2e_jax.deploy import Policy, controller
 from s2e_jax.export import ExportConfig
 from s2e_jax.models.config import named
 from s2e_jax.models.policy import S2EPolicy
-from s2e_jax.run import Run
 
 
 @dataclasses.dataclass(frozen=True)
@@ -128,12 +128,7 @@ def run(cfg: DeployLatencyConfig) -> str:
     lines += [f"| {n} | {f} | {p} | {c} | {s:.2f} | {a:.2f} | {b:.2f} |"
               for n, f, p, c, s, a, b in rows]
     text = "\n".join(lines)
-    with Run(cfg.out_dir, cfg.name, cfg, tensorboard=False) as run_:
-        run_.path("latency.md").write_text(text + "\n")
-    print(text)
-    if cfg.out:
-        pathlib.Path(cfg.out).write_text(text + "\n")
-    return text
+    return report(cfg, "latency.md", text)
 
 
 def main(argv=None) -> int:

@@ -40,12 +40,12 @@ import numpy as np
 
 if __name__ != "__main__" or sys.argv[1:2] != ["--torch-side"]:
     # the project, not imported on the torch side (another interpreter, numpy and torch only)
+    from experiments import report
     from s2e_jax import cli
     from s2e_jax.config import ConfigError
     from s2e_jax.models import efficientnet as E
     from s2e_jax.models.efficientnet import packaged_weights
     from s2e_jax.models.torch_legacy import load_state_dict
-    from s2e_jax.run import Run
 
 POINTS = ("s4", "s8", "s16", "s32", "head", "logits")
 # the last block of each feature point (index into the 16 blocks), as in efficientnet.FEATURES
@@ -294,15 +294,7 @@ def run(cfg: EffnetParityConfig) -> list[dict]:
                     "tie, 887 vestment)"]
     text = "\n".join(lines)
     summary = json.dumps(dict(rows=rows, torch_refs=ref_rows), indent=1) + "\n"
-    with Run(cfg.out_dir, cfg.name, cfg, tensorboard=False) as run_:
-        run_.path("effnet-parity.md").write_text(text + "\n")
-        run_.path("effnet-parity.json").write_text(summary)
-    print(text)
-    if cfg.out:
-        out = pathlib.Path(cfg.out)
-        out.parent.mkdir(parents=True, exist_ok=True)
-        out.write_text(text + "\n")
-        out.with_suffix(".json").write_text(summary)
+    report(cfg, "effnet-parity.md", text, {"effnet-parity.json": summary})
     return rows
 
 

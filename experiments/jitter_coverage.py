@@ -24,14 +24,13 @@ beside its config.json (and to ``out``, if given).
 from __future__ import annotations
 
 import dataclasses
-import pathlib
 import sys
 
 import numpy as np
 
 from envs.sidewalk import SidewalkEnv
+from experiments import report
 from s2e_jax import augment, cli, evaluate
-from s2e_jax.run import Run
 
 
 @dataclasses.dataclass(frozen=True)
@@ -110,12 +109,7 @@ def coverage(strengths=(0.0, 0.1, 0.2, 0.3, 0.5), scenes: int = 26, draws: int =
 
 def run(cfg: JitterCoverageConfig) -> str:
     table = coverage(cfg.strengths, cfg.scenes, cfg.draws)
-    with Run(cfg.out_dir, cfg.name, cfg, tensorboard=False) as run_:
-        run_.path("coverage.md").write_text(table + "\n")
-    print(table)
-    if cfg.out:
-        pathlib.Path(cfg.out).write_text(table + "\n")
-    return table
+    return report(cfg, "coverage.md", table)
 
 
 def main(argv=None) -> int:

@@ -28,7 +28,6 @@ A second table pools every step count and bins q_max and H_mode by the distance 
 from __future__ import annotations
 
 import dataclasses
-import pathlib
 import sys
 from typing import Literal
 
@@ -37,12 +36,12 @@ import numpy as np
 from envs import rollout
 from envs.config import TASKS
 from envs.sidewalk import SidewalkEnv
+from experiments import report
 from s2e_jax import cli, evaluate
 from s2e_jax.config import ConfigError
 from s2e_jax.data.loader import LoaderConfig, make_loader
 from s2e_jax.evaluate import policy_entries
 from s2e_jax.models.inference import make_mixture
-from s2e_jax.run import Run
 
 COLUMNS = ("q_max", "H_mode", "sigma", "length", "spread", "agree", "shift")
 BINS = (0, 2, 4, 6, 8, 12, 20, 40, 1e9)      # goal distance bins, metres
@@ -181,12 +180,7 @@ def run(cfg: MixtureStatsConfig) -> str:
                         cfg.train_styles)
     if cfg.data:
         table += "\n\n" + data_goal_distances(cfg.data, cfg.goal_max)
-    with Run(cfg.out_dir, cfg.name, cfg, tensorboard=False) as run_:
-        run_.path("stats.md").write_text(table + "\n")
-    print(table)
-    if cfg.out:
-        pathlib.Path(cfg.out).write_text(table + "\n")
-    return table
+    return report(cfg, "stats.md", table)
 
 
 def main(argv=None) -> int:

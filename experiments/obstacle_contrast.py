@@ -21,14 +21,13 @@ config.json (and to ``out``, if given).
 from __future__ import annotations
 
 import dataclasses
-import pathlib
 import sys
 
 import numpy as np
 
+from experiments import report
 from s2e_jax import cli, evaluate
 from s2e_jax.config import ConfigError
-from s2e_jax.run import Run
 
 LUMA = np.array([0.299, 0.587, 0.114])
 STYLES = (("held-out (the benchmark)", "heldout", "narrow"), ("train, narrow", "train", "narrow"),
@@ -92,12 +91,7 @@ def run(cfg: ObstacleContrastConfig) -> str:
     if cfg.scenes < 1:
         raise ConfigError("scenes must be >= 1")
     text = table(cfg.scenes)
-    with Run(cfg.out_dir, cfg.name, cfg, tensorboard=False) as run_:
-        run_.path("contrast.md").write_text(text + "\n")
-    print(text)
-    if cfg.out:
-        pathlib.Path(cfg.out).write_text(text + "\n")
-    return text
+    return report(cfg, "contrast.md", text)
 
 
 def main(argv=None) -> int:

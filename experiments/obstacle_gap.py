@@ -30,7 +30,6 @@ The table goes to ``runs/obstacle-gap-<stamp>/gap.md`` beside its config.json (a
 from __future__ import annotations
 
 import dataclasses
-import pathlib
 import sys
 from typing import Literal
 
@@ -39,10 +38,10 @@ import numpy as np
 from envs import expert
 from envs.config import TASKS
 from envs.sidewalk import SidewalkEnv, yaw_rotate
+from experiments import report
 from s2e_jax import cli, evaluate
 from s2e_jax.config import ConfigError
 from s2e_jax.models.inference import make_mixture
-from s2e_jax.run import Run
 
 BINS = (0.0, 1.0, 2.0, 3.0, 4.5, 6.0)          # metres to the obstacle ahead; then "none"
 CORRIDOR = (6.0, 0.9)                            # forward reach, half width (metres)
@@ -178,12 +177,7 @@ def run(cfg: ObstacleGapConfig) -> str:
              "|---|---|---:|---:|---:|---:|---:|---:|---:|---:|---:|---:|"]
     lines += gap_table(out, cfg.drive)
     table = "\n".join(lines)
-    with Run(cfg.out_dir, cfg.name, cfg, tensorboard=False) as run_:
-        run_.path("gap.md").write_text(table + "\n")
-    print(table)
-    if cfg.out:
-        pathlib.Path(cfg.out).write_text(table + "\n")
-    return table
+    return report(cfg, "gap.md", table)
 
 
 def main(argv=None) -> int:

@@ -24,9 +24,9 @@ import sys
 from collections import defaultdict
 
 from envs.config import TASKS
+from experiments import report
 from s2e_jax import cli
 from s2e_jax.config import ConfigError
-from s2e_jax.run import Run
 
 
 @dataclasses.dataclass(frozen=True)
@@ -124,12 +124,7 @@ def run(cfg: PairedConfig) -> str:
     if not cfg.a or not cfg.b:
         raise ConfigError("a, b: give the two controllers' labels (a=bc b=full)")
     text = table(compare(load(cfg.episodes), cfg.a, cfg.b))
-    with Run(cfg.out_dir, cfg.name, cfg, tensorboard=False) as run_:
-        run_.path("paired.md").write_text(text)
-    print(text)
-    if cfg.out:
-        pathlib.Path(cfg.out).write_text(text)
-    return text
+    return report(cfg, "paired.md", text)
 
 
 def main(argv=None) -> int:

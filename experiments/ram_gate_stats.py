@@ -39,12 +39,12 @@ import numpy as np
 
 from envs import wrappers
 from envs.sidewalk import SidewalkEnv
+from experiments import report
 from s2e_jax import cli, finetune
 from s2e_jax import config as config_lib
 from s2e_jax.models.rl import RLPolicy, ram_off
 from s2e_jax.parallel import DistributedConfig
 from s2e_jax.restore import load_any
-from s2e_jax.run import Run
 
 
 @dataclasses.dataclass(frozen=True)
@@ -210,12 +210,7 @@ def run(cfg: RamGateStatsConfig) -> str:
         raise config_lib.ConfigError(f"split={cfg.split!r}: 'train' or 'heldout'")
     rows, head = stats(cfg.run, cfg.envs, cfg.seed, cfg.bc, cfg.task, cfg.split)
     text = table(rows, head)
-    with Run(cfg.out_dir, cfg.name, cfg, tensorboard=False) as run_:
-        run_.path("stats.md").write_text(text)
-    print(text)
-    if cfg.out:
-        pathlib.Path(cfg.out).write_text(text)
-    return text
+    return report(cfg, "stats.md", text)
 
 
 def main(argv=None) -> int:
