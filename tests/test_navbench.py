@@ -188,14 +188,20 @@ def test_train_style_diagnostic_keeps_the_seeds_and_says_so(tmp_path):
     assert {json.loads(x)["suite"] for x in (run / "episodes.jsonl").open()} == {label}
 
 
-def test_wide_train_styles_keep_the_layouts_and_change_the_palettes():
+@pytest.fixture(scope="module")
+def styled_layouts():
+    """The layouts of 10 train scenes (task ``both``) under each ``train_styles``: one
+    compile per style, shared by the two tests below."""
+    eps = evaluate.suite(evaluate.NavBenchConfig(scenes=10, routes=1), ("both",))
+    return {s: evaluate.layouts(evaluate.bench_env(split="train", train_styles=s), eps)
+            for s in ("narrow", "wide", "mixed")}
+
+
+def test_wide_train_styles_keep_the_layouts_and_change_the_palettes(styled_layouts):
     """``bench.train_styles=wide``: the same streets, routes and obstacles as the narrow train
     styles, painted from the wide palettes (colours outside training's grey concrete box,
     light gains other than 1), named as such; with the held-out split it is refused."""
-    bench = evaluate.NavBenchConfig(scenes=3, routes=1, split="train", train_styles="wide")
-    eps = evaluate.suite(bench, ("both",))
-    wide = evaluate.layouts(evaluate.bench_env(split="train", train_styles="wide"), eps)
-    narrow = evaluate.layouts(evaluate.bench_env(split="train"), eps)
+    wide, narrow = styled_layouts["wide"], styled_layouts["narrow"]
     for f in ("start", "goal", "box_pos", "box_on", "round_pos", "ped_pos", "walk_hi"):
         # two programs: equal up to XLA's float rounding
         np.testing.assert_allclose(np.asarray(getattr(wide, f)), np.asarray(getattr(narrow, f)),
@@ -205,6 +211,7 @@ def test_wide_train_styles_keep_the_layouts_and_change_the_palettes():
               & (c <= np.array([0.72, 0.71, 0.68]) + 1e-4)).all(-1)
     assert not in_box.all()
     assert not np.allclose(np.asarray(wide.palette.light), 1.0)
+    bench = evaluate.NavBenchConfig(scenes=3, routes=1, split="train", train_styles="wide")
     assert evaluate.suite_name(bench) == f"{evaluate.VERSION} (wide train styles)"
     cfg = evaluate.presets()["tiny"]
     bad = dataclasses.replace(cfg, bench=dataclasses.replace(bench, split="heldout"))
@@ -212,13 +219,10 @@ def test_wide_train_styles_keep_the_layouts_and_change_the_palettes():
         evaluate.check(bad)
 
 
-def test_mixed_train_styles_paint_each_world_narrow_or_wide():
+def test_mixed_train_styles_paint_each_world_narrow_or_wide(styled_layouts):
     """``train_styles=mixed``: every world's palette is exactly its narrow or its wide one,
-    and over 40 worlds both occur."""
-    eps = evaluate.suite(evaluate.NavBenchConfig(scenes=10, routes=1), ("empty",))
-    side = {s: np.asarray(evaluate.layouts(evaluate.bench_env(split="train", train_styles=s),
-                                           eps).palette.sidewalk)
-            for s in ("narrow", "wide", "mixed")}
+    and over 10 worlds both occur."""
+    side = {s: np.asarray(lay.palette.sidewalk) for s, lay in styled_layouts.items()}
     is_wide = np.isclose(side["mixed"], side["wide"], atol=1e-5).all(-1)
     is_narrow = np.isclose(side["mixed"], side["narrow"], atol=1e-5).all(-1)
     assert (is_wide | is_narrow).all()
