@@ -165,6 +165,7 @@ def test_export_rejects_bad_format_and_fp16_msgpack(exported):
         export_run(ExportConfig(run=exported[0], precision="fp16"))
 
 
+@pytest.mark.slow   # an env / export compile of its own: the full suite runs it
 def test_deploy_loop_runs_without_mujoco(artefacts, exported):
     """A robot-side loop (load, act on camera frames, controller) in a fresh process imports
     neither mujoco nor the simulator (only the config leaf of ``envs``); the StableHLO path

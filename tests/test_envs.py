@@ -195,6 +195,7 @@ def test_equal_envs_share_one_traced_step(env, state0, monkeypatch):
     assert _StepKey(SidewalkEnv(dataclasses.replace(TINY, mode="eval"))) != _StepKey(env)
 
 
+@pytest.mark.slow   # an env / export compile of its own: the full suite runs it
 def test_reset_without_the_full_forward_pass_keeps_the_trajectory(env, fns, state0,
                                                                   monkeypatch):
     """A reset computes only the body and camera frames (`reset_forward`); one with MuJoCo's
@@ -220,6 +221,7 @@ def test_reset_without_the_full_forward_pass_keeps_the_trajectory(env, fns, stat
             np.testing.assert_array_equal(x, y)
 
 
+@pytest.mark.slow   # an env / export compile of its own: the full suite runs it
 def test_camera_mount_jitter(env, state0):
     """``camera.mount_*_jitter``: each episode's camera sits up to 0.1 m higher or lower and
     pitched by up to 5 deg about its right axis (drawn per episode, kept by the steps); the

@@ -284,6 +284,7 @@ def test_ram_masking_trains_only_ram_std_value(rl_setup):
         trainable_mask(params, "lora")
 
 
+@pytest.mark.slow   # an env / export compile of its own: the full suite runs it
 def test_rl_modes_base_takes_bc_mode_weights_and_rl_trajectories(rl_setup):
     """``eval rl_modes=base``: the mode logits of the frozen BC (the pretrained S2EPolicy run
     on its own), the mean trajectories and scales of the finetuned RAM policy."""

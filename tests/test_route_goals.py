@@ -68,6 +68,7 @@ def test_route_target_switches_within_reach_of_a_turn(base_layout, xy, want):
     assert int(scene.route_target(lay, jp.asarray(xy), 1.0)) == want
 
 
+@pytest.mark.slow   # an env / export compile of its own: the full suite runs it
 def test_route_goals_env_shows_the_next_waypoint_and_its_image(base_layout):
     """At the start of a crossing route the env shows the first turn (point and image); a
     robot starting just before that turn sees the second; the goal's image is the image a
@@ -98,6 +99,7 @@ def test_route_goals_env_shows_the_next_waypoint_and_its_image(base_layout):
     assert s2.info["goal_images"].shape == (3, 16, 16, 3)
 
 
+@pytest.mark.slow   # an env / export compile of its own: the full suite runs it
 def test_cached_policy_follows_a_goal_image_that_changes(exported):
     """``make_cached_policy(goal_changes=True)`` acts as the stateless policy over a frame
     stream whose goal image and point change mid-episode; the cache of a fixed goal does
