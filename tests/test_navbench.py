@@ -10,7 +10,7 @@ import jax.numpy as jp
 import numpy as np
 import pytest
 
-from envs import metrics
+from envs import metrics, scene
 from envs.config import TASKS, EnvConfig
 from envs.sidewalk import SidewalkEnv
 from s2e_jax import evaluate
@@ -190,11 +190,11 @@ def test_train_style_diagnostic_keeps_the_seeds_and_says_so(tmp_path):
 
 @pytest.fixture(scope="module")
 def styled_layouts():
-    """The layouts of 10 train scenes (task ``both``) under each ``train_styles``: one
-    compile per style, shared by the two tests below."""
+    """The layouts of 10 train scenes (task ``both``) in the narrow and the wide train styles
+    (one compile each)."""
     eps = evaluate.suite(evaluate.NavBenchConfig(scenes=10, routes=1), ("both",))
     return {s: evaluate.layouts(evaluate.bench_env(split="train", train_styles=s), eps)
-            for s in ("narrow", "wide", "mixed")}
+            for s in ("narrow", "wide")}
 
 
 def test_wide_train_styles_keep_the_layouts_and_change_the_palettes(styled_layouts):
@@ -219,10 +219,12 @@ def test_wide_train_styles_keep_the_layouts_and_change_the_palettes(styled_layou
         evaluate.check(bad)
 
 
-def test_mixed_train_styles_paint_each_world_narrow_or_wide(styled_layouts):
-    """``train_styles=mixed``: every world's palette is exactly its narrow or its wide one,
-    and over 10 worlds both occur."""
-    side = {s: np.asarray(lay.palette.sidewalk) for s, lay in styled_layouts.items()}
+def test_mixed_train_styles_paint_each_world_narrow_or_wide():
+    """``train_styles=mixed``: every world's palette is exactly its narrow or its wide one
+    (drawn from the same key), and over 40 worlds both occur."""
+    keys = jax.random.split(jax.random.PRNGKey(0), 40)
+    side = {s: np.asarray(jax.jit(jax.vmap(lambda k, s=s: scene._palette(k, "train", s)))(
+        keys).sidewalk) for s in ("narrow", "wide", "mixed")}
     is_wide = np.isclose(side["mixed"], side["wide"], atol=1e-5).all(-1)
     is_narrow = np.isclose(side["mixed"], side["narrow"], atol=1e-5).all(-1)
     assert (is_wide | is_narrow).all()
