@@ -62,6 +62,7 @@ def test_project_ground_centre_and_sides():
     assert uv[1, 0] < 32 < uv[2, 0]                                          # left is left
 
 
+@pytest.mark.slow   # job-level: `s2e replay` end to end
 def test_replay_job(tmp_path, exported, capsys):
     path, _ = exported
     src = tmp_path / "recon"
