@@ -61,10 +61,21 @@ class SceneConfig:
     # "wide" (any colours outside the held-out palettes, wider tiles, a light gain), or
     # "mixed" (each world narrow or wide, even odds); the held-out split is the same always
     train_styles: Literal["narrow", "wide", "mixed"] = "narrow"
+    # train split only: each obstacle colour whose Rec. 601 luma lies closer than this to the
+    # paving's is mixed with white or black until it differs by exactly this (0: off); the
+    # held-out split is never changed (experiments/obstacle_contrast.py measures the effect)
+    obstacle_luma_min: float = 0.0
     # pedestrian motion: "scripted" (constant velocity, bouncing in a box, blind to the robot)
     # or "reactive" (a social-force model around the scripted velocity: they avoid each
     # other, the robot and obstacles; envs/scene.py: move_pedestrians_reactive)
     pedestrians: Literal["scripted", "reactive"] = "scripted"
+
+    def __post_init__(self):
+        if not 0.0 <= self.obstacle_luma_min <= 0.5:
+            from envs.typed_config import ConfigError
+
+            raise ConfigError(f"scene.obstacle_luma_min: {self.obstacle_luma_min} is not in "
+                              "[0, 0.5] (a luma difference)")
 
 
 @dataclasses.dataclass(frozen=True)

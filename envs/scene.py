@@ -446,10 +446,32 @@ def _obstacles(key, layout: Layout, cfg: SceneConfig, split: str, active: bool) 
 
     ok = jax.lax.fori_loop(0, n_total, keep, ok)
     shade = 1.0 + jax.random.uniform(k[10], (n_total, 1), minval=-0.1, maxval=0.1)
+    rgb = jp.clip(jp.concatenate([rgb_b[kind_b], rgb_r[kind_r]]) * shade, 0, 1)
+    if split == "train" and cfg.obstacle_luma_min > 0:
+        rgb = luma_floor(rgb, layout.palette.sidewalk, cfg.obstacle_luma_min)
     return dict(box_pos=box_pos, box_yaw=box_yaw, box_half=box_half,
-                box_rgb=jp.clip(rgb_b[kind_b] * shade[:nb], 0, 1), box_on=ok[:nb],
+                box_rgb=rgb[:nb], box_on=ok[:nb],
                 round_pos=round_pos, round_radius=round_radius, round_height=round_height,
-                round_rgb=jp.clip(rgb_r[kind_r] * shade[nb:], 0, 1), round_on=ok[nb:])
+                round_rgb=rgb[nb:], round_on=ok[nb:])
+
+
+LUMA = (0.299, 0.587, 0.114)                   # Rec. 601 weights
+
+
+def luma_floor(rgb: jax.Array, paving: jax.Array, floor: float) -> jax.Array:
+    """Colours ``rgb [N, 3]`` whose luma lies within ``floor`` of the paving's (``[3]``) mixed
+    with white (lighter) or black (darker) until the difference is exactly ``floor`` -> ``[N,
+    3]``. Each keeps its side of the paving where that side has room, else takes the other;
+    the rest are returned unchanged. ``floor`` at most 0.5."""
+    w = jp.array(LUMA)
+    lp, lo = paving @ w, rgb @ w
+    lighter = jp.where(lo >= lp, lp + floor <= 1.0, lp - floor < 0.0)
+    target = jp.where(lighter, lp + floor, lp - floor)
+    t_up = (target - lo) / jp.maximum(1.0 - lo, 1e-6)        # rgb + t (1 - rgb)
+    t_down = 1.0 - target / jp.maximum(lo, 1e-6)             # rgb (1 - t)
+    out = jp.where(lighter[:, None], rgb + t_up[:, None] * (1.0 - rgb),
+                   rgb * (1.0 - t_down[:, None]))
+    return jp.where((jp.abs(lo - lp) < floor)[:, None], jp.clip(out, 0.0, 1.0), rgb)
 
 
 def _pedestrians(key, layout: Layout, cfg: SceneConfig, split: str, active: bool) -> dict:

@@ -13,6 +13,10 @@ the narrow train styles, the wide train styles; the suite's obstacle-task layout
 - ``luma``: the absolute difference of their Rec. 601 luma (0.299 R + 0.587 G + 0.114 B;
   median, and the share below 0.05: an obstacle a grey-level view barely separates).
 
+A last row shows the wide train styles with ``env.scene.obstacle_luma_min=luma_min`` (the
+obstacles pushed to at least that luma difference from their paving; ``luma_min=0`` leaves
+the row out).
+
 Colours before lighting (the renderer's shading and the palette's light gain scale both
 surfaces alike). The table goes to ``runs/obstacle-contrast-<stamp>/contrast.md`` beside its
 config.json (and to ``out``, if given).
@@ -39,6 +43,7 @@ class ObstacleContrastConfig:
     name: str = "obstacle-contrast"
     out_dir: str = "runs"
     scenes: int = 200                  # streets per style set (obstacle task, one route each)
+    luma_min: float = 0.1              # the last row's env.scene.obstacle_luma_min (0: no row)
     out: str = ""                      # also write the table to this file
 
 
@@ -57,14 +62,17 @@ def contrast(obstacle_rgb: np.ndarray, paving_rgb: np.ndarray) -> tuple[np.ndarr
     return np.linalg.norm(diff, axis=-1), np.abs(diff @ LUMA)
 
 
-def pairs(split: str, train_styles: str, scenes: int) -> tuple[np.ndarray, np.ndarray]:
+def pairs(split: str, train_styles: str, scenes: int,
+          luma_min: float = 0.0) -> tuple[np.ndarray, np.ndarray]:
     """Every active obstacle of the suite's obstacle-task layouts in these styles -> (its
     colour ``[N, 3]``, its street's paving colour ``[N, 3]``)."""
     import jax
 
     eps = evaluate.suite(evaluate.NavBenchConfig(scenes=scenes, routes=1), ("obstacle",))
-    lay = jax.device_get(evaluate.layouts(
-        evaluate.bench_env(split=split, train_styles=train_styles), eps))
+    env = evaluate.bench_env(split=split, train_styles=train_styles)
+    env = dataclasses.replace(env, scene=dataclasses.replace(env.scene,
+                                                             obstacle_luma_min=luma_min))
+    lay = jax.device_get(evaluate.layouts(env, eps))
     side = np.asarray(lay.palette.sidewalk)
     rgb, paving = [], []
     for colours, on in ((lay.box_rgb, lay.box_on), (lay.round_rgb, lay.round_on)):
@@ -74,14 +82,17 @@ def pairs(split: str, train_styles: str, scenes: int) -> tuple[np.ndarray, np.nd
     return np.concatenate(rgb), np.concatenate(paving)
 
 
-def table(scenes: int = 200) -> str:
-    """The Markdown table, one row per style set."""
+def table(scenes: int = 200, luma_min: float = 0.0) -> str:
+    """The Markdown table, one row per style set (and the floored wide styles)."""
     lines = [f"obstacle vs paving colour, the suite's obstacle-task layouts ({scenes} streets "
              f"per style set), every active obstacle", "",
              "| styles | obstacles | colour median | colour p10 | colour < 0.1 | luma median | "
              "luma < 0.05 |", "|---|---:|---:|---:|---:|---:|---:|"]
-    for label, split, styles in STYLES:
-        d, dl = contrast(*pairs(split, styles, scenes))
+    rows = [(label, split, styles, 0.0) for label, split, styles in STYLES]
+    if luma_min > 0:
+        rows.append((f"train, wide, obstacle_luma_min={luma_min:g}", "train", "wide", luma_min))
+    for label, split, styles, floor in rows:
+        d, dl = contrast(*pairs(split, styles, scenes, floor))
         lines.append(f"| {label} | {len(d)} | {np.median(d):.3f} | {np.percentile(d, 10):.3f} "
                      f"| {(d < 0.1).mean():.3f} | {np.median(dl):.3f} | {(dl < 0.05).mean():.3f} |")
     return "\n".join(lines)
@@ -90,7 +101,9 @@ def table(scenes: int = 200) -> str:
 def run(cfg: ObstacleContrastConfig) -> str:
     if cfg.scenes < 1:
         raise ConfigError("scenes must be >= 1")
-    text = table(cfg.scenes)
+    if not 0.0 <= cfg.luma_min <= 0.5:
+        raise ConfigError(f"luma_min: {cfg.luma_min} is not in [0, 0.5]")
+    text = table(cfg.scenes, cfg.luma_min)
     return report(cfg, "contrast.md", text)
 
 

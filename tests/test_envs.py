@@ -139,6 +139,24 @@ def test_heldout_differs(layouts):
     assert not np.allclose(np.asarray(tr.road_half), np.asarray(ho.road_half))
 
 
+def test_obstacle_luma_floor_by_hand():
+    """``scene.luma_floor``: colours within ``floor`` of the paving's luma are mixed with white
+    (their side has room) or black until the difference is exactly ``floor``; others stay."""
+    grey = lambda v: [v, v, v]
+    rgb = jp.array([grey(0.55), grey(0.45), grey(0.9), [1.0, 0.0, 0.0]])
+    out = np.asarray(scene.luma_floor(rgb, jp.array(grey(0.5)), 0.2))
+    np.testing.assert_allclose(out[:3], [grey(0.7), grey(0.3), grey(0.9)], atol=1e-6)
+    np.testing.assert_allclose(out[3], [1.0, 0.0, 0.0])        # red, luma 0.299: 0.201 off
+    # the same red on paving of luma 0.35: darker, scaled to luma 0.15
+    out = np.asarray(scene.luma_floor(rgb[3:], jp.array(grey(0.35)), 0.2))
+    np.testing.assert_allclose(out, [[0.15 / 0.299, 0.0, 0.0]], atol=1e-6)
+    # light paving: a lighter obstacle with no room above goes dark instead
+    out = np.asarray(scene.luma_floor(jp.array([grey(0.95)]), jp.array(grey(0.9)), 0.2))
+    np.testing.assert_allclose(out, [grey(0.7)], atol=1e-6)
+    with pytest.raises(ConfigError, match="scene.obstacle_luma_min"):
+        SceneConfig(obstacle_luma_min=0.6)
+
+
 def test_unknown_task_rejected():
     with pytest.raises(ValueError, match="flying"):
         scene.sample_layout(jax.random.PRNGKey(0), SceneConfig(), "flying", "train")

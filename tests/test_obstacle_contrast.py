@@ -33,7 +33,18 @@ def test_small_run_end_to_end(tmp_path):
     assert (tmp_path / "t.md").read_text() == text
     rows = {r.split("|")[1].strip(): [float(x) for x in r.split("|")[2:-1]]
             for r in text.splitlines() if r.startswith("| ") and "styles" not in r}
-    assert set(rows) == {label for label, _, _ in oc.STYLES}
+    floored = "train, wide, obstacle_luma_min=0.1"        # the default last row
+    assert set(rows) == {label for label, _, _ in oc.STYLES} | {floored}
     held, narrow = rows["held-out (the benchmark)"], rows["train, narrow"]
     assert min(held[0], narrow[0]) > 0                  # active obstacles in every set
     assert held[1] < narrow[1] and held[4] < narrow[4]  # colour and luma medians
+    # the floor: the same obstacles, none left within 0.05 (nor 0.1) of its paving's luma
+    wide = rows["train, wide"]
+    assert rows[floored][0] == wide[0] and rows[floored][5] == 0.0 < wide[5]
+    assert rows[floored][4] >= wide[4]
+    d, dl = oc.contrast(*oc.pairs("train", "wide", 12, 0.1))
+    assert dl.min() >= 0.1 - 1e-4
+    # the held-out split ignores the floor
+    for a, b in zip(oc.pairs("heldout", "narrow", 12), oc.pairs("heldout", "narrow", 12, 0.1),
+                    strict=True):
+        np.testing.assert_array_equal(a, b)
