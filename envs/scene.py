@@ -446,13 +446,15 @@ def _obstacles(key, layout: Layout, cfg: SceneConfig, split: str, active: bool) 
 
     ok = jax.lax.fori_loop(0, n_total, keep, ok)
     shade = 1.0 + jax.random.uniform(k[10], (n_total, 1), minval=-0.1, maxval=0.1)
-    rgb = jp.clip(jp.concatenate([rgb_b[kind_b], rgb_r[kind_r]]) * shade, 0, 1)
-    if split == "train" and cfg.obstacle_luma_min > 0:
-        rgb = luma_floor(rgb, layout.palette.sidewalk, cfg.obstacle_luma_min)
+    box_rgb = jp.clip(rgb_b[kind_b] * shade[:nb], 0, 1)
+    round_rgb = jp.clip(rgb_r[kind_r] * shade[nb:], 0, 1)
+    if split == "train" and cfg.obstacle_luma_min > 0:   # off: the program is unchanged
+        box_rgb = luma_floor(box_rgb, layout.palette.sidewalk, cfg.obstacle_luma_min)
+        round_rgb = luma_floor(round_rgb, layout.palette.sidewalk, cfg.obstacle_luma_min)
     return dict(box_pos=box_pos, box_yaw=box_yaw, box_half=box_half,
-                box_rgb=rgb[:nb], box_on=ok[:nb],
+                box_rgb=box_rgb, box_on=ok[:nb],
                 round_pos=round_pos, round_radius=round_radius, round_height=round_height,
-                round_rgb=rgb[nb:], round_on=ok[nb:])
+                round_rgb=round_rgb, round_on=ok[nb:])
 
 
 LUMA = (0.299, 0.587, 0.114)                   # Rec. 601 weights

@@ -425,7 +425,7 @@ def test_describe_rows():
     assert rows["reward.scales.arrival"] == ("float", 2000.0)
     assert rows["task"][1] == "both"
     assert "camera" not in rows and "scene" not in rows  # sections are flattened
-    assert len(rows) == 15 + 13 + 8 + 12   # env, scene, camera, reward keys
+    assert len(rows) == 15 + 14 + 8 + 12   # env, scene, camera, reward keys
 
 
 # --------------------------------------------------------------------------- property
