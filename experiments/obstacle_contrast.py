@@ -29,11 +29,12 @@ import sys
 
 import numpy as np
 
+from envs import scene
 from experiments import report
 from s2e_jax import cli, evaluate
 from s2e_jax.config import ConfigError
 
-LUMA = np.array([0.299, 0.587, 0.114])
+LUMA = np.array(scene.LUMA)            # Rec. 601, as the scene's luma floor uses
 STYLES = (("held-out (the benchmark)", "heldout", "narrow"), ("train, narrow", "train", "narrow"),
           ("train, wide", "train", "wide"))
 
