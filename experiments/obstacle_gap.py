@@ -2,7 +2,8 @@
 observations, binned by the distance to the obstacle ahead (CPU, a few minutes).
 
     python -m experiments.obstacle_gap policy=BC.msgpack [drive=expert|policy] \\
-        [scenes=26] [routes=1] [split=train|heldout] [out=gap.md]
+        [scenes=26] [routes=1] [split=train|heldout] [train_styles=narrow|wide|mixed] \\
+        [luma_min=0.1] [out=gap.md]
 
 One driver steers (``drive``: the expert, so the policy is scored on the expert's own
 states as in its training data, or the policy, so the expert is asked what it would do on
@@ -36,7 +37,7 @@ from typing import Literal
 import numpy as np
 
 from envs import expert
-from envs.config import TASKS
+from envs.config import TASKS, SceneConfig
 from envs.sidewalk import SidewalkEnv, yaw_rotate
 from experiments import report
 from s2e_jax import cli, evaluate
@@ -57,6 +58,8 @@ class ObstacleGapConfig:
     routes: int = 1
     steps: int = 150
     split: Literal["train", "heldout"] = "train"
+    train_styles: Literal["narrow", "wide", "mixed"] = "narrow"   # which styles split=train draws
+    luma_min: float = 0.0               # env.scene.obstacle_luma_min (train split only)
     task: Literal["obstacle", "both"] = "obstacle"
     goal: Literal["both", "point", "image", "none"] = "both"     # the goal the policy is given
     out: str = ""
@@ -164,13 +167,23 @@ def gap_table(out: dict, label: str) -> list[str]:
 def run(cfg: ObstacleGapConfig) -> str:
     if not cfg.policy:
         raise ConfigError("policy: give an exported policy (BC or RL)")
+    if cfg.split == "heldout" and (cfg.train_styles != "narrow" or cfg.luma_min):
+        raise ConfigError("train_styles / luma_min: the held-out styles are never changed "
+                          "(use split=train)")
+    SceneConfig(obstacle_luma_min=cfg.luma_min)          # checks its range (ConfigError)
     evaluate.check_policy(cfg.policy)          # before anything compiles
-    driver, _ = evaluate.load_driver(cfg.policy, "wheeled", cfg.goal, 0.0, split=cfg.split)
+    driver, _ = evaluate.load_driver(cfg.policy, "wheeled", cfg.goal, 0.0, split=cfg.split,
+                                     train_styles=cfg.train_styles)
+    scene = dataclasses.replace(driver.env_cfg.scene, obstacle_luma_min=cfg.luma_min)
+    driver = dataclasses.replace(driver, env_cfg=dataclasses.replace(driver.env_cfg, scene=scene))
     eps = evaluate.suite(evaluate.NavBenchConfig(scenes=cfg.scenes, routes=cfg.routes))
     sel = eps["task"] == TASKS.index(cfg.task)
     eps = {k: v[sel] for k, v in eps.items()}
     out = paired_steps(driver, eps, cfg.steps, cfg.drive)
-    lines = [f"{cfg.task} task, {cfg.split} styles, {int(sel.sum())} episodes, "
+    styles = (f"{cfg.split} styles" if cfg.split == "heldout" else
+              f"{cfg.train_styles} train styles"
+              + (f", obstacle luma floor {cfg.luma_min:g}" if cfg.luma_min else ""))
+    lines = [f"{cfg.task} task, {styles}, {int(sel.sum())} episodes, "
              f"{cfg.drive} drives, goal {cfg.goal}, {cfg.policy}", "",
              "| drives | obstacle ahead (m) | steps | exp \\|y\\| | pol \\|y\\| | turn agree (n) "
              "| gap | exp fwd | pol fwd | best gap | q best | q max |",

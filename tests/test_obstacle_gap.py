@@ -70,17 +70,19 @@ def test_gap_table_by_hand():
 @pytest.mark.slow
 def test_obstacle_gap_runs_on_the_suite(exported, tmp_path):
     """End to end at a tiny size: the table with its header in a run folder; with the policy
-    driving, the script runs the same way."""
+    driving (in the wide train styles with a luma floor), the script runs the same way."""
     from experiments import obstacle_gap
 
     path = exported[0]
+    styles = {"expert": [], "policy": ["train_styles=wide", "luma_min=0.1"]}
     for drive in ("expert", "policy"):
         assert obstacle_gap.main([f"policy={path}", f"drive={drive}", "scenes=1", "steps=3",
-                                  f"out_dir={tmp_path / drive}"]) == 0
+                                  f"out_dir={tmp_path / drive}", *styles[drive]]) == 0
         (run,) = (tmp_path / drive).glob("obstacle-gap-*")
         assert json.loads((run / "config.json").read_text())["drive"] == drive
         table = (run / "gap.md").read_text()
         assert f"{drive} drives" in table
+        assert ("wide train styles, obstacle luma floor 0.1" in table) == (drive == "policy")
         rows = [r for r in table.splitlines() if r.startswith(f"| {drive} |")]
         assert rows and sum(int(r.split("|")[3]) for r in rows) <= 3
 
@@ -90,3 +92,15 @@ def test_obstacle_gap_refuses_a_missing_policy(tmp_path, capsys):
 
     assert obstacle_gap.main([f"out_dir={tmp_path}"]) == 2
     assert "policy" in capsys.readouterr().err
+
+
+@pytest.mark.parametrize("args, key", [(["split=heldout", "train_styles=wide"], "train_styles"),
+                                       (["luma_min=0.7"], "scene.obstacle_luma_min")])
+def test_obstacle_gap_refuses_styles_it_cannot_draw(tmp_path, capsys, args, key):
+    """The held-out styles are never restyled, and the floor keeps its range: both refused
+    (exit 2, the key named) before a policy is read or anything compiles."""
+    from experiments import obstacle_gap
+
+    assert obstacle_gap.main([f"policy={tmp_path / 'absent.msgpack'}", f"out_dir={tmp_path}",
+                              *args]) == 2
+    assert key in capsys.readouterr().err
