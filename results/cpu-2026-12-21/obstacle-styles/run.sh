@@ -17,3 +17,5 @@ for goal in none both; do
   $G policy=$CLS goal=$goal train_styles=wide out=$D/cls10_wide_goal_$goal.md
   $G policy=$WIDE goal=$goal split=heldout out=$D/wide_bc_heldout_goal_$goal.md
 done
+# 2026-12-21 (thirty-third session): cls10 held-out, the camera only
+$G policy=$CLS goal=none split=heldout out=$D/cls10_heldout_goal_none.md
