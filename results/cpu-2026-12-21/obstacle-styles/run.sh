@@ -19,3 +19,8 @@ for goal in none both; do
 done
 # 2026-12-21 (thirty-third session): cls10 held-out, the camera only
 $G policy=$CLS goal=none split=heldout out=$D/cls10_heldout_goal_none.md
+# the RL policy of 2026-12-19 (RAM-PPO from cls10 in the narrow styles, 419 iterations; train
+# styles SR 0.48 -> 0.64, held-out 0.37 -> 0.13): its camera pathway in its styles and held-out
+RL=results/gpu-2026-12-19/rl-cls10/rl_full.msgpack
+$G policy=$RL goal=none train_styles=narrow out=$D/rl_cls10_narrow_goal_none.md
+$G policy=$RL goal=none split=heldout out=$D/rl_cls10_heldout_goal_none.md
