@@ -7,7 +7,11 @@ Every ``s2e eval`` run writes one line per episode; runs of the same suite (and 
 the episodes (scene, route, task), so two controllers can come from one run or two. Per task
 and pooled: ``b_only`` (episodes only B succeeds in), ``a_only``, and the two-sided exact
 binomial p-value of b_only against a_only (McNemar's exact test; the episodes both or
-neither succeed in carry no information about the difference). A file may be gzipped
+neither succeed in carry no information about the difference). Below it, how each
+controller's episodes end on the same episodes: success, arrived with too many collisions,
+left the sidewalk, fell, or ran out of steps, with the distance travelled over the route
+length and the steps per episode (a policy that slows down shows as time-outs and a short
+distance, not as collisions). A file may be gzipped
 (``episodes.jsonl.gz``, as kept under results/); a named ``X.jsonl`` that is missing is read
 from ``X.jsonl.gz`` if that exists. The table is written to
 ``runs/paired-success-<stamp>/paired.md`` beside its config.json (and to ``out``, if given).
@@ -71,6 +75,12 @@ def read_lines(path) -> list[str]:
 
 def load(paths) -> dict:
     """``{(task, scene, route): {controller: success}}`` with the suite label checked."""
+    return {k: {c: float(r["success"]) for c, r in v.items()}
+            for k, v in load_records(paths).items()}
+
+
+def load_records(paths) -> dict:
+    """``{(task, scene, route): {controller: episode line (dict)}}``, suite label checked."""
     eps: dict = defaultdict(dict)
     suites = set()
     for p in paths:
@@ -80,13 +90,57 @@ def load(paths) -> dict:
             try:
                 d = json.loads(line)
                 key = (d["task"], int(d["scene"]), int(d["route"]))
-                eps[key][d["controller"]] = float(d["success"])
+                float(d["success"])
+                eps[key][d["controller"]] = d
                 suites.add(d.get("suite", "?"))
             except (json.JSONDecodeError, KeyError, TypeError, ValueError) as e:
                 raise SystemExit(f"{p}:{n}: not an s2e eval episode line ({e})") from e
     if len(suites) > 1:
         raise SystemExit(f"episodes from different suites: {sorted(suites)}")
-    return eps
+    return dict(eps)
+
+
+# how an episode ends, first match (envs/sidewalk.py ends one on arrival, leaving the
+# walkable area or a fall, else at the step limit; NavBench-MJX counts collisions, never ends
+# on them)
+ENDINGS = ("success", "arrived, >= 3 collisions", "left the sidewalk", "fell", "timed out")
+
+
+def ending(d: dict) -> str:
+    """Which of ``ENDINGS`` an episode line is (``arrived`` / ``offwalk`` / ``fell`` 0 or 1;
+    lines written before a field existed count it as 0)."""
+    if d["success"] > 0.5:
+        return ENDINGS[0]
+    if d.get("arrived", 0.0) > 0.5:
+        return ENDINGS[1]
+    if d.get("offwalk", 0.0) > 0.5:
+        return ENDINGS[2]
+    if d.get("fell", 0.0) > 0.5:
+        return ENDINGS[3]
+    return ENDINGS[4]
+
+
+def endings(recs: dict, a: str, b: str) -> list[dict]:
+    """Per controller (``a``, ``b``) and task (and ``all``), over the episodes both ran: the
+    share of each of ``ENDINGS``, the mean distance travelled over the route length and the
+    mean steps (``nan`` where the lines lack ``travelled`` / ``path_len``)."""
+    both = [k for k, v in recs.items() if a in v and b in v]
+    rows = []
+    for task in [t for t in TASKS if any(k[0] == t for k in both)] + ["all"]:
+        keys = [k for k in both if task in ("all", k[0])]
+        for c in (a, b):
+            lines = [recs[k][c] for k in keys]
+            row = {"task": task, "controller": c, "n": len(lines)}
+            ends = [ending(d) for d in lines]
+            row.update({e: ends.count(e) / len(lines) for e in ENDINGS})
+            dist = [d["travelled"] / max(d["path_len"], 1e-6) for d in lines
+                    if "travelled" in d and "path_len" in d]
+            row["travelled / route"] = (sum(dist) / len(dist) if len(dist) == len(lines)
+                                        else float("nan"))
+            steps = [d["steps"] for d in lines if "steps" in d]
+            row["steps"] = sum(steps) / len(steps) if len(steps) == len(lines) else float("nan")
+            rows.append(row)
+    return rows
 
 
 def compare(eps: dict, a: str, b: str) -> list[dict]:
@@ -123,7 +177,11 @@ def run(cfg: PairedConfig) -> str:
         raise ConfigError("episodes: give the episodes.jsonl files of s2e eval runs")
     if not cfg.a or not cfg.b:
         raise ConfigError("a, b: give the two controllers' labels (a=bc b=full)")
-    text = table(compare(load(cfg.episodes), cfg.a, cfg.b))
+    recs = load_records(cfg.episodes)
+    eps = {k: {c: float(r["success"]) for c, r in v.items()} for k, v in recs.items()}
+    text = (table(compare(eps, cfg.a, cfg.b)) + "\nHow the episodes end (share of the "
+            "episodes; distance travelled over the route length; steps per episode):\n\n"
+            + table(endings(recs, cfg.a, cfg.b)))
     return report(cfg, "paired.md", text)
 
 

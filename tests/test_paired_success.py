@@ -64,3 +64,44 @@ def test_main_writes_the_table_into_a_run_folder(tmp_path, capsys):
     assert "| all | 1 |" in text and (tmp_path / "paired.md").read_text() == text
     assert ps.main([str(f), "a=bc"]) == 2
     assert "a, b: give" in capsys.readouterr().err
+
+
+def test_endings_by_hand(tmp_path):
+    """Each way an episode ends, on hand-made lines: a succeeds on both empty episodes;
+    b arrives with 3 collisions on one and runs out of steps on the other; on the obstacle
+    episode a leaves the sidewalk and b falls. The table comes after the McNemar one."""
+    def line(ctrl, task, scene, success, arrived=0.0, offwalk=0.0, fell=0.0,
+             travelled=10.0, steps=50.0):
+        return {"controller": ctrl, "task": task, "scene": scene, "route": 0,
+                "success": success, "arrived": arrived, "offwalk": offwalk, "fell": fell,
+                "travelled": travelled, "path_len": 20.0, "steps": steps,
+                "suite": "navbench-mjx-v1"}
+
+    rows = [line("a", "empty", 0, 1.0, arrived=1.0, travelled=20.0, steps=40.0),
+            line("a", "empty", 1, 1.0, arrived=1.0, travelled=20.0, steps=60.0),
+            line("b", "empty", 0, 0.0, arrived=1.0, travelled=22.0, steps=70.0),
+            line("b", "empty", 1, 0.0, travelled=4.0, steps=250.0),
+            line("a", "obstacle", 0, 0.0, offwalk=1.0, travelled=5.0, steps=20.0),
+            line("b", "obstacle", 0, 0.0, fell=1.0, travelled=2.0, steps=10.0)]
+    f = tmp_path / "episodes.jsonl"
+    f.write_text("".join(json.dumps(r) + "\n" for r in rows))
+    out = {(r["task"], r["controller"]): r for r in ps.endings(ps.load_records([f]), "a", "b")}
+    assert out["empty", "a"]["success"] == 1.0 and out["empty", "a"]["steps"] == 50.0
+    assert out["empty", "a"]["travelled / route"] == pytest.approx(1.0)
+    b = out["empty", "b"]
+    assert (b["success"], b["arrived, >= 3 collisions"], b["timed out"]) == (0.0, 0.5, 0.5)
+    assert b["travelled / route"] == pytest.approx((22 / 20 + 4 / 20) / 2)
+    assert b["steps"] == pytest.approx(160.0)
+    assert out["obstacle", "a"]["left the sidewalk"] == 1.0
+    assert out["obstacle", "b"]["fell"] == 1.0 and out["obstacle", "b"]["timed out"] == 0.0
+    everything = out["all", "b"]
+    assert everything["n"] == 3 and sum(everything[e] for e in ps.ENDINGS) == pytest.approx(1)
+    assert everything["fell"] == pytest.approx(1 / 3)
+    # an older line without the ending fields counts as a time-out, its distance unknown
+    old = {"controller": "a", "task": "empty", "scene": 0, "route": 0, "success": 0.0,
+           "suite": "navbench-mjx-v1"}
+    assert ps.ending(old) == "timed out"
+    text = ps.run(ps.PairedConfig(episodes=(str(f),), a="a", b="b",
+                                  out_dir=str(tmp_path / "runs")))
+    assert text.index("p (exact McNemar)") < text.index("How the episodes end")
+    assert "| all | b | 3 |" in text
