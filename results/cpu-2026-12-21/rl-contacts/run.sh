@@ -15,3 +15,7 @@ s2e export $R out=$W/rl_contacts.msgpack
 s2e eval --preset quick image_size=64 references= plots_per_task=0 policy=contacts=$W/rl_contacts.msgpack out_dir=$W/ev name=heldout
 gzip -n -c $(ls -d $W/ev/heldout-* | tail -1)/episodes.jsonl > $D/episodes_heldout_quick.jsonl.gz
 python -m experiments.paired_success results/cpu-2026-12-19/bc-wide-cls10/episodes_heldout_full.jsonl $D/episodes_heldout_quick.jsonl a=wide b=contacts out=$D/paired_heldout_quick.md
+# the same quick suite's episodes in the wide train styles (where it trained), BC and RL in one run
+s2e eval --preset quick image_size=64 references= plots_per_task=0 bench.split=train bench.train_styles=wide policy=wide=$P policy=contacts=$W/rl_contacts.msgpack out_dir=$W/ev name=trainwide
+gzip -n -c $(ls -d $W/ev/trainwide-* | tail -1)/episodes.jsonl > $D/episodes_trainwide_quick.jsonl.gz
+python -m experiments.paired_success $D/episodes_trainwide_quick.jsonl a=wide b=contacts out=$D/paired_trainwide_quick.md
