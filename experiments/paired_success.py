@@ -75,8 +75,12 @@ def read_lines(path) -> list[str]:
 
 def load(paths) -> dict:
     """``{(task, scene, route): {controller: success}}`` with the suite label checked."""
-    return {k: {c: float(r["success"]) for c, r in v.items()}
-            for k, v in load_records(paths).items()}
+    return successes(load_records(paths))
+
+
+def successes(recs: dict) -> dict:
+    """``load_records``'s lines reduced to ``{key: {controller: success}}``."""
+    return {k: {c: float(r["success"]) for c, r in v.items()} for k, v in recs.items()}
 
 
 def load_records(paths) -> dict:
@@ -90,7 +94,7 @@ def load_records(paths) -> dict:
             try:
                 d = json.loads(line)
                 key = (d["task"], int(d["scene"]), int(d["route"]))
-                float(d["success"])
+                float(d["success"])                 # present and a number
                 eps[key][d["controller"]] = d
                 suites.add(d.get("suite", "?"))
             except (json.JSONDecodeError, KeyError, TypeError, ValueError) as e:
@@ -124,10 +128,8 @@ def endings(recs: dict, a: str, b: str) -> list[dict]:
     """Per controller (``a``, ``b``) and task (and ``all``), over the episodes both ran: the
     share of each of ``ENDINGS``, the mean distance travelled over the route length and the
     mean steps (``nan`` where the lines lack ``travelled`` / ``path_len``)."""
-    both = [k for k, v in recs.items() if a in v and b in v]
     rows = []
-    for task in [t for t in TASKS if any(k[0] == t for k in both)] + ["all"]:
-        keys = [k for k in both if task in ("all", k[0])]
+    for task, keys in by_task([k for k, v in recs.items() if a in v and b in v]):
         for c in (a, b):
             lines = [recs[k][c] for k in keys]
             row = {"task": task, "controller": c, "n": len(lines)}
@@ -143,6 +145,13 @@ def endings(recs: dict, a: str, b: str) -> list[dict]:
     return rows
 
 
+def by_task(keys: list) -> list[tuple[str, list]]:
+    """``(task, its keys)`` for each task present in ``keys`` (``TASKS`` order), then
+    ``("all", keys)``."""
+    return [(t, [k for k in keys if k[0] == t]) for t in TASKS
+            if any(k[0] == t for k in keys)] + [("all", list(keys))]
+
+
 def compare(eps: dict, a: str, b: str) -> list[dict]:
     """Rows per task (and ``all``) over the episodes both controllers ran."""
     both = [k for k, v in eps.items() if a in v and b in v]
@@ -150,8 +159,7 @@ def compare(eps: dict, a: str, b: str) -> list[dict]:
         raise SystemExit(f"no episode has both {a!r} and {b!r} "
                          f"(controllers: {sorted({c for v in eps.values() for c in v})})")
     rows = []
-    for task in [t for t in TASKS if any(k[0] == t for k in both)] + ["all"]:
-        keys = [k for k in both if task in ("all", k[0])]
+    for task, keys in by_task(both):
         sa = [eps[k][a] > 0.5 for k in keys]
         sb = [eps[k][b] > 0.5 for k in keys]
         b_only = sum(y and not x for x, y in zip(sa, sb, strict=True))
@@ -178,8 +186,7 @@ def run(cfg: PairedConfig) -> str:
     if not cfg.a or not cfg.b:
         raise ConfigError("a, b: give the two controllers' labels (a=bc b=full)")
     recs = load_records(cfg.episodes)
-    eps = {k: {c: float(r["success"]) for c, r in v.items()} for k, v in recs.items()}
-    text = (table(compare(eps, cfg.a, cfg.b)) + "\nHow the episodes end (share of the "
+    text = (table(compare(successes(recs), cfg.a, cfg.b)) + "\nHow the episodes end (share of the "
             "episodes; distance travelled over the route length; steps per episode):\n\n"
             + table(endings(recs, cfg.a, cfg.b)))
     return report(cfg, "paired.md", text)
