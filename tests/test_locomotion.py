@@ -404,16 +404,33 @@ def test_shipped_go2_policy_walks_and_turns_on_the_cpu():
     assert 0.6 <= res["w"][1] <= 0.9 and np.linalg.norm(res["v"][1]) < 0.15
 
 
+
 @pytest.mark.slow
-def test_sidewalk_quadruped_walks_forward_on_its_legs():
+def test_shipped_g1_policy_walks_and_turns_on_the_cpu():
+    """assets/locomotion/g1.msgpack (7.3 min on one H100, 90M env steps, stopped before its
+    150M: the card says so): 3 s at 0.5 m/s forward and at 0.5 rad/s in place, 4 worlds, no
+    pushes: within 20% of the command, no fall."""
+    from s2e_jax import locomotion as job
+
+    pol = loco.load_policy(loco.shipped_policy("humanoid"))
+    assert pol.env_cfg.robot == "humanoid" and pol.card["env_steps"] >= 90_000_000
+    cmds = np.array([[0.5, 0.0, 0.0], [0.0, 0.0, 0.5]], np.float32)
+    res = job.track(pol.act, pol.env_cfg, cmds, worlds=4, seconds=3.0, pushes=False, seed=3)
+    assert res["fell"].max() == 0.0
+    assert 0.4 <= res["v"][0, 0] <= 0.6 and abs(res["v"][0, 1]) < 0.1, res["v"][0]
+    assert 0.4 <= res["w"][1] <= 0.6 and np.linalg.norm(res["v"][1]) < 0.1, res["w"][1]
+
+@pytest.mark.slow
+@pytest.mark.parametrize("robot,z_min", [("quadruped", 0.2), ("humanoid", 0.5)])
+def test_sidewalk_legged_robot_walks_forward_on_its_legs(robot, z_min):
     """The hierarchy with the shipped policy (the default of ``locomotion=legged``): ten
-    5 Hz steps of straight-ahead waypoints at 0.5 m/s move the trunk about 1 m forward,
-    upright, without a fall."""
+    5 Hz steps of straight-ahead waypoints at 0.5 m/s move the trunk (pelvis) about 1 m
+    forward, upright, without a fall."""
     from envs.config import CameraConfig, EnvConfig
     from envs.sidewalk import SidewalkEnv
     from tests.test_envs import TINY_SCENE
 
-    cfg = EnvConfig(robot="quadruped", locomotion="legged", task="empty", mode="eval",
+    cfg = EnvConfig(robot=robot, locomotion="legged", task="empty", mode="eval",
                     scene=TINY_SCENE, camera=CameraConfig(height=16, width=16, history=2))
     env = SidewalkEnv(cfg)
     act = jp.stack([0.1 * jp.arange(1, cfg.horizon + 1), jp.zeros(cfg.horizon)], -1)
@@ -427,5 +444,5 @@ def test_sidewalk_quadruped_walks_forward_on_its_legs():
     xy0, yaw0 = env.robot.pose(s0.data.qpos)
     xy, _ = env.robot.pose(s.data.qpos)
     ahead = float(jp.dot(xy - xy0, jp.array([jp.cos(yaw0), jp.sin(yaw0)])))
-    assert float(done.max()) == 0.0 and float(z.min()) > 0.2
+    assert float(done.max()) == 0.0 and float(z.min()) > z_min
     assert 0.6 < ahead < 1.3, ahead

@@ -8,8 +8,12 @@
 # sigma-0.25 term).
 BUDGET=${BUDGET:-575} W=${W:-.whl} source experiments/device/common.sh
 ROBOT=${ROBOT:-quadruped}; RES=""
-if [ -d .devrun/$ROBOT ]; then mkdir -p /tmp/runs; rm -rf /tmp/runs/loco-$ROBOT-carried
-  cp -r .devrun/$ROBOT /tmp/runs/loco-$ROBOT-carried; RES="resume=/tmp/runs/loco-$ROBOT-carried"; fi
+# FROM=<run folder in the tree> resumes a tracked run (e.g. results/gpu-2026-12-21/humanoid-loco/run,
+# its metrics gzipped) without carrying a second copy.
+RUN_IN=${FROM:-.devrun/$ROBOT}
+if [ -d $RUN_IN ]; then mkdir -p /tmp/runs; rm -rf /tmp/runs/loco-$ROBOT-carried
+  cp -r $RUN_IN /tmp/runs/loco-$ROBOT-carried; RES="resume=/tmp/runs/loco-$ROBOT-carried"
+  [ -f $RUN_IN/metrics.jsonl.gz ] && gunzip -f /tmp/runs/loco-$ROBOT-carried/metrics.jsonl.gz; fi
 [ -n "$RES" ] || [ ! -d /tmp/runs ] || R0=$(ls -d /tmp/runs/loco-$ROBOT-* 2>/dev/null | tail -1)
 [ -n "$R0" ] && RES="resume=$R0"
 timeout $(left 570) $S2E locomotion train robot=$ROBOT out_dir=/tmp/runs name=loco-$ROBOT \
