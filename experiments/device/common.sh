@@ -13,7 +13,9 @@
 # .whlmin without array_record (19 MB; grain and array_record are imported lazily):
 #   mkdir -p .whlrl && cp .whlmin/*.whl .whlrl/ && rm .whlrl/array_record-*.whl
 # On 2026-12-20 the tracked tree with .whlrl reached 64 MiB; the results' jsonl files are now
-# gzipped (57 MiB with .whlrl). Prefer BC=<tracked export> to a carried .devpol.
+# gzipped (57 MiB with .whlrl). Prefer BC=<tracked export> to a carried .devpol. On 2026-12-21
+# the tree (45.9 MB) plus .whlrl (19.4 MB) left 1.8 MB under the limit: before adding a policy
+# to results/, drop one the tree no longer needs (it stays in git history).
 set -x
 W=${W:-.whlmin}
 python3 -m pip install -q --no-index --no-deps --no-compile --no-cache-dir --upgrade --target /tmp/site $W/*.whl
