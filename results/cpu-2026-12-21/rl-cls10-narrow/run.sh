@@ -4,7 +4,8 @@
 # 419 iterations of 2,048 worlds, 2026-12-19); if 32 CPU worlds learn nothing here either, the
 # flat obstacle success of the wide run says nothing about the styles, only about the size.
 # Then the quick suite held-out and in its (narrow) train styles, paired against cls10 (on
-# 2026-12-21 the train-styles eval was stopped to free the CPU for the test suite: held-out only).
+# 2026-12-21 the train-styles eval was stopped to free the CPU for the test suite and rerun
+# alone after it, the same command).
 set -x
 export JAX_PLATFORMS=cpu
 D=results/cpu-2026-12-21/rl-cls10-narrow
