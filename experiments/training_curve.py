@@ -17,12 +17,12 @@ written to ``runs/training-curve-<stamp>/curve.md`` beside its config.json (and 
 from __future__ import annotations
 
 import dataclasses
-import gzip
 import json
 import pathlib
 
 from envs.config import TASKS
 from experiments import report
+from experiments.paired_success import read_lines
 from s2e_jax import cli
 from s2e_jax.config import ConfigError
 
@@ -49,22 +49,18 @@ COMMAND = cli.Command("experiments.training_curve", __doc__.split("\n")[0],
 def load_rows(path: str) -> list[dict]:
     """The iteration rows of one metrics.jsonl (or .jsonl.gz), sorted by ``step``."""
     p = pathlib.Path(path)
-    if not p.exists() and pathlib.Path(path + ".gz").exists():
-        p = pathlib.Path(path + ".gz")
-    if not p.exists():
+    if not p.exists() and not p.with_name(p.name + ".gz").exists():
         raise ConfigError(f"metrics: {path} does not exist")
-    opener = gzip.open if p.suffix == ".gz" else open
     rows = []
-    with opener(p, "rt") as f:
-        for n, line in enumerate(f, 1):
-            if not line.strip():
-                continue
-            try:
-                row = json.loads(line)
-            except json.JSONDecodeError as e:
-                raise ConfigError(f"metrics: {p} line {n} is not JSON ({e.msg})") from None
-            if "episodes" in row and "episode/success" in row and "step" in row:
-                rows.append(row)
+    for n, line in enumerate(read_lines(p), 1):
+        if not line.strip():
+            continue
+        try:
+            row = json.loads(line)
+        except json.JSONDecodeError as e:
+            raise ConfigError(f"metrics: {p} line {n} is not JSON ({e.msg})") from None
+        if "episodes" in row and "episode/success" in row and "step" in row:
+            rows.append(row)
     if not rows:
         raise ConfigError(f"metrics: {p} has no iteration rows (step, episodes, episode/success)"
                           ": is it the metrics.jsonl of an s2e finetune run?")

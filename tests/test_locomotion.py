@@ -389,36 +389,26 @@ def test_locomotion_eval_cli_reports_tracking(untrained_go2_policy, tmp_path, ca
 
 # -- the shipped walking policies ---------------------------------------------------------
 @pytest.mark.slow
-def test_shipped_go2_policy_walks_and_turns_on_the_cpu():
-    """assets/locomotion/go2.msgpack (trained on a GPU): 3 s at 0.75 m/s forward and at
-    0.75 rad/s in place, 4 worlds, no pushes: within 20% of the command, no fall."""
+@pytest.mark.parametrize("robot,speed,min_steps,finished", [
+    ("quadruped", 0.75, 100_000_000, True),     # go2.msgpack: one H200, 101.6M env steps
+    ("humanoid", 0.5, 90_000_000, False),       # g1.msgpack: one H100, 90.4M of its 150M
+])
+def test_shipped_policy_walks_and_turns_on_the_cpu(robot, speed, min_steps, finished):
+    """assets/locomotion/<robot>.msgpack (trained on a GPU; the card says how far): 3 s at
+    ``speed`` m/s forward and at ``speed`` rad/s in place, 4 worlds, no pushes: within 20%
+    of the command, sideways drift under 20% of it, no fall."""
     from s2e_jax import locomotion as job
 
-    path = loco.shipped_policy("quadruped")
-    pol = loco.load_policy(path)
-    assert pol.card["finished"] and pol.card["env_steps"] >= 100_000_000
-    cmds = np.array([[0.75, 0.0, 0.0], [0.0, 0.0, 0.75]], np.float32)
+    pol = loco.load_policy(loco.shipped_policy(robot))
+    assert pol.env_cfg.robot == robot and pol.card["env_steps"] >= min_steps
+    assert pol.card["finished"] or not finished
+    cmds = np.array([[speed, 0.0, 0.0], [0.0, 0.0, speed]], np.float32)
     res = job.track(pol.act, pol.env_cfg, cmds, worlds=4, seconds=3.0, pushes=False, seed=3)
     assert res["fell"].max() == 0.0
-    assert 0.6 <= res["v"][0, 0] <= 0.9 and abs(res["v"][0, 1]) < 0.15
-    assert 0.6 <= res["w"][1] <= 0.9 and np.linalg.norm(res["v"][1]) < 0.15
+    lo, hi, side = 0.8 * speed - 1e-6, 1.2 * speed + 1e-6, 0.2 * speed
+    assert lo <= res["v"][0, 0] <= hi and abs(res["v"][0, 1]) < side, res["v"][0]
+    assert lo <= res["w"][1] <= hi and np.linalg.norm(res["v"][1]) < side, res["w"][1]
 
-
-
-@pytest.mark.slow
-def test_shipped_g1_policy_walks_and_turns_on_the_cpu():
-    """assets/locomotion/g1.msgpack (7.3 min on one H100, 90M env steps, stopped before its
-    150M: the card says so): 3 s at 0.5 m/s forward and at 0.5 rad/s in place, 4 worlds, no
-    pushes: within 20% of the command, no fall."""
-    from s2e_jax import locomotion as job
-
-    pol = loco.load_policy(loco.shipped_policy("humanoid"))
-    assert pol.env_cfg.robot == "humanoid" and pol.card["env_steps"] >= 90_000_000
-    cmds = np.array([[0.5, 0.0, 0.0], [0.0, 0.0, 0.5]], np.float32)
-    res = job.track(pol.act, pol.env_cfg, cmds, worlds=4, seconds=3.0, pushes=False, seed=3)
-    assert res["fell"].max() == 0.0
-    assert 0.4 <= res["v"][0, 0] <= 0.6 and abs(res["v"][0, 1]) < 0.1, res["v"][0]
-    assert 0.4 <= res["w"][1] <= 0.6 and np.linalg.norm(res["v"][1]) < 0.1, res["w"][1]
 
 @pytest.mark.slow
 @pytest.mark.parametrize("robot,z_min", [("quadruped", 0.2), ("humanoid", 0.5)])
