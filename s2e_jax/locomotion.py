@@ -347,6 +347,20 @@ def tracking_report(commands: np.ndarray, res: dict[str, np.ndarray]) -> dict[st
                                                   strict=True)]}
 
 
+def train_wall_s(rows: list[dict]) -> float:
+    """Training wall clock over all stages of a run: each resumed stage restarts ``wall_s`` at
+    zero, so the total is the sum of each stage's last (largest) ``wall_s``."""
+    total, last = 0.0, None
+    for r in rows:
+        w = r.get("wall_s")
+        if w is None:
+            continue
+        if last is not None and w < last:
+            total += last
+        last = w
+    return total + (last or 0.0)
+
+
 def _card(cfg, env, params, steps, run_dir) -> dict:
     policy = inference_fn(cfg.ppo.policy_hidden, cfg.ppo.value_hidden, env.observation_size,
                           env.action_size, (params[0], params[1]))
@@ -358,7 +372,7 @@ def _card(cfg, env, params, steps, run_dir) -> dict:
     rep = tracking_report(cmds, res)
     rows = [json.loads(line) for line in (run_dir / "metrics.jsonl").read_text().splitlines()
             if line.strip()]
-    wall = max((r.get("wall_s", 0.0) for r in rows), default=0.0)
+    wall = train_wall_s(rows)
     sps = [r["env_steps_per_s"] for r in rows if "env_steps_per_s" in r]
     return {"env_steps": int(steps), "finished": bool(steps >= cfg.ppo.num_timesteps),
             "train_wall_s": float(wall),

@@ -290,6 +290,15 @@ def test_config_errors():
 
 
 @pytest.mark.slow
+def test_train_wall_clock_sums_resumed_stages():
+    from s2e_jax.locomotion import train_wall_s
+
+    rows = [{"step": 1, "wall_s": 10.0}, {"step": 2, "wall_s": 30.0}, {"step": 2, "x": 1},
+            {"step": 3, "wall_s": 5.0}, {"step": 4, "wall_s": 12.5}]   # resumed at step 3
+    assert train_wall_s(rows) == 42.5
+    assert train_wall_s([{"step": 1, "wall_s": 7.0}]) == 7.0 and train_wall_s([]) == 0.0
+
+
 def test_tiny_training_run_resume_and_policy_file(tmp_path):
     from s2e_jax import locomotion as job
     from s2e_jax.run import read_metrics
@@ -309,6 +318,8 @@ def test_tiny_training_run_resume_and_policy_file(tmp_path):
     pol = job.load_policy(run_dir / "policy.msgpack")
     card = json.loads((run_dir / "policy.json").read_text())["card"]
     assert card["env_steps"] == tiny.ppo.num_timesteps and 0 <= card["fall_rate"] <= 1
+    walls = [r["wall_s"] for r in read_metrics(run_dir) if "wall_s" in r]
+    assert card["train_wall_s"] > max(walls)    # both stages counted, not the longest one
     env = loco.JoystickEnv(pol.env_cfg)
     s = env.reset(jax.random.PRNGKey(0))
     a = jax.jit(pol.act)(s.obs)

@@ -8,7 +8,8 @@
 # sigma-0.25 term).
 BUDGET=${BUDGET:-575} W=${W:-.whl} source experiments/device/common.sh
 ROBOT=${ROBOT:-quadruped}; RES=""
-# FROM=<run folder in the tree> resumes a tracked run (e.g. results/gpu-2026-12-21/humanoid-loco/run,
+# FROM=<run folder in the tree, with its checkpoints/> resumes a tracked run (its checkpoint restored
+# from git as its CHECKPOINT.md says, e.g. results/gpu-2026-12-21/humanoid-loco/run,
 # its metrics gzipped) without carrying a second copy.
 RUN_IN=${FROM:-.devrun/$ROBOT}
 if [ -d $RUN_IN ]; then mkdir -p /tmp/runs; rm -rf /tmp/runs/loco-$ROBOT-carried
