@@ -2,6 +2,7 @@
 
     python -m experiments.paired_success runs/navbench-<stamp>/episodes.jsonl \\
         [more episodes.jsonl ...] a=bc b=full [out=paired.md]
+    python -m experiments.paired_success first/episodes.jsonl again/episodes.jsonl a=bc@1 b=bc@2
 
 Every ``s2e eval`` run writes one line per episode; runs of the same suite (and split) share
 the episodes (scene, route, task), so two controllers can come from one run or two. Per task
@@ -84,10 +85,16 @@ def successes(recs: dict) -> dict:
 
 
 def load_records(paths) -> dict:
-    """``{(task, scene, route): {controller: episode line (dict)}}``, suite label checked."""
+    """``{(task, scene, route): {controller: episode line (dict)}}``, suite label checked.
+
+    Every controller is also filed as ``NAME@I``, I the 1-based position of its file, so the
+    same controller from two runs (a repeat of one eval) can be paired: ``a=bc@1 b=bc@2``. A
+    name found in more than one file keeps only its ``@I`` labels (pairing it by the bare
+    name would silently pick one file)."""
     eps: dict = defaultdict(dict)
     suites = set()
-    for p in paths:
+    owners: dict = defaultdict(set)
+    for i, p in enumerate(paths, 1):
         for n, line in enumerate(read_lines(p), 1):
             if not line.strip():
                 continue
@@ -96,11 +103,17 @@ def load_records(paths) -> dict:
                 key = (d["task"], int(d["scene"]), int(d["route"]))
                 float(d["success"])                 # present and a number
                 eps[key][d["controller"]] = d
+                eps[key][f"{d['controller']}@{i}"] = d
+                owners[d["controller"]].add(i)
                 suites.add(d.get("suite", "?"))
             except (json.JSONDecodeError, KeyError, TypeError, ValueError) as e:
                 raise SystemExit(f"{p}:{n}: not an s2e eval episode line ({e})") from e
     if len(suites) > 1:
         raise SystemExit(f"episodes from different suites: {sorted(suites)}")
+    shared = {c for c, files in owners.items() if len(files) > 1}
+    for v in eps.values():
+        for c in shared & set(v):
+            del v[c]
     return dict(eps)
 
 
@@ -156,8 +169,12 @@ def compare(eps: dict, a: str, b: str) -> list[dict]:
     """Rows per task (and ``all``) over the episodes both controllers ran."""
     both = [k for k, v in eps.items() if a in v and b in v]
     if not both:
-        raise SystemExit(f"no episode has both {a!r} and {b!r} "
-                         f"(controllers: {sorted({c for v in eps.values() for c in v})})")
+        names = sorted({c for v in eps.values() for c in v})
+        bare = [c for c in names if "@" not in c]
+        twice = sorted({c.split("@")[0] for c in names if "@" in c} - set(bare))
+        hint = (f"; {', '.join(twice)} in more than one file: name it NAME@I (I: the file's "
+                f"position)" if {a, b} & set(twice) else "")
+        raise SystemExit(f"no episode has both {a!r} and {b!r} (controllers: {bare}{hint})")
     rows = []
     for task, keys in by_task(both):
         sa = [eps[k][a] > 0.5 for k in keys]

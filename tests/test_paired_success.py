@@ -105,3 +105,26 @@ def test_endings_by_hand(tmp_path):
                                   out_dir=str(tmp_path / "runs")))
     assert text.index("p (exact McNemar)") < text.index("How the episodes end")
     assert "| all | b | 3 |" in text
+
+
+def test_the_same_controller_from_two_files_pairs_by_file_position(tmp_path):
+    """A repeat of one eval: ``bc`` in both files is refused by its bare name (it would pick
+    one file silently) and paired as ``bc@1`` / ``bc@2``; a name in one file keeps both labels."""
+    def write(name, successes, extra=()):
+        rows = [{"controller": "bc", "task": "empty", "scene": i, "route": 0,
+                 "success": float(s), "suite": "navbench-mjx-v1"}
+                for i, s in enumerate(successes)]
+        rows += [{"controller": c, "task": "empty", "scene": 0, "route": 0, "success": 1.0,
+                  "suite": "navbench-mjx-v1"} for c in extra]
+        f = tmp_path / name
+        f.write_text("".join(json.dumps(r) + "\n" for r in rows))
+        return f
+
+    first, again = write("first.jsonl", (1, 1, 0, 0), ("rl",)), write("again.jsonl", (1, 0, 1, 1))
+    eps = ps.load([first, again])
+    (row,) = [r for r in ps.compare(eps, "bc@1", "bc@2") if r["task"] == "all"]
+    assert (row["bc@2 only"], row["bc@1 only"], row["n"]) == (2, 1, 4)
+    with pytest.raises(SystemExit, match="bc in more than one file: name it NAME@I"):
+        ps.compare(eps, "bc", "rl")
+    (row,) = [r for r in ps.compare(eps, "bc@1", "rl") if r["task"] == "all"]
+    assert row["n"] == 1 and ps.compare(eps, "rl", "rl@1")[-1]["n"] == 1
