@@ -10,7 +10,12 @@ evaluation the job logs TensorBoard / metrics.jsonl, saves ``checkpoints/<step>.
 (normaliser, policy and value parameters) and checks the time box. ``resume=RUN`` continues
 from the last checkpoint's parameters and step count; brax's optimiser moments and worlds
 start afresh in each call (brax's trainer does not expose them), so a resumed run is the same
-policy, not the same bitwise trajectory. Every call ends by writing the latest policy as
+policy, not the same bitwise trajectory. Each call's first episodes end at staggered steps
+(``ppo.staggered_start``: every world's episode clock starts at a random step, the first
+episode truncated, as legged_gym does): otherwise all worlds, reset together, end their
+episodes together every ``episode_steps`` once the policy rarely falls, and the training
+log's per-window episode statistics swing with those waves (only falls end in the windows
+between). Every call ends by writing the latest policy as
 ``policy.msgpack`` + ``policy.json`` (config and training card: steps, ``finished``, wall
 clock, card, tracking errors, falls), the format shipped in ``assets/locomotion/``.
 """
@@ -26,6 +31,7 @@ from typing import Any, Literal
 import jax
 import jax.numpy as jp
 import numpy as np
+from brax import envs as brax_envs
 
 import envs
 from envs.locomotion import (
@@ -62,6 +68,7 @@ class LocoPPOConfig:
     policy_hidden: tuple[int, ...] = (512, 256, 128)
     value_hidden: tuple[int, ...] = (512, 256, 128)
     num_evals: int = 20          # checkpoints (and time-box checks) per run
+    staggered_start: bool = True  # first episode clocks start at random steps (module doc)
 
 
 @dataclasses.dataclass(frozen=True)
@@ -263,6 +270,7 @@ def _train(cfg, env, run_, restore, done_steps, left, stop, t0, ppo_train, progr
             max_grad_norm=p.max_grad_norm, reward_scaling=p.reward_scaling,
             normalize_observations=True, network_factory=_network_factory(p),
             seed=cfg.seed + done_steps, restore_params=restore, run_evals=False,
+            wrap_env_fn=_wrap_for_training(p.staggered_start),
             log_training_metrics=True,
             training_metrics_steps=max(p.num_envs * p.unroll_length, p.num_timesteps // 100),
             progress_fn=on_progress, policy_params_fn=on_params)
@@ -345,6 +353,33 @@ def tracking_report(commands: np.ndarray, res: dict[str, np.ndarray]) -> dict[st
                              "fell": float(f)}
                             for c, v, w, f in zip(commands, res["v"], res["w"], res["fell"],
                                                   strict=True)]}
+
+
+class StaggeredStart(brax_envs.Wrapper):
+    """Around brax's training wrappers: ``reset`` sets each world's episode clock
+    (``info["steps"]``, brax's ``EpisodeWrapper``) to a random step in [0, episode_length),
+    so the first episodes are truncated at staggered times; auto-resets then start at 0."""
+
+    def __init__(self, env, episode_length: int):
+        super().__init__(env)
+        self.episode_length = int(episode_length)
+
+    def reset(self, rng: jax.Array):
+        state = self.env.reset(rng)
+        flat = rng.reshape(-1, rng.shape[-1])
+        start = jax.vmap(lambda k: jax.random.randint(jax.random.fold_in(k, 0x5747), (), 0,
+                                                      self.episode_length))(flat)
+        steps = state.info["steps"]
+        state.info["steps"] = start.reshape(steps.shape).astype(steps.dtype)
+        return state
+
+
+def _wrap_for_training(staggered: bool):
+    """brax's ``wrap_env_fn``: its usual training wrappers, then ``StaggeredStart``."""
+    def wrap(env, episode_length=1000, action_repeat=1, randomization_fn=None):
+        env = brax_envs.training.wrap(env, episode_length, action_repeat, randomization_fn)
+        return StaggeredStart(env, episode_length) if staggered else env
+    return wrap
 
 
 def train_wall_s(rows: list[dict]) -> float:

@@ -299,6 +299,26 @@ def test_train_wall_clock_sums_resumed_stages():
     assert train_wall_s([{"step": 1, "wall_s": 7.0}]) == 7.0 and train_wall_s([]) == 0.0
 
 
+@pytest.mark.slow
+def test_staggered_start_spreads_the_first_episode_clocks(go2):
+    """brax's training wrappers reset every world's clock to 0, so all first episodes would
+    end together; ``StaggeredStart`` draws each in [0, episode_length), the same for a seed,
+    and the clock then counts on (brax's auto-reset starts later episodes at 0)."""
+    from s2e_jax import locomotion as job
+
+    env = go2[0]
+    rngs = jax.random.split(jax.random.PRNGKey(3), 16)
+    plain = job._wrap_for_training(False)(env, episode_length=50)
+    staggered = job._wrap_for_training(True)(env, episode_length=50)
+    assert np.all(np.asarray(jax.jit(plain.reset)(rngs).info["steps"]) == 0)
+    s = jax.jit(staggered.reset)(rngs)
+    start = np.asarray(s.info["steps"])
+    assert start.min() >= 0 and start.max() < 50 and len(set(start.tolist())) >= 8
+    np.testing.assert_array_equal(start, np.asarray(jax.jit(staggered.reset)(rngs).info["steps"]))
+    s1 = jax.jit(staggered.step)(s, jp.zeros((16, env.action_size)))
+    np.testing.assert_array_equal(np.asarray(s1.info["steps"]), start + 1)
+
+
 def test_tiny_training_run_resume_and_policy_file(tmp_path):
     from s2e_jax import locomotion as job
     from s2e_jax.run import read_metrics
