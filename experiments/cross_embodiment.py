@@ -11,7 +11,8 @@ each legged robot walks on its simulated legs under its shipped walking policy
 says which. Every controller runs the same episodes on every robot. Outputs, beside
 ``s2e eval``'s in ``runs/cross-embodiment-<stamp>/``: ``cross_embodiment.md`` with, per
 task, rows robot x controller (SR with its Wilson interval, RC, SPL, CT, falls) and, per
-policy, the exact McNemar test of each robot against the first robot on the same episodes.
+policy, the exact McNemar test of each robot against the first robot on the same episodes
+(with two robots or more) and of each controller against the first one, per robot.
 """
 
 from __future__ import annotations
@@ -125,9 +126,10 @@ def run(cfg: CrossEmbodimentConfig) -> dict:
             f"locomotion per robot in brackets (legged: simulated legs under the shipped "
             f"walking policy, a fall ends the episode; ideal: a planar base). SR with its "
             f"Wilson 95% interval; RC, SPL, CT (collisions), falls: means.")
-    md = (head + "\n\n" + table(results, locomotion, cfg.tasks)
-          + "\n### paired: each robot against " + cfg.robots[0] + "\n\n"
-          + paired(episodes, list(results), list(cfg.robots)))
+    md = head + "\n\n" + table(results, locomotion, cfg.tasks)
+    if len(cfg.robots) > 1:
+        md += ("\n### paired: each robot against " + cfg.robots[0] + "\n\n"
+               + paired(episodes, list(results), list(cfg.robots)))
     if len(results) > 1:
         md += (f"\n### paired: each controller against {next(iter(results))}, per robot\n\n"
                + paired_controllers(episodes, list(results), list(cfg.robots)))
