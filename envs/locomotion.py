@@ -36,7 +36,8 @@ import numpy as np
 from envs._mjx import mjx  # before brax, which imports mujoco.mjx (envs/_mjx.py)
 
 # isort: split
-from brax.envs.base import Env, State
+from brax.envs.base import Env, State, Wrapper
+from brax.envs.wrappers import training as brax_training
 from brax.training.acme import running_statistics, specs
 from brax.training.agents.ppo import networks as ppo_networks
 from flax import serialization
@@ -333,6 +334,33 @@ class JoystickEnv(Env):
             data.actuator_force, info["friction"][None], info["body_mass"][self._root][None],
             info["push"], jp.stack([info["cmd_left"], info["push_left"]])])
         return {"state": state, "privileged_state": priv}
+
+
+class StaggeredStart(Wrapper):
+    """Around brax's training wrappers: ``reset`` sets each world's episode clock
+    (``info["steps"]``, brax's ``EpisodeWrapper``) to a random step in [0, episode_length),
+    so the first episodes are truncated at staggered times; auto-resets then start at 0."""
+
+    def __init__(self, env, episode_length: int):
+        super().__init__(env)
+        self.episode_length = int(episode_length)
+
+    def reset(self, rng: jax.Array):
+        state = self.env.reset(rng)
+        flat = rng.reshape(-1, rng.shape[-1])
+        start = jax.vmap(lambda k: jax.random.randint(jax.random.fold_in(k, 0x5747), (), 0,
+                                                      self.episode_length))(flat)
+        steps = state.info["steps"]
+        state.info["steps"] = start.reshape(steps.shape).astype(steps.dtype)
+        return state
+
+
+def wrap_for_training(staggered: bool):
+    """brax's ``wrap_env_fn``: its usual training wrappers, then ``StaggeredStart``."""
+    def wrap(env, episode_length=1000, action_repeat=1, randomization_fn=None):
+        env = brax_training.wrap(env, episode_length, action_repeat, randomization_fn)
+        return StaggeredStart(env, episode_length) if staggered else env
+    return wrap
 
 
 def gravity_in_body(data: mjx.Data, root: int) -> jax.Array:

@@ -31,7 +31,6 @@ from typing import Any, Literal
 import jax
 import jax.numpy as jp
 import numpy as np
-from brax import envs as brax_envs
 
 import envs
 from envs.locomotion import (
@@ -44,6 +43,7 @@ from envs.locomotion import (
     load_policy,
     make_networks,
     save_params,
+    wrap_for_training,
 )
 from envs.typed_config import ConfigError, to_dict
 from s2e_jax.run import Run, StopSignal, free_compiled, progress
@@ -270,7 +270,7 @@ def _train(cfg, env, run_, restore, done_steps, left, stop, t0, ppo_train, progr
             max_grad_norm=p.max_grad_norm, reward_scaling=p.reward_scaling,
             normalize_observations=True, network_factory=_network_factory(p),
             seed=cfg.seed + done_steps, restore_params=restore, run_evals=False,
-            wrap_env_fn=_wrap_for_training(p.staggered_start),
+            wrap_env_fn=wrap_for_training(p.staggered_start),
             log_training_metrics=True,
             training_metrics_steps=max(p.num_envs * p.unroll_length, p.num_timesteps // 100),
             progress_fn=on_progress, policy_params_fn=on_params)
@@ -353,33 +353,6 @@ def tracking_report(commands: np.ndarray, res: dict[str, np.ndarray]) -> dict[st
                              "fell": float(f)}
                             for c, v, w, f in zip(commands, res["v"], res["w"], res["fell"],
                                                   strict=True)]}
-
-
-class StaggeredStart(brax_envs.Wrapper):
-    """Around brax's training wrappers: ``reset`` sets each world's episode clock
-    (``info["steps"]``, brax's ``EpisodeWrapper``) to a random step in [0, episode_length),
-    so the first episodes are truncated at staggered times; auto-resets then start at 0."""
-
-    def __init__(self, env, episode_length: int):
-        super().__init__(env)
-        self.episode_length = int(episode_length)
-
-    def reset(self, rng: jax.Array):
-        state = self.env.reset(rng)
-        flat = rng.reshape(-1, rng.shape[-1])
-        start = jax.vmap(lambda k: jax.random.randint(jax.random.fold_in(k, 0x5747), (), 0,
-                                                      self.episode_length))(flat)
-        steps = state.info["steps"]
-        state.info["steps"] = start.reshape(steps.shape).astype(steps.dtype)
-        return state
-
-
-def _wrap_for_training(staggered: bool):
-    """brax's ``wrap_env_fn``: its usual training wrappers, then ``StaggeredStart``."""
-    def wrap(env, episode_length=1000, action_repeat=1, randomization_fn=None):
-        env = brax_envs.training.wrap(env, episode_length, action_repeat, randomization_fn)
-        return StaggeredStart(env, episode_length) if staggered else env
-    return wrap
 
 
 def train_wall_s(rows: list[dict]) -> float:

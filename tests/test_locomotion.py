@@ -304,12 +304,10 @@ def test_staggered_start_spreads_the_first_episode_clocks(go2):
     """brax's training wrappers reset every world's clock to 0, so all first episodes would
     end together; ``StaggeredStart`` draws each in [0, episode_length), the same for a seed,
     and the clock then counts on (brax's auto-reset starts later episodes at 0)."""
-    from s2e_jax import locomotion as job
-
     env = go2[0]
     rngs = jax.random.split(jax.random.PRNGKey(3), 16)
-    plain = job._wrap_for_training(False)(env, episode_length=50)
-    staggered = job._wrap_for_training(True)(env, episode_length=50)
+    plain = loco.wrap_for_training(False)(env, episode_length=50)
+    staggered = loco.wrap_for_training(True)(env, episode_length=50)
     assert np.all(np.asarray(jax.jit(plain.reset)(rngs).info["steps"]) == 0)
     s = jax.jit(staggered.reset)(rngs)
     start = np.asarray(s.info["steps"])
