@@ -16,8 +16,8 @@
 # gzipped (57 MiB with .whlrl). Prefer BC=<tracked export> to a carried .devpol. On 2026-12-21
 # the tree (45.9 MB) plus .whlrl (19.4 MB) left 1.8 MB under the limit: before adding a policy
 # to results/, drop one the tree no longer needs (it stays in git history). Thirty-fifth session:
-# 46.7 MB + 19.4 MB, 1.0 MB under; a candidate to drop is results/gpu-2026-12-20/rl-widebc-long/
-# rl_widebc_206.msgpack (2 MB; the 340-iteration policy beside it is the one cited).
+# 46.7 MB + 19.4 MB, 1.0 MB under; then results/gpu-2026-12-20/rl-widebc-long/rl_widebc_206.msgpack
+# (2 MB) left the tree (its POLICY_206.md says how to get it back): 3.0 MB under.
 set -x
 W=${W:-.whlmin}
 python3 -m pip install -q --no-index --no-deps --no-compile --no-cache-dir --upgrade --target /tmp/site $W/*.whl
