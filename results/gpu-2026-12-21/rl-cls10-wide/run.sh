@@ -13,3 +13,8 @@ BC=results/cpu-2026-12-19/bc-cls-weight/bc_cls10.msgpack W=.whlrl METHOD=full ST
 #   s2e eval out_dir=/tmp/rl name=repeat --policy bc=$POL references= plots_per_task=0
 # Paired tables (this folder): python -m experiments.paired_success $R/episodes_<x>.jsonl.gz a=bc b=wide out=$R/paired_<x>.md
 # Training curve: python -m experiments.training_curve $R/metrics.jsonl.gz window=40
+# On the CPU afterwards (2-core, thirty-fifth session): the quick suite in the wide train styles
+# (where the run trained), the exported policy against cls10:
+#   s2e eval --preset quick image_size=64 references= plots_per_task=0 bench.split=train bench.train_styles=wide \
+#     policy=cls10=$BC policy=wide=$R/rl_wide.msgpack out_dir=/tmp/ewide name=trainwide
+#   -> episodes_trainwide_quick_cpu.jsonl.gz, paired_trainwide_quick_cpu.md
