@@ -46,7 +46,7 @@ from envs.locomotion import (
     wrap_for_training,
 )
 from envs.typed_config import ConfigError, to_dict
-from s2e_jax.run import Run, StopSignal, free_compiled, progress
+from s2e_jax.run import Run, StopSignal, free_compiled, progress, read_metrics
 
 
 @dataclasses.dataclass(frozen=True)
@@ -378,8 +378,7 @@ def _card(cfg, env, params, steps, run_dir) -> dict:
     res = track(act, cfg.env, cmds, worlds=cfg.eval_worlds, seconds=cfg.eval_seconds,
                 pushes=True, seed=cfg.seed + 1)
     rep = tracking_report(cmds, res)
-    rows = [json.loads(line) for line in (run_dir / "metrics.jsonl").read_text().splitlines()
-            if line.strip()]
+    rows = read_metrics(run_dir)
     wall = train_wall_s(rows)
     sps = [r["env_steps_per_s"] for r in rows if "env_steps_per_s" in r]
     return {"env_steps": int(steps), "finished": bool(steps >= cfg.ppo.num_timesteps),
