@@ -56,8 +56,10 @@ class LocoRewardConfig:
     tracking_ang_vel: float = 0.5     # exp(-(cmd_wz - w_z)^2 / sigma)
     # exp(-|cmd_xy - v_xy|^2 / tracking_sigma_fine): the slow end's gradient. With sigma 0.25
     # standing still at a 0.1 m/s command keeps 96% of tracking_lin_vel (exp(-0.04)), with
-    # sigma_fine 0.02 61% (exp(-0.5)). 0 (off) in the shipped policies (BENCHMARKS.md, issue 18)
-    tracking_lin_vel_fine: float = 0.0
+    # sigma_fine 0.02 61% (exp(-0.5)). On for the quadruped since 2026-12-21 (its 0.1 m/s
+    # commands went from standing still to 72%); off for the humanoid, whose gait clock
+    # already steps at the slow end (BENCHMARKS.md, issue 18)
+    tracking_lin_vel_fine: float = 1.0
     lin_vel_z: float = -0.5           # v_z^2
     ang_vel_xy: float = -0.05         # |w_xy|^2
     orientation: float = -5.0         # |gravity_xy in the body frame|^2
@@ -152,10 +154,10 @@ HUMANOID_DEFAULTS: dict[str, Any] = {
     "swing_height": 0.12, "air_time_target": 0.3, "gait_hz": (1.25, 1.5),
     "tracking_sigma": 0.25,
     "command": {"vx": (-0.5, 1.0), "vy": (-0.4, 0.4), "wz": (-1.0, 1.0)},
-    "reward": {"tracking_ang_vel": 0.75, "ang_vel_xy": -0.15, "orientation": -2.0,
-               "pose": 0.25, "feet_air_time": 2.0, "feet_clearance": 0.0, "feet_slip": -0.25,
-               "feet_phase": 1.0, "termination": -100.0, "torques": -2.5e-5, "energy": 0.0,
-               "alive": 0.0, "base_height": -10.0},
+    "reward": {"tracking_ang_vel": 0.75, "tracking_lin_vel_fine": 0.0, "ang_vel_xy": -0.15,
+               "orientation": -2.0, "pose": 0.25, "feet_air_time": 2.0, "feet_clearance": 0.0,
+               "feet_slip": -0.25, "feet_phase": 1.0, "termination": -100.0, "torques": -2.5e-5,
+               "energy": 0.0, "alive": 0.0, "base_height": -10.0},
     "randomize": {"push_every_s": (5.0, 10.0)},
 }
 

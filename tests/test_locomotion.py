@@ -419,8 +419,8 @@ def test_locomotion_eval_cli_reports_tracking(untrained_go2_policy, tmp_path, ca
 # -- the shipped walking policies ---------------------------------------------------------
 @pytest.mark.slow
 @pytest.mark.parametrize("robot,speed,min_steps,finished", [
-    ("quadruped", 0.75, 100_000_000, True),     # go2.msgpack: one H200, 101.6M env steps
-    ("humanoid", 0.5, 90_000_000, False),       # g1.msgpack: one H100, 90.4M of its 150M
+    ("quadruped", 0.75, 100_000_000, True),     # go2.msgpack: one H100, 101.6M env steps
+    ("humanoid", 0.5, 150_000_000, True),       # g1.msgpack: one H100 + one H200, 150.7M
 ])
 def test_shipped_policy_walks_and_turns_on_the_cpu(robot, speed, min_steps, finished):
     """assets/locomotion/<robot>.msgpack (trained on a GPU; the card says how far): 3 s at
