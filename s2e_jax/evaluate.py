@@ -10,6 +10,9 @@ regenerates it and fails if the scene generator changed it (then bump ``VERSION`
 
 Episodes of every task run batched, in evaluation mode (collisions counted, not terminal;
 success = within 1 m of the goal with fewer than 3 collisions), for 250 steps (50 s).
+On a GPU, ``s2e eval`` compiles with ``--xla_gpu_deterministic_ops=true`` (``deterministic``,
+on by default): without it two evals of one policy on one H200 differed in 66 of 416
+episodes; with it they repeat bit for bit, at no measured cost (RESULTS.md, 2026-12-21).
 
     s2e eval --policy runs/pretrain-<stamp>/policy.msgpack          # + expert/straight/random
     s2e eval --preset quick --policy bc=A.msgpack --policy full=B.msgpack
@@ -27,7 +30,9 @@ import dataclasses
 import functools
 import json
 import math
+import os
 import pathlib
+import warnings
 from typing import Literal
 
 import numpy as np
@@ -100,6 +105,9 @@ class EvalConfig:
     batch: int = 2048              # worlds per jitted call (the suite is run in chunks)
     plots_per_task: int = 2        # top-down plots per controller and task
     videos: int = 0                # camera | top-down videos per controller and task
+    # GPU kernels in a fixed order (XLA_FLAGS --xla_gpu_deterministic_ops=true, set before
+    # the backend starts): the same policy gives the same episodes on every eval
+    deterministic: bool = True
 
 
 def presets() -> dict[str, EvalConfig]:
@@ -466,9 +474,35 @@ def chunk_width(cfg: EvalConfig) -> int:
     return min(cfg.batch, cfg.bench.scenes * cfg.bench.routes * len(TASKS))
 
 
+DETERMINISTIC_FLAG = "--xla_gpu_deterministic_ops=true"
+
+
+def deterministic_gpu(on: bool = True) -> str:
+    """Add ``DETERMINISTIC_FLAG`` to ``XLA_FLAGS`` while no JAX backend has started (XLA reads
+    the flags once, at the start). Returns ``"set"``, ``"given"`` (already in XLA_FLAGS),
+    ``"off"`` or ``"late"`` (a backend already runs: warned on a GPU, harmless on a CPU,
+    whose kernels repeat anyway)."""
+    flags = os.environ.get("XLA_FLAGS", "")
+    if not on:
+        return "off"
+    if "xla_gpu_deterministic_ops" in flags:
+        return "given"
+    from jax._src import xla_bridge
+    if xla_bridge.backends_are_initialized():
+        import jax
+        if jax.default_backend() == "gpu":
+            warnings.warn(f"eval: the GPU backend started before the eval, so its kernels are "
+                          f"not deterministic (episodes may differ between evals); start the "
+                          f"process with XLA_FLAGS={DETERMINISTIC_FLAG}", stacklevel=2)
+        return "late"
+    os.environ["XLA_FLAGS"] = f"{flags} {DETERMINISTIC_FLAG}".strip()
+    return "set"
+
+
 def run(cfg: EvalConfig) -> dict:
     """``s2e eval``: every policy and reference on the suite -> tables, JSONL, plots."""
     check(cfg)
+    deterministic_gpu(cfg.deterministic)
     entries = policy_entries(cfg.policy)
     for _, path in entries:
         check_policy(path)

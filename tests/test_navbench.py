@@ -388,3 +388,36 @@ def test_push_out_hand_case():
     np.testing.assert_allclose(out[0], [0.55, 0.50, 0.50], atol=1e-6)   # radially, onto the box
     np.testing.assert_allclose(out[1], [0.55, 0.60, 0.60], atol=1e-6)   # the centre: along +1
     np.testing.assert_allclose(out[2], [0.80, 0.50, 0.50])             # outside: unchanged
+
+
+def test_eval_asks_for_deterministic_gpu_kernels_before_the_backend_starts():
+    """In a fresh process: resolving `s2e eval`'s config and importing the env stack start no
+    backend, so the flag lands in XLA_FLAGS; a flag the user gave is kept; off leaves it; in
+    this (started, CPU) process it is too late and says so without touching XLA_FLAGS."""
+    import os
+    import subprocess
+    import sys
+    code = (
+        "import os\n"
+        "from s2e_jax import cli, evaluate\n"
+        "cmd = next(c for c in cli.COMMANDS if c.name == 'eval')\n"
+        "cfg = cli.resolve_config(cmd, None, None, ['--policy', 'x.msgpack'], prog='s2e eval')\n"
+        "evaluate.check(cfg)\n"
+        "print(evaluate.deterministic_gpu(False), os.environ.get('XLA_FLAGS', ''))\n"
+        "print(evaluate.deterministic_gpu(cfg.deterministic), os.environ['XLA_FLAGS'])\n"
+        "print(evaluate.deterministic_gpu(True), os.environ['XLA_FLAGS'])\n")
+    env = {k: v for k, v in os.environ.items() if k != "XLA_FLAGS"}
+    env["XLA_FLAGS"] = "--xla_cpu_enable_fast_math=false"
+    out = subprocess.run([sys.executable, "-c", code], env=env, capture_output=True, text=True,
+                         timeout=300)
+    assert out.returncode == 0, out.stderr[-2000:]
+    lines = out.stdout.strip().splitlines()
+    assert lines[0] == "off --xla_cpu_enable_fast_math=false"
+    assert lines[1] == ("set --xla_cpu_enable_fast_math=false "
+                        "--xla_gpu_deterministic_ops=true")
+    assert lines[2].startswith("given ")
+    jp.ones(1).block_until_ready()              # this process's backend runs
+    before = os.environ.get("XLA_FLAGS")
+    if "xla_gpu_deterministic_ops" not in (before or ""):
+        assert evaluate.deterministic_gpu(True) == "late"
+        assert os.environ.get("XLA_FLAGS") == before
