@@ -18,6 +18,8 @@
 # to results/, drop one the tree no longer needs (it stays in git history). Thirty-fifth session:
 # 46.7 MB + 19.4 MB, 1.0 MB under; then results/gpu-2026-12-20/rl-widebc-long/rl_widebc_206.msgpack
 # (2 MB) left the tree (its POLICY_206.md says how to get it back): 3.0 MB under.
+# Thirty-sixth session: rl_mixed_149.msgpack came and went the same way (POLICY_149.md in
+# results/gpu-2026-12-21/rl-cls10-mixed/): 45.0 MB + 19.4 MB, 2.7 MB under.
 set -x
 W=${W:-.whlmin}
 python3 -m pip install -q --no-index --no-deps --no-compile --no-cache-dir --upgrade --target /tmp/site $W/*.whl
