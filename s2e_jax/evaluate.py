@@ -487,8 +487,12 @@ def deterministic_gpu(on: bool = True) -> str:
         return "off"
     if "xla_gpu_deterministic_ops" in flags:
         return "given"
-    from jax._src import xla_bridge
-    if xla_bridge.backends_are_initialized():
+    try:
+        from jax._src import xla_bridge
+        started = xla_bridge.backends_are_initialized()
+    except (ImportError, AttributeError):   # a JAX without it: setting the flag is harmless
+        started = False
+    if started:
         import jax
         if jax.default_backend() == "gpu":
             warnings.warn(f"eval: the GPU backend started before the eval, so its kernels are "
