@@ -417,6 +417,23 @@ def test_locomotion_eval_cli_reports_tracking(untrained_go2_policy, tmp_path, ca
 
 
 # -- the shipped walking policies ---------------------------------------------------------
+@pytest.mark.parametrize("robot", ["quadruped", "humanoid"])
+def test_default_config_is_the_one_the_shipped_policy_trained_with(robot):
+    """`s2e locomotion train robot=R` with no overrides reproduces the env (rewards, commands,
+    randomisation) of assets/locomotion/<R>.json: the fine tracking term on for the Go2,
+    off for the G1."""
+    import json
+
+    from envs.typed_config import to_dict
+    from s2e_jax import locomotion as job
+
+    card = json.loads(loco.shipped_policy(robot).with_suffix(".json").read_text())
+    preset = json.loads(json.dumps(to_dict(job.presets()[robot].env)))
+    assert preset == card["env"]
+    assert card["env"]["reward"]["tracking_lin_vel_fine"] == (1.0 if robot == "quadruped"
+                                                              else 0.0)
+
+
 @pytest.mark.slow
 @pytest.mark.parametrize("robot,speed,min_steps,finished", [
     ("quadruped", 0.75, 100_000_000, True),     # go2.msgpack: one H100, 101.6M env steps
