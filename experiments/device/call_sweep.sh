@@ -7,10 +7,10 @@
 # second call on the warm machine; then `s2e sweep anchors` over COUNTS with the `small`
 # model, STEPS steps each (the cosine schedule ends at 0: every run anneals), each run
 # time-boxed at RUN_MIN minutes. One call fits about three counts after collecting:
-#   COUNTS=1,4,8 W=.whlrl bash experiments/device/call_sweep.sh     # collect + 3 runs
-#   COUNTS=16,64 W=.whlrl bash experiments/device/call_sweep.sh     # warm: 2 more runs
+#   COUNTS=1,4,8 W=.whlmin bash experiments/device/call_sweep.sh     # collect + 3 runs
+#   COUNTS=16,64 W=.whlmin bash experiments/device/call_sweep.sh     # warm: 2 more runs
 # $OUT: anchors.md / .json, each run's metrics.jsonl (merge the two tables at home).
-BUDGET=${BUDGET:-575} W=${W:-.whlrl} source experiments/device/common.sh
+BUDGET=${BUDGET:-575} W=${W:-.whlmin} source experiments/device/common.sh
 if [ ! -f /tmp/data/a/MANIFEST.json ]; then
   timeout $(left 110) $S2E collect out=/tmp/data/a tasks=empty,both episodes_per_task=256 worlds=256 steps=200 overwrite=true 2>&1 | grep -v -i warp | grep -v "it/s" | tail -2 | tee -a $L; t collect_a
   timeout $(left 100) $S2E collect out=/tmp/data/b tasks=obstacle,pedestrian episodes_per_task=256 worlds=256 steps=200 overwrite=true 2>&1 | grep -v -i warp | grep -v "it/s" | tail -2 | tee -a $L; t collect_b

@@ -20,6 +20,9 @@
 # (2 MB) left the tree (its POLICY_206.md says how to get it back): 3.0 MB under.
 # Thirty-sixth session: rl_mixed_149.msgpack came and went the same way (POLICY_149.md in
 # results/gpu-2026-12-21/rl-cls10-mixed/): 45.0 MB + 19.4 MB, 2.7 MB under.
+# Thirty-seventh session: five CPU RL exports of 2026-12-18 (10 MB) left the tree (POLICY_*.md
+# beside where they were): 35.4 MB + .whlmin 30.0 MB, 1.7 MB under, so calls that write or read
+# shards (call_sweep.sh, call_bc.sh) carry .whlmin again.
 set -x
 W=${W:-.whlmin}
 python3 -m pip install -q --no-index --no-deps --no-compile --no-cache-dir --upgrade --target /tmp/site $W/*.whl
