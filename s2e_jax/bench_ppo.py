@@ -36,6 +36,9 @@ class BenchPPOConfig:
     # data-parallel scaling: one row per (device count, worlds), worlds per device (weak
     # scaling: the iteration at n devices steps n x worlds); 0: every local device
     devices: tuple[int, ...] = (0,)
+    # a jax.profiler trace of one timed iteration per row under this folder (with a Perfetto
+    # JSON that experiments/profile_summary.py reads); "": none
+    profile_dir: str = ""
     finetune: FinetuneConfig = FinetuneConfig(mode="ram")   # random init, RAM trains
 
 
@@ -100,6 +103,11 @@ def measure(cfg: BenchPPOConfig, per_device: int, devices: int = 1) -> dict:
             ts, env_state, m = fn(ts, env_state)
         jax.block_until_ready(m)
         dt = (time.perf_counter() - t0) / cfg.iterations
+        if cfg.profile_dir:
+            with jax.profiler.trace(f"{cfg.profile_dir}/worlds-{n}-devices-{devices}",
+                                    create_perfetto_trace=True):
+                ts, env_state, m = fn(ts, env_state)
+                jax.block_until_ready(m)
         if cfg.split_timing:
             roll = jax.jit(lambda t, e: finetune.rollout(fcfg, s, t, e)[:3])
             jax.block_until_ready(roll(ts, env_state))

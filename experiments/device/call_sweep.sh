@@ -11,11 +11,9 @@
 #   COUNTS=16,64 W=.whlmin bash experiments/device/call_sweep.sh     # warm: 2 more runs
 # $OUT: anchors.md / .json, each run's metrics.jsonl (merge the two tables at home).
 BUDGET=${BUDGET:-575} W=${W:-.whlmin} source experiments/device/common.sh
-if [ ! -f /tmp/data/a/MANIFEST.json ]; then
-  timeout $(left 110) $S2E collect out=/tmp/data/a tasks=empty,both episodes_per_task=256 worlds=256 steps=200 overwrite=true 2>&1 | grep -v -i warp | grep -v "it/s" | tail -2 | tee -a $L; t collect_a
-  timeout $(left 100) $S2E collect out=/tmp/data/b tasks=obstacle,pedestrian episodes_per_task=256 worlds=256 steps=200 overwrite=true 2>&1 | grep -v -i warp | grep -v "it/s" | tail -2 | tee -a $L; t collect_b
-  timeout $(left 60) $S2E collect out=/tmp/data/heldout tasks=empty,obstacle,pedestrian,both episodes_per_task=64 worlds=256 steps=200 split=heldout seed=11 overwrite=true 2>&1 | grep -v -i warp | grep -v "it/s" | tail -2 | tee -a $L; t collect_heldout
-else echo "data: warm machine" | tee -a $L; fi
+[ -f /tmp/data/a/MANIFEST.json ] || { timeout $(left 110) $S2E collect out=/tmp/data/a tasks=empty,both episodes_per_task=256 worlds=256 steps=200 overwrite=true 2>&1 | grep -v -i warp | grep -v "it/s" | tail -2 | tee -a $L; t collect_a; }
+[ -f /tmp/data/b/MANIFEST.json ] || { timeout $(left 100) $S2E collect out=/tmp/data/b tasks=obstacle,pedestrian episodes_per_task=256 worlds=256 steps=200 overwrite=true 2>&1 | grep -v -i warp | grep -v "it/s" | tail -2 | tee -a $L; t collect_b; }
+[ -f /tmp/data/heldout/MANIFEST.json ] || { timeout $(left 150) $S2E collect out=/tmp/data/heldout tasks=empty,obstacle,pedestrian,both episodes_per_task=64 worlds=256 steps=200 split=heldout seed=11 overwrite=true 2>&1 | grep -v -i warp | grep -v "it/s" | tail -2 | tee -a $L; t collect_heldout; }
 RUN_S=$(awk "BEGIN{print int(${RUN_MIN:-2.2}*60)}")
 N=$(echo ${COUNTS:-1,4,8} | tr ',' '\n' | wc -l)
 timeout $(left $(( N * (RUN_S + 45) ))) $S2E sweep anchors out_dir=/tmp/sweep counts=${COUNTS:-1,4,8} \

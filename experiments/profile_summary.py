@@ -1,0 +1,88 @@
+"""Summarise a ``jax.profiler`` trace: where one traced program spends its device time.
+
+Reads the Chrome-format ``*.trace.json.gz`` (or ``perfetto_trace.json.gz``) that
+``jax.profiler.trace`` writes under ``DIR/plugins/profile/<time>/`` (``s2e bench ppo
+profile_dir=DIR`` makes one per row) and prints a markdown table: the device ops (kernels on
+``/device:GPU:*`` streams; on a CPU-only trace, every complete event) grouped by name, with
+their total time, count and share of busy device time, and the busy time against the span
+of the trace.
+
+    python experiments/profile_summary.py /tmp/prof/worlds-4096-devices-1 [--top 30] [--out f.md]
+"""
+
+from __future__ import annotations
+
+import argparse
+import collections
+import gzip
+import json
+import pathlib
+import re
+import sys
+
+
+def find_trace(path: pathlib.Path) -> pathlib.Path:
+    """The newest trace file at or under ``path``."""
+    if path.is_file():
+        return path
+    found = sorted(path.rglob("*.trace.json.gz"), key=lambda p: p.stat().st_mtime)
+    found = found or sorted(path.rglob("perfetto_trace.json.gz"), key=lambda p: p.stat().st_mtime)
+    if not found:
+        sys.exit(f"profile_summary: no *.trace.json.gz under {path}")
+    return found[-1]
+
+
+def group(name: str) -> str:
+    """Op name without its numeric suffix (``fusion.123`` and ``fusion.7`` are one row)."""
+    return re.sub(r"[._]\d+$", "", name)
+
+
+def summarise(trace: dict, top: int = 30) -> tuple[list[dict], dict]:
+    """Rows ``{op, ms, count, share}`` (largest first) and totals for the device events."""
+    procs = {e["pid"]: e.get("args", {}).get("name", "") for e in trace["traceEvents"]
+             if e.get("ph") == "M" and e.get("name") == "process_name"}
+    device = {p for p, n in procs.items() if "/device:" in n and "CPU" not in n}
+    events = [e for e in trace["traceEvents"] if e.get("ph") == "X" and "dur" in e
+              and (not device or e["pid"] in device)]
+    if not events:
+        sys.exit("profile_summary: the trace has no complete events")
+    by = collections.defaultdict(lambda: [0.0, 0])
+    for e in events:
+        r = by[group(e["name"])]
+        r[0] += e["dur"]
+        r[1] += 1
+    busy = sum(v[0] for v in by.values())
+    span = max(e["ts"] + e["dur"] for e in events) - min(e["ts"] for e in events)
+    rows = [{"op": k, "ms": v[0] / 1e3, "count": v[1], "share": v[0] / busy}
+            for k, v in sorted(by.items(), key=lambda kv: -kv[1][0])[:top]]
+    return rows, {"busy_ms": busy / 1e3, "span_ms": span / 1e3, "events": len(events),
+                  "device_events": bool(device)}
+
+
+def table(rows: list[dict], tot: dict) -> str:
+    where = "device streams" if tot["device_events"] else "all threads (no device in trace)"
+    out = [f"{tot['events']} events on {where}: busy {tot['busy_ms']:.1f} ms (summed over "
+           f"streams) in a span of {tot['span_ms']:.1f} ms", "",
+           "| op | total ms | count | share of busy |", "|---|---:|---:|---:|"]
+    out += [f"| `{r['op'][:80]}` | {r['ms']:.2f} | {r['count']} | {100 * r['share']:.1f}% |"
+            for r in rows]
+    return "\n".join(out) + "\n"
+
+
+def main(argv=None) -> None:
+    ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    ap.add_argument("path", type=pathlib.Path, help="trace file or the folder holding it")
+    ap.add_argument("--top", type=int, default=30, help="rows to print (default 30)")
+    ap.add_argument("--out", type=pathlib.Path, help="also write the table here")
+    a = ap.parse_args(argv)
+    f = find_trace(a.path)
+    with gzip.open(f, "rt") as fp:
+        trace = json.load(fp)
+    text = f"trace: {f}\n\n" + table(*summarise(trace, a.top))
+    print(text)
+    if a.out:
+        a.out.write_text(text)
+
+
+if __name__ == "__main__":
+    main()
