@@ -23,7 +23,7 @@ import numpy as np
 
 from s2e_jax import flops, parallel, pretrain
 from s2e_jax.bench_ppo import device_counts, with_scaling
-from s2e_jax.models.config import named
+from s2e_jax.models.config import check, named
 from s2e_jax.models.policy import S2EPolicy
 from s2e_jax.pretrain import dummy_obs
 from s2e_jax.run import Run
@@ -37,6 +37,7 @@ class BenchPretrainConfig:
     batch_sizes: tuple[int, ...] = (256, 64)      # per model, per device
     dtypes: tuple[str, ...] = ("bfloat16", "bfloat16")
     steps: int = 10
+    attention: str = "flax"                       # model.attention of every row
     peak_tflops: float = 989.0                    # H100 SXM bf16 dense
     # data-parallel scaling: every row at each device count, the batch per device (weak
     # scaling: n devices step n x batch); 0: every local device
@@ -64,11 +65,12 @@ def random_batch(model, batch: int, seed: int = 0) -> tuple[dict, jax.Array]:
 
 
 def measure(model_name: str, per_device: int, dtype: str, steps: int, peak: float,
-            devices: int = 1) -> dict:
+            devices: int = 1, attention: str = "flax") -> dict:
     """One row: the jitted AGDM step on ``per_device`` x ``devices`` samples (batch sharded
     over the first ``devices`` devices, state replicated)."""
     batch = per_device * devices
-    model = dataclasses.replace(named(model_name), dtype=dtype)
+    model = dataclasses.replace(named(model_name), dtype=dtype, attention=attention)
+    check(model)
     cfg = dataclasses.replace(pretrain.presets()["small"], model=model)
     b, anchors = random_batch(model, batch)
     batch_sh, repl = parallel.shardings(parallel.data_mesh(devices))
@@ -93,7 +95,8 @@ def measure(model_name: str, per_device: int, dtype: str, steps: int, peak: floa
     dt = (time.perf_counter() - t0) / steps
     n_params = sum(x.size for x in jax.tree.leaves(state.params))
     model_flops = 3 * forward_flops(model, batch)
-    return {"model": model_name, "dtype": dtype, "devices": devices, "batch": batch,
+    return {"model": model_name, "dtype": dtype, "attention": attention, "devices": devices,
+            "batch": batch,
             "per_device": per_device, "devices_used": len(b["frames"].sharding.device_set),
             "params_m": n_params / 1e6,
             "step_s": dt, "samples_per_s": batch / dt, "model_flops_per_step": model_flops,
@@ -128,7 +131,7 @@ def run(cfg: BenchPretrainConfig) -> list[dict]:
             for spec in zip(cfg.models, cfg.batch_sizes, cfg.dtypes, strict=True)]
     with Run(cfg.out_dir, cfg.name, cfg) as run_:
         for i, (n, m, b, d) in enumerate(grid):
-            row = measure(m, b, d, cfg.steps, cfg.peak_tflops, n)
+            row = measure(m, b, d, cfg.steps, cfg.peak_tflops, n, cfg.attention)
             rows.append(row)
             with_scaling([r for r in rows if r["model"] == m and r["dtype"] == d],
                          "samples_per_s")

@@ -30,6 +30,7 @@ from s2e_jax import ppo
 from s2e_jax.config import ConfigError
 from s2e_jax.loop import HostLoop, due
 from s2e_jax.models.config import GoalMode, ModelConfig, named
+from s2e_jax.models.config import check as check_model
 from s2e_jax.models.inference import encode_cached, frame_maps, model_obs
 from s2e_jax.models.policy import pretrained_encoder, with_encoder
 from s2e_jax.models.rl import RLPolicy, from_pretrained, trainable_mask
@@ -81,6 +82,9 @@ class FinetuneConfig:
     # compute dtype of the policy's transformer and CNN (parameters stay float32; the GMM
     # heads, log-probs and the critic compute in float32): "policy" keeps the export's
     dtype: Literal["policy", "float32", "bfloat16"] = "policy"
+    # the attention kernel (model.attention: flax / xla / cudnn; same parameters): "policy"
+    # keeps the export's
+    attention: Literal["policy", "flax", "xla", "cudnn"] = "policy"
     distributed: DistributedConfig = DistributedConfig()
 
 
@@ -117,6 +121,9 @@ class Setup:
                               "scenes are reserved for evaluation (NavBench-MJX)")
         if cfg.dtype != "policy":
             self.model_cfg = dataclasses.replace(self.model_cfg, dtype=cfg.dtype)
+        if cfg.attention != "policy":
+            self.model_cfg = dataclasses.replace(self.model_cfg, attention=cfg.attention)
+            check_model(self.model_cfg)
         if cfg.ppo.kl_budget == "per_part" and cfg.ppo.ratio != "factored":
             raise ConfigError("ppo.kl_budget=per_part splits the surrogate into its mode and "
                               "shape parts: set ppo.ratio=factored too")

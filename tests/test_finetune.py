@@ -211,6 +211,14 @@ def test_bfloat16_compute_keeps_float32_params_and_heads(exported, tmp_path):
     np.testing.assert_allclose(np.asarray(g16.mean), np.asarray(g32.mean), atol=0.1)
     np.testing.assert_allclose(np.asarray(jax.nn.softmax(g16.logits)),
                                np.asarray(jax.nn.softmax(g32.logits)), atol=0.05)
+    # attention=: the kernel only (same parameters, same heads); cudnn needs bf16
+    sx = finetune.Setup(dataclasses.replace(cfg32, attention="xla"))
+    assert sx.model_cfg.attention == "xla" and s32.model_cfg.attention == "flax"
+    memory, mask = sx.rl.apply({"params": s32.params}, obs, goal, method=RLPolicy.encode)
+    gx = sx.rl.apply({"params": s32.params}, memory, mask, s32.anchors, method=RLPolicy.heads)[0]
+    np.testing.assert_allclose(np.asarray(gx.mean), np.asarray(g32.mean), atol=1e-4)
+    with pytest.raises(ConfigError, match="bfloat16"):
+        finetune.Setup(dataclasses.replace(cfg32, attention="cudnn"))
 
 
 def test_worlds_see_new_layouts_deterministically(exported, tmp_path):

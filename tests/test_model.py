@@ -160,6 +160,26 @@ def test_config_checks():
         named("huge")
 
 
+def test_fused_attention_kernel_matches_flax(model_params):
+    """``model.attention=xla`` (``jax.nn.dot_product_attention``, the cuDNN kernel's
+    interface) gives Flax's attention outputs with the same parameters, every goal mode
+    (masked goal tokens) included; cudnn without bf16 is refused."""
+    model, params = model_params
+    modes = jp.array([0, 1, 2])
+    a = jax.jit(model.apply)(params, _obs(), ANCHORS, modes)
+    fused = S2EPolicy(dataclasses.replace(CFG, attention="xla"))
+    b = jax.jit(fused.apply)(params, _obs(), ANCHORS, modes)
+    for k in ("logits", "mean", "log_std", "rho", "scale", "context"):
+        np.testing.assert_allclose(np.asarray(a[k]), np.asarray(b[k]), rtol=1e-5, atol=1e-5)
+    b3 = jax.jit(fused.apply)(params, _obs(), ANCHORS, jp.array([3, 3, 3]))
+    a3 = jax.jit(model.apply)(params, _obs(), ANCHORS, jp.array([3, 3, 3]))
+    np.testing.assert_allclose(np.asarray(a3["mean"]), np.asarray(b3["mean"]), atol=1e-5)
+    with pytest.raises(ConfigError, match="bfloat16"):
+        check(dataclasses.replace(CFG, attention="cudnn"))
+    with pytest.raises(ConfigError, match="flax, xla, cudnn"):
+        check(dataclasses.replace(CFG, attention="flash"))
+
+
 def test_vit_encoder_behind_the_same_interface():
     cfg = dataclasses.replace(CFG, encoder="vit", vit_patch=2, vit_layers=1)
     check(cfg)

@@ -60,6 +60,9 @@ class ModelConfig:
     max_log_std: float = 3.0
     dtype: Literal["float32", "bfloat16"] = "float32"
     ram: bool = False                    # residual attention module on every cross-attention
+    # the attention kernel (same parameters, same maths): flax (Flax's einsum + softmax),
+    # xla or cudnn (jax.nn.dot_product_attention; cudnn: the fused flash kernel, GPU, bf16)
+    attention: Literal["flax", "xla", "cudnn"] = "flax"
 
 
 def named(name: str) -> ModelConfig:
@@ -82,6 +85,11 @@ def check(cfg: ModelConfig) -> None:
     """Shape constraints, checked before anything is built."""
     from s2e_jax.config import ConfigError
 
+    if cfg.attention not in ("flax", "xla", "cudnn"):
+        raise ConfigError(f"model.attention={cfg.attention!r}: one of flax, xla, cudnn")
+    if cfg.attention == "cudnn" and cfg.dtype != "bfloat16":
+        raise ConfigError("model.attention=cudnn needs model.dtype=bfloat16 (cuDNN's fused "
+                          "attention runs in half precision)")
     if cfg.encoder == "cnn":
         down, what = 2 ** len(cfg.cnn_widths), f"{len(cfg.cnn_widths)} stride-2 stages"
     elif cfg.encoder == "vit":

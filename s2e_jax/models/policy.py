@@ -150,6 +150,21 @@ class MLP(nn.Module):
         return x
 
 
+def attention(cfg: ModelConfig, num_heads: int, name: str) -> nn.MultiHeadDotProductAttention:
+    """Multi-head attention with ``cfg.attention``'s kernel; the parameters do not depend on
+    it (``flax``: Flax's einsum + softmax; ``xla`` / ``cudnn``: ``jax.nn.dot_product_attention``,
+    mask ``[B, 1, Q, K]``)."""
+    if cfg.attention == "flax":
+        return nn.MultiHeadDotProductAttention(num_heads=num_heads, dtype=_dtype(cfg), name=name)
+
+    def fn(query, key, value, mask=None, dtype=None):
+        return jax.nn.dot_product_attention(query, key, value, mask=mask,
+                                            implementation=cfg.attention)
+
+    return nn.MultiHeadDotProductAttention(num_heads=num_heads, dtype=_dtype(cfg), name=name,
+                                           attention_fn=fn)
+
+
 class CrossAttention(nn.Module):
     """Queries ``[B, M, d]`` attend to ``memory [B, N, d]`` (key mask ``[B, N]``)."""
 
@@ -157,9 +172,7 @@ class CrossAttention(nn.Module):
 
     @nn.compact
     def __call__(self, q, memory, mask):
-        return nn.MultiHeadDotProductAttention(
-            num_heads=self.cfg.heads, dtype=_dtype(self.cfg), name="attn")(
-            q, memory, mask=mask[:, None, None, :])
+        return attention(self.cfg, self.cfg.heads, "attn")(q, memory, mask=mask[:, None, None, :])
 
 
 class ResidualCrossAttention(nn.Module):
@@ -182,8 +195,12 @@ class EncoderLayer(nn.Module):
     def __call__(self, x, mask):
         c = self.cfg
         h = nn.LayerNorm(name="ln1")(x)
-        h = nn.MultiHeadDotProductAttention(num_heads=c.heads, dtype=_dtype(c), name="self_attn")(
-            h, h, mask=(mask[:, None, :, None] & mask[:, None, None, :]))
+        # Flax: padded queries masked too (their rows come out uniform); the fused kernels:
+        # keys only, since a fully masked row is undefined there. Padded tokens are never
+        # attended to downstream, so the model's outputs are the same either way.
+        m = (mask[:, None, None, :] if c.attention != "flax"
+             else mask[:, None, :, None] & mask[:, None, None, :])
+        h = attention(c, c.heads, "self_attn")(h, h, mask=m)
         x = x + h
         ff = MLP((c.ff_mult * c.d_model, c.d_model), _dtype(c), name="ff")
         h = ff(nn.LayerNorm(name="ln2")(x))
@@ -197,8 +214,7 @@ class DecoderLayer(nn.Module):
     def __call__(self, q, memory, mask):
         c = self.cfg
         h = nn.LayerNorm(name="ln1")(q)
-        q = q + nn.MultiHeadDotProductAttention(num_heads=c.heads, dtype=_dtype(c),
-                                                name="self_attn")(h, h)
+        q = q + attention(c, c.heads, "self_attn")(h, h)
         h = nn.LayerNorm(name="ln2")(q)
         cross = CrossAttention(c, name="cross_attn")(h, memory, mask)
         if c.ram:
