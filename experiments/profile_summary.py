@@ -5,7 +5,10 @@ Reads the Chrome-format ``*.trace.json.gz`` (or ``perfetto_trace.json.gz``) that
 profile_dir=DIR`` makes one per row) and prints a markdown table: the device ops (kernels on
 ``/device:GPU:*`` streams; on a CPU-only trace, every complete event) grouped by name, with
 their total time, count and share of busy device time, and the busy time against the span
-of the trace.
+of the trace. Where the folder also holds the program's optimised HLO (``iteration.hlo.txt``,
+written by ``s2e bench ppo profile_dir=``; ``--hlo FILE`` otherwise), a second table lists the
+costliest single HLO instructions with the JAX source each came from (its ``op_name``: the
+module path, e.g. ``decoder_0/cross_attn/attn/...``).
 
     python experiments/profile_summary.py /tmp/prof/worlds-4096-devices-1 [--top 30] [--out f.md]
 """
@@ -59,6 +62,40 @@ def summarise(trace: dict, top: int = 30) -> tuple[list[dict], dict]:
                   "device_events": bool(device)}
 
 
+def op_names(hlo_text: str) -> dict[str, str]:
+    """``{instruction name: op_name}`` from an HLO module's text (its ``metadata``)."""
+    out = {}
+    for m in re.finditer(r"^\s*(?:ROOT )?%?([\w.\-]+) = [^\n]*?metadata=\{[^}\n]*?"
+                         r'op_name="([^"]*)"', hlo_text, re.M):
+        out.setdefault(m.group(1), m.group(2))
+    return out
+
+
+def instances(trace: dict, names: dict[str, str], top: int = 30) -> list[dict]:
+    """The costliest HLO instructions (``args.hlo_op``), each with its op_name."""
+    procs = {e["pid"]: e.get("args", {}).get("name", "") for e in trace["traceEvents"]
+             if e.get("ph") == "M" and e.get("name") == "process_name"}
+    device = {p for p, n in procs.items() if "/device:" in n and "CPU" not in n}
+    by = collections.defaultdict(lambda: [0.0, 0])
+    for e in trace["traceEvents"]:
+        op = e.get("args", {}).get("hlo_op")
+        if e.get("ph") == "X" and op and (not device or e["pid"] in device):
+            by[op][0] += e["dur"]
+            by[op][1] += 1
+    busy = sum(v[0] for v in by.values()) or 1.0
+    return [{"op": k, "ms": v[0] / 1e3, "count": v[1], "share": v[0] / busy,
+             "source": names.get(k, "")}
+            for k, v in sorted(by.items(), key=lambda kv: -kv[1][0])[:top]]
+
+
+def instance_table(rows: list[dict]) -> str:
+    out = ["| HLO instruction | total ms | count | share | source (op_name) |",
+           "|---|---:|---:|---:|---|"]
+    out += [f"| `{r['op']}` | {r['ms']:.2f} | {r['count']} | {100 * r['share']:.1f}% | "
+            f"`{r['source'][-90:]}` |" for r in rows]
+    return "\n".join(out) + "\n"
+
+
 def table(rows: list[dict], tot: dict) -> str:
     where = "device streams" if tot["device_events"] else "all threads (no device in trace)"
     out = [f"{tot['events']} events on {where}: busy {tot['busy_ms']:.1f} ms (summed over "
@@ -74,11 +111,20 @@ def main(argv=None) -> None:
     ap.add_argument("path", type=pathlib.Path, help="trace file or the folder holding it")
     ap.add_argument("--top", type=int, default=30, help="rows to print (default 30)")
     ap.add_argument("--out", type=pathlib.Path, help="also write the table here")
+    ap.add_argument("--hlo", type=pathlib.Path,
+                    help="the program's optimised HLO text (default: iteration.hlo.txt in PATH)")
     a = ap.parse_args(argv)
     f = find_trace(a.path)
     with gzip.open(f, "rt") as fp:
         trace = json.load(fp)
     text = f"trace: {f}\n\n" + table(*summarise(trace, a.top))
+    hlo = a.hlo
+    if hlo is None and a.path.is_dir():
+        hlo = next(iter(sorted(a.path.rglob("iteration.hlo.txt"))), None)
+    if hlo:
+        names = op_names(pathlib.Path(hlo).read_text())
+        text += (f"\nThe costliest single instructions ({len(names)} named in {hlo}):\n\n"
+                 + instance_table(instances(trace, names, a.top)))
     print(text)
     if a.out:
         a.out.write_text(text)

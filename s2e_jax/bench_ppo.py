@@ -13,6 +13,7 @@ from __future__ import annotations
 
 import dataclasses
 import json
+import pathlib
 import time
 
 import jax
@@ -104,8 +105,11 @@ def measure(cfg: BenchPPOConfig, per_device: int, devices: int = 1) -> dict:
         jax.block_until_ready(m)
         dt = (time.perf_counter() - t0) / cfg.iterations
         if cfg.profile_dir:
-            with jax.profiler.trace(f"{cfg.profile_dir}/worlds-{n}-devices-{devices}",
-                                    create_perfetto_trace=True):
+            where = pathlib.Path(cfg.profile_dir) / f"worlds-{n}-devices-{devices}"
+            where.mkdir(parents=True, exist_ok=True)
+            # the optimised HLO: profile_summary.py names each op's source (its op_name)
+            (where / "iteration.hlo.txt").write_text(fn.as_text())
+            with jax.profiler.trace(str(where), create_perfetto_trace=True):
                 ts, env_state, m = fn(ts, env_state)
                 jax.block_until_ready(m)
         if cfg.split_timing:
