@@ -19,10 +19,17 @@ for M in single discrete; do
   s2e export $R out=$W/bc_$M.msgpack
   gzip -n -c $R/metrics.jsonl > $D/metrics_bc_$M.jsonl.gz
 done
-s2e eval references= plots_per_task=0 policy=bc-single=$W/bc_single.msgpack,discrete=$W/bc_discrete.msgpack out_dir=$W/ev name=heldout
-E=$(ls -d $W/ev/heldout-* | tail -1)
-cp $E/results.md $D/results_heldout.md
-for M in bc-single discrete; do
-  grep "\"controller\": \"$M\"" $E/episodes.jsonl | gzip -n > $D/episodes_heldout_full_$M.jsonl.gz
-  python -m experiments.paired_success $V/episodes_heldout_full.jsonl.gz $D/episodes_heldout_full_$M.jsonl.gz a=bc b=$M out=$D/paired_heldout_full_$M.md
+# the two evals as separate processes (one per policy, side by side on the 2 cores)
+for M in single discrete; do L=$([ $M = single ] && echo bc-single || echo discrete)
+  s2e eval references= plots_per_task=0 policy=$L=$W/bc_$M.msgpack out_dir=$W/ev name=$M > $W/eval_$M.log 2>&1 &
 done
+wait
+for M in single discrete; do L=$([ $M = single ] && echo bc-single || echo discrete)
+  E=$(ls -d $W/ev/$M-* | tail -1)
+  cp $E/results.md $D/results_heldout_$L.md
+  gzip -n -c $E/episodes.jsonl > $D/episodes_heldout_full_$L.jsonl.gz
+  python -m experiments.paired_success $V/episodes_heldout_full.jsonl.gz $D/episodes_heldout_full_$L.jsonl.gz a=wide b=$L out=$D/paired_heldout_full_$L.md
+done
+# the table: BC, BC-Single, Discrete, Full (the 340-iteration RL policy from bc_wide, CPU eval)
+# and straight-to-goal on the same 416 episodes
+python -m experiments.main_table bc=$V/episodes_heldout_full.jsonl.gz bc-single=$D/episodes_heldout_full_bc-single.jsonl.gz discrete=$D/episodes_heldout_full_discrete.jsonl.gz full=results/cpu-2026-12-21/rl-widebc-340-cpu/episodes_heldout_full_340_cpu.jsonl.gz straight=results/cpu-2026-12-19/bc-cls-weight/episodes_heldout_full.jsonl.gz:straight out=$D/main_table.md
