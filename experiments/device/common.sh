@@ -22,7 +22,9 @@
 # results/gpu-2026-12-21/rl-cls10-mixed/): 45.0 MB + 19.4 MB, 2.7 MB under.
 # Thirty-seventh session: five CPU RL exports of 2026-12-18 (10 MB) left the tree (POLICY_*.md
 # beside where they were): 35.4 MB + .whlmin 30.0 MB, 1.7 MB under, so calls that write or read
-# shards (call_sweep.sh, call_bc.sh) carry .whlmin again.
+# shards (call_sweep.sh, call_bc.sh) carry .whlmin again. Then bc_single / bc_discrete.msgpack
+# (2.9 MB, results/cpu-2026-12-22/main-table/, to be evaluated on the CPU) came in: 38.5 MB
+# + .whlrl fits; a .whlmin call needs them out of the tree first (git rm after their eval).
 set -x
 W=${W:-.whlmin}
 python3 -m pip install -q --no-index --no-deps --no-compile --no-cache-dir --upgrade --target /tmp/site $W/*.whl
