@@ -1,50 +1,69 @@
 """The paper's main table from saved NavBench-MJX episode files, without evaluating again.
 
-    python -m experiments.main_table bc=A.jsonl.gz bc-single=B.jsonl.gz:bc-single \\
-        full=C.jsonl.gz expert=D.jsonl.gz:expert [baseline=bc] [out=table.md]
+    python -m experiments.main_table methods=bc=A.jsonl.gz,bc-single=B.jsonl.gz:bc-single \\
+        methods=full=C.jsonl.gz,expert=D.jsonl.gz:expert [baseline=bc] [out=table.md]
 
-Each ``method=FILE[:CONTROLLER]`` names an ``s2e eval`` episode file (gzipped or not) and,
+Each ``method=FILE[:CONTROLLER]`` of ``methods`` (comma-separated; the key may be given more
+than once) names an ``s2e eval`` episode file (gzipped or not) and,
 where the file holds several controllers, which one; methods are the keys of
 ``experiments.navbench.ROWS`` (expert, bc, bc-single, discrete, sft, decft, ppo-scratch, full,
 straight, random) or any other label. Every method must cover the same episodes (the same
 suite, tasks, scenes and routes), so that each row is paired with the baseline's: per task
 SR / CT, SR over all tasks with its Wilson 95% interval, SPL, and the exact McNemar test
-against ``baseline`` (successes won / lost, p) over all tasks and per task.
+against ``baseline`` (successes won / lost, p) over all tasks and per task. The table goes
+to ``runs/main-table-<stamp>/main_table.md`` beside its config.json (and to ``out``).
 """
 
 from __future__ import annotations
 
+import dataclasses
 import sys
 
 import numpy as np
 
+from experiments import report
 from experiments.navbench import ROWS
 from experiments.paired_success import load_records, mcnemar_exact
+from s2e_jax import cli
+from s2e_jax.config import ConfigError
 from s2e_jax.evaluate import wilson
 
 TASK_ORDER = ("empty", "obstacle", "pedestrian", "both")
 
 
-def parse(argv: list[str]) -> tuple[dict[str, tuple[str, str]], str, str]:
-    """``{method: (file, controller or "")}``, the baseline and the output file."""
-    methods, baseline, out = {}, "bc", ""
-    for a in argv:
-        if "=" not in a:
-            raise SystemExit(f"main_table: {a!r}: expected method=FILE[:CONTROLLER]")
-        k, v = a.split("=", 1)
-        if k == "baseline":
-            baseline = v
-        elif k == "out":
-            out = v
-        else:
-            path, _, ctrl = v.partition(":")
-            methods[k] = (path, ctrl)
+@dataclasses.dataclass(frozen=True)
+class MainTableConfig:
+    name: str = "main-table"
+    out_dir: str = "runs"
+    methods: tuple[str, ...] = ()       # method=FILE[:CONTROLLER], ... (positional)
+    baseline: str = "bc"                # every row is paired with this method
+    out: str = ""                       # also write the table to this file
+
+
+def presets() -> dict[str, MainTableConfig]:
+    return {"default": MainTableConfig()}
+
+
+COMMAND = cli.Command("experiments.main_table", __doc__.split("\n")[0],
+                      "experiments.main_table:presets", "experiments.main_table:run",
+                      ("methods",), variadic=True)
+
+
+def parse(specs: tuple[str, ...], baseline: str) -> dict[str, tuple[str, str]]:
+    """``{method: (file, controller or "")}`` of ``methods``, the baseline among them."""
+    methods = {}
+    for a in specs:
+        k, eq, v = a.partition("=")
+        if not eq or not k or not v:
+            raise ConfigError(f"methods: {a!r}: expected method=FILE[:CONTROLLER]")
+        path, _, ctrl = v.partition(":")
+        methods[k] = (path, ctrl)
     if not methods:
-        raise SystemExit(__doc__)
+        raise ConfigError("methods: give method=FILE[:CONTROLLER] for each row "
+                          "(methods=bc=A.jsonl.gz,full=B.jsonl.gz)")
     if baseline not in methods:
-        raise SystemExit(f"main_table: baseline={baseline!r} is not among the methods "
-                         f"({', '.join(methods)})")
-    return methods, baseline, out
+        raise ConfigError(f"baseline={baseline!r} is not among the methods ({', '.join(methods)})")
+    return methods
 
 
 def episodes(path: str, ctrl: str) -> dict:
@@ -53,10 +72,10 @@ def episodes(path: str, ctrl: str) -> dict:
     names = sorted({c for v in recs.values() for c in v if "@" not in c})
     if not ctrl:
         if len(names) != 1:
-            raise SystemExit(f"main_table: {path} holds {names}: name one as FILE:CONTROLLER")
+            raise ConfigError(f"{path} holds {names}: name one as FILE:CONTROLLER")
         ctrl = names[0]
     if ctrl not in names:
-        raise SystemExit(f"main_table: {path} has no controller {ctrl!r} (it has {names})")
+        raise ConfigError(f"{path} has no controller {ctrl!r} (it has {names})")
     return {k: v[ctrl] for k, v in recs.items() if ctrl in v}
 
 
@@ -65,7 +84,7 @@ def build(methods: dict[str, dict], baseline: str) -> str:
     keys = set(methods[baseline])
     for m, eps in methods.items():
         if set(eps) != keys:
-            raise SystemExit(f"main_table: {m} covers {len(eps)} episodes, {baseline} "
+            raise ConfigError(f"{m} covers {len(eps)} episodes, {baseline} "
                              f"{len(keys)}, {len(set(eps) & keys)} shared: not the same suite")
     tasks = [t for t in TASK_ORDER if any(k[0] == t for k in keys)]
     names = dict(ROWS)
@@ -107,14 +126,16 @@ def _bc(eps, base, ks) -> tuple[int, int]:
             sum(1 for k in ks if eps[k]["success"] < base[k]["success"]))
 
 
+def run(cfg: MainTableConfig) -> str:
+    """The table of ``cfg.methods`` paired with ``cfg.baseline``, printed and written."""
+    methods = parse(cfg.methods, cfg.baseline)
+    text = build({m: episodes(*v) for m, v in methods.items()}, cfg.baseline)
+    return report(cfg, "main_table.md", text)
+
+
 def main(argv=None) -> int:
-    methods, baseline, out = parse(sys.argv[1:] if argv is None else argv)
-    text = build({m: episodes(*v) for m, v in methods.items()}, baseline)
-    print(text)
-    if out:
-        with open(out, "w") as f:
-            f.write(text)
-    return 0
+    """``python -m experiments.main_table methods=LABEL=FILE[:CONTROLLER],... [key=value]``"""
+    return cli.run_experiment(COMMAND, argv)
 
 
 if __name__ == "__main__":

@@ -10,18 +10,44 @@ written by ``s2e bench ppo profile_dir=``; ``--hlo FILE`` otherwise), a second t
 costliest single HLO instructions with the JAX source each came from (its ``op_name``: the
 module path, e.g. ``decoder_0/cross_attn/attn/...``).
 
-    python experiments/profile_summary.py /tmp/prof/worlds-4096-devices-1 [--top 30] [--out f.md]
+    python -m experiments.profile_summary /tmp/prof [top=30] [out=profile.md] [hlo=FILE]
+
+The tables go to ``runs/profile-summary-<stamp>/profile.md`` beside its config.json (and to
+``out``).
 """
 
 from __future__ import annotations
 
-import argparse
 import collections
+import dataclasses
 import gzip
 import json
 import pathlib
 import re
 import sys
+
+from experiments import report
+from s2e_jax import cli
+from s2e_jax.config import ConfigError
+
+
+@dataclasses.dataclass(frozen=True)
+class ProfileSummaryConfig:
+    name: str = "profile-summary"
+    out_dir: str = "runs"
+    path: str = ""                      # a trace file or the folder holding it (positional)
+    top: int = 30                       # rows per table
+    hlo: str = ""                       # the optimised HLO text ("": iteration.hlo.txt in path)
+    out: str = ""                       # also write the tables to this file
+
+
+def presets() -> dict[str, ProfileSummaryConfig]:
+    return {"default": ProfileSummaryConfig()}
+
+
+COMMAND = cli.Command("experiments.profile_summary", __doc__.split("\n")[0],
+                      "experiments.profile_summary:presets", "experiments.profile_summary:run",
+                      ("path",))
 
 
 def find_trace(path: pathlib.Path) -> pathlib.Path:
@@ -31,7 +57,7 @@ def find_trace(path: pathlib.Path) -> pathlib.Path:
     found = sorted(path.rglob("*.trace.json.gz"), key=lambda p: p.stat().st_mtime)
     found = found or sorted(path.rglob("perfetto_trace.json.gz"), key=lambda p: p.stat().st_mtime)
     if not found:
-        sys.exit(f"profile_summary: no *.trace.json.gz under {path}")
+        raise ConfigError(f"path: no *.trace.json.gz under {path}")
     return found[-1]
 
 
@@ -48,7 +74,7 @@ def summarise(trace: dict, top: int = 30) -> tuple[list[dict], dict]:
     events = [e for e in trace["traceEvents"] if e.get("ph") == "X" and "dur" in e
               and (not device or e["pid"] in device)]
     if not events:
-        sys.exit("profile_summary: the trace has no complete events")
+        raise ConfigError("path: the trace has no complete events")
     by = collections.defaultdict(lambda: [0.0, 0])
     for e in events:
         r = by[group(e["name"])]
@@ -106,29 +132,31 @@ def table(rows: list[dict], tot: dict) -> str:
     return "\n".join(out) + "\n"
 
 
-def main(argv=None) -> None:
-    ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
-    ap.add_argument("path", type=pathlib.Path, help="trace file or the folder holding it")
-    ap.add_argument("--top", type=int, default=30, help="rows to print (default 30)")
-    ap.add_argument("--out", type=pathlib.Path, help="also write the table here")
-    ap.add_argument("--hlo", type=pathlib.Path,
-                    help="the program's optimised HLO text (default: iteration.hlo.txt in PATH)")
-    a = ap.parse_args(argv)
-    f = find_trace(a.path)
+def run(cfg: ProfileSummaryConfig) -> str:
+    """Both tables of ``cfg.path``'s trace, printed and written."""
+    if not cfg.path:
+        raise ConfigError("path: give the trace file or the folder holding it")
+    path = pathlib.Path(cfg.path)
+    if not path.exists():
+        raise ConfigError(f"path: {path} does not exist")
+    f = find_trace(path)
     with gzip.open(f, "rt") as fp:
         trace = json.load(fp)
-    text = f"trace: {f}\n\n" + table(*summarise(trace, a.top))
-    hlo = a.hlo
-    if hlo is None and a.path.is_dir():
-        hlo = next(iter(sorted(a.path.rglob("iteration.hlo.txt"))), None)
+    text = f"trace: {f}\n\n" + table(*summarise(trace, cfg.top))
+    hlo = pathlib.Path(cfg.hlo) if cfg.hlo else None
+    if hlo is None and path.is_dir():
+        hlo = next(iter(sorted(path.rglob("iteration.hlo.txt"))), None)
     if hlo:
-        names = op_names(pathlib.Path(hlo).read_text())
+        names = op_names(hlo.read_text())
         text += (f"\nThe costliest single instructions ({len(names)} named in {hlo}):\n\n"
-                 + instance_table(instances(trace, names, a.top)))
-    print(text)
-    if a.out:
-        a.out.write_text(text)
+                 + instance_table(instances(trace, names, cfg.top)))
+    return report(cfg, "profile.md", text)
+
+
+def main(argv=None) -> int:
+    """``python -m experiments.profile_summary PATH [key=value ...]``"""
+    return cli.run_experiment(COMMAND, argv)
 
 
 if __name__ == "__main__":
-    main()
+    sys.exit(main())

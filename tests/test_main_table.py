@@ -6,8 +6,6 @@ from __future__ import annotations
 import gzip
 import json
 
-import pytest
-
 from experiments import main_table
 
 
@@ -31,8 +29,8 @@ def test_table_by_hand(tmp_path, capsys):
     # 8 episodes: bc wins 2 (empty 0, 1); full wins those and 3 more (empty 2, both 0, 1)
     bc = _write(tmp_path / "bc.jsonl", {"bc": [1, 1, 0, 0, 0, 0, 0, 0], "straight": [1] * 8})
     full = _write(tmp_path / "full.jsonl.gz", {"full": [1, 1, 1, 0, 1, 1, 0, 0]}, gz=True)
-    main_table.main([f"bc={bc}:bc", f"full={full}", f"straight={bc}:straight",
-                     f"out={tmp_path / 't.md'}"])
+    assert main_table.main([f"methods=bc={bc}:bc,full={full}", f"methods=straight={bc}:straight",
+                            f"out={tmp_path / 't.md'}", f"out_dir={tmp_path / 'runs'}"]) == 0
     text = (tmp_path / "t.md").read_text()
     assert text in capsys.readouterr().out
     rows = {r.split("|")[1].strip(): [c.strip() for c in r.split("|")[2:-1]]
@@ -47,14 +45,16 @@ def test_table_by_hand(tmp_path, capsys):
     assert rows["straight to goal"][4] == "6 / 0 (0.031)"
 
 
-def test_errors_name_the_file(tmp_path):
+def test_errors_name_the_file(tmp_path, capsys):
     bc = _write(tmp_path / "bc.jsonl", {"bc": [1, 0, 0, 0, 0, 0, 0, 0], "x": [0] * 8})
     short = _write(tmp_path / "short.jsonl", {"full": [1, 0]}, tasks=("empty",), routes=2)
-    with pytest.raises(SystemExit, match="name one as FILE:CONTROLLER"):
-        main_table.main([f"bc={bc}"])
-    with pytest.raises(SystemExit, match="no controller 'y'"):
-        main_table.main([f"bc={bc}:y"])
-    with pytest.raises(SystemExit, match="not the same suite"):
-        main_table.main([f"bc={bc}:bc", f"full={short}"])
-    with pytest.raises(SystemExit, match="baseline='sft'"):
-        main_table.main([f"bc={bc}:bc", "baseline=sft"])
+    runs = f"out_dir={tmp_path / 'runs'}"
+    for args, msg in (([f"methods=bc={bc}"], "name one as FILE:CONTROLLER"),
+                      ([f"methods=bc={bc}:y"], "no controller 'y'"),
+                      ([f"methods=bc={bc}:bc,full={short}"], "not the same suite"),
+                      ([f"methods=bc={bc}:bc", "baseline=sft"], "baseline='sft'"),
+                      ([], "methods: give")):
+        assert main_table.main([*args, runs]) == 2
+        err = capsys.readouterr().err
+        assert msg in err, err
+    assert not (tmp_path / "runs").exists()          # refused before a run folder exists

@@ -48,7 +48,10 @@ def test_device_ops_grouped_with_shares_and_sources(tmp_path, capsys):
     with gzip.open(d / "plugins" / "profile" / "t0" / "vm.trace.json.gz", "wt") as f:
         json.dump(_trace(), f)
     (d / "iteration.hlo.txt").write_text(HLO)
-    ps.main([str(tmp_path), "--out", str(tmp_path / "p.md")])
+    assert ps.main([str(tmp_path), f"out={tmp_path / 'p.md'}",
+                    f"out_dir={tmp_path / 'runs'}"]) == 0
     out = (tmp_path / "p.md").read_text()
     assert "| `gemm` | 0.06 | 1 | 60.0% |" in out
-    assert "cross_attn/attn/softmax" in out and out in capsys.readouterr().out
+    assert "cross_attn/attn/softmax" in out and out.strip() in capsys.readouterr().out
+    assert ps.main([str(tmp_path / "nothing"), f"out_dir={tmp_path / 'r2'}"]) == 2
+    assert "does not exist" in capsys.readouterr().err

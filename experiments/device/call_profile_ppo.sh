@@ -9,7 +9,7 @@ GB=$(nvidia-smi --query-gpu=memory.total --format=csv,noheader,nounits | head -1
 MB=${MB:-$([ "$GB" -gt 100000 ] && echo 16 || echo 32)}
 timeout $(left 300) $S2E bench ppo out_dir=/tmp/runs worlds=4096 iterations=2 finetune.ppo.minibatches=$MB finetune.cache_frames=true finetune.dtype=bfloat16 profile_dir=/tmp/prof ${EXTRA:-} 2>&1 | grep '^{' | tee -a $L
 t bench_profile
-python3 experiments/profile_summary.py /tmp/prof --top 40 --out $OUT/profile.md | tail -90
+python3 -m experiments.profile_summary /tmp/prof top=40 out=$OUT/profile.md out_dir=/tmp/runs | tail -90
 gzip -c $(find /tmp/prof -name iteration.hlo.txt | head -1) > $OUT/iteration.hlo.txt.gz
 F=$(find /tmp/prof -name '*.trace.json.gz' | head -1); ls -la $(dirname $F) | tee -a $L
 [ $(stat -c %s $F) -lt 15000000 ] && cp $F $OUT/

@@ -32,4 +32,4 @@ for M in single discrete; do L=$([ $M = single ] && echo bc-single || echo discr
 done
 # the table: BC, BC-Single, Discrete, Full (the 340-iteration RL policy from bc_wide, CPU eval)
 # and straight-to-goal on the same 416 episodes
-python -m experiments.main_table bc=$V/episodes_heldout_full.jsonl.gz bc-single=$D/episodes_heldout_full_bc-single.jsonl.gz discrete=$D/episodes_heldout_full_discrete.jsonl.gz full=results/cpu-2026-12-21/rl-widebc-340-cpu/episodes_heldout_full_340_cpu.jsonl.gz straight=results/cpu-2026-12-19/bc-cls-weight/episodes_heldout_full.jsonl.gz:straight out=$D/main_table.md
+python -m experiments.main_table methods=bc=$V/episodes_heldout_full.jsonl.gz,bc-single=$D/episodes_heldout_full_bc-single.jsonl.gz,discrete=$D/episodes_heldout_full_discrete.jsonl.gz,full=results/cpu-2026-12-21/rl-widebc-340-cpu/episodes_heldout_full_340_cpu.jsonl.gz,straight=results/cpu-2026-12-19/bc-cls-weight/episodes_heldout_full.jsonl.gz:straight out=$D/main_table.md
