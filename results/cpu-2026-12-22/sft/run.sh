@@ -3,8 +3,9 @@
 # removed"): the wide-style BC (bc_wide) drives in the wide train styles on new layouts
 # (seed 3; its own data was seed 2), `s2e collect policy=` keeping only the episodes without
 # a collision or leaving the walk, then the BC is trained further on them (`init=`, its config
-# and anchors) for 1,500 steps. NavBench-MJX full suite held-out (416 episodes, CPU), paired
-# against bc_wide's episodes.
+# and anchors) for 1,500 steps at the learning rate of experiments/bc_vs_full.py's SFT
+# (5e-5; bc_wide's own 1e-3 would restart its training). NavBench-MJX full suite held-out
+# (416 episodes, CPU), paired against bc_wide's episodes.
 set -x
 export JAX_PLATFORMS=cpu
 B=results/cpu-2026-12-17/encoder/config_cnn.json
@@ -12,7 +13,7 @@ V=results/cpu-2026-12-19/bc-wide-cls10
 D=results/cpu-2026-12-22/sft
 W=${W:-/tmp/s37}
 [ -f $W/sft_data/MANIFEST.json ] || s2e collect policy=$V/bc_wide.msgpack tasks=empty,obstacle,pedestrian,both episodes_per_task=120 worlds=40 steps=200 seed=3 styles=wide out=$W/sft_data
-s2e pretrain --config $B init=$V/bc_wide.msgpack data.sources=$W/sft_data eval_batches=4 out_dir=$W/bc name=sft steps=1500 warmup=100 keep=1 max_minutes=40 cls_weight=10.0
+s2e pretrain --config $B init=$V/bc_wide.msgpack data.sources=$W/sft_data eval_batches=4 out_dir=$W/bc name=sft steps=1500 warmup=100 lr=5e-5 keep=1 max_minutes=60 cls_weight=10.0
 R=$(ls -d $W/bc/sft-* | tail -1)
 s2e export $R out=$W/sft.msgpack
 gzip -n -c $R/metrics.jsonl > $D/metrics_sft.jsonl.gz
