@@ -37,13 +37,14 @@ def env_for(model_cfg, task: str, split: str = "heldout") -> EnvConfig:
 
 def controller(kind: str, params, anchors, model_cfg, env_cfg: EnvConfig, spacing: float,
                goal: str = "both", sample: bool = False, cache: bool = True,
-               modes: str = "policy"):
+               modes: str = "policy", speed: float = 1.0):
     """The controller of an exported policy of ``kind`` ``bc`` or ``rl`` (``load_any``; an
     RL draw uses its finetuned std head). ``sample``: act with a draw from the mixture (as
     RL does) instead of the most likely trajectory; the draw's key is the episode's rng
     folded with the step. ``cache``: carry the past frames' features from step to step
     (the CNN sees one image per step instead of k + 2; same actions). ``modes="base"``: an
-    RL policy chooses among its trajectories with the frozen BC base's mode weights."""
+    RL policy chooses among its trajectories with the frozen BC base's mode weights.
+    ``speed``: the waypoints x ``speed`` before the tracker (``env_controller``)."""
     inference.check_modes(kind, modes)
     kw = dict(spacing=spacing, goal=goal, sample=sample)
     if cache:
@@ -54,4 +55,4 @@ def controller(kind: str, params, anchors, model_cfg, env_cfg: EnvConfig, spacin
         policy = inference.make_rl_policy(model_cfg, params, anchors, modes=modes, **kw)
     else:
         policy = inference.make_policy(model_cfg, params, anchors, **kw)
-    return inference.env_controller(policy, env_cfg, model_cfg)
+    return inference.env_controller(policy, env_cfg, model_cfg, speed)

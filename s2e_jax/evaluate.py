@@ -101,6 +101,10 @@ class EvalConfig:
     # refines the trajectories, BC keeps the choice among them (BC policies ignore it)
     rl_modes: Literal["policy", "base"] = "policy"
     spacing: float = 0.0           # waypoint spacing (m); 0 = the one stored with the policy
+    # the policies' waypoints x speed before the tracker: forward speed x speed, the same
+    # turn rate (envs.sidewalk.pd_control), a diagnostic of speed against success;
+    # references ignore it; a run with speed != 1 says it is not the policies as trained
+    speed: float = 1.0
     image_size: int = 64           # camera of the references (a policy uses its own)
     batch: int = 2048              # worlds per jitted call (the suite is run in chunks)
     plots_per_task: int = 2        # top-down plots per controller and task
@@ -214,6 +218,7 @@ class Driver:
     weights: object = None         # {"params", "anchors"} of a policy
     cache: bool = True             # carry the past frames' features (same actions, faster)
     modes: str = "policy"          # an RL policy's mode weights (EvalConfig.rl_modes)
+    speed: float = 1.0             # the policy's waypoints x speed (EvalConfig.speed)
 
 
 def driver_controller(d: Driver, weights, sample=None):
@@ -223,7 +228,8 @@ def driver_controller(d: Driver, weights, sample=None):
         return expert.CONTROLLERS[d.kind]
     return closed_loop.controller(d.kind, weights["params"], weights["anchors"], d.model,
                                   d.env_cfg, d.spacing, d.goal,
-                                  d.sample if sample is None else sample, d.cache, d.modes)
+                                  d.sample if sample is None else sample, d.cache, d.modes,
+                                  d.speed)
 
 
 @functools.lru_cache(maxsize=16)
@@ -345,6 +351,12 @@ def rl_modes_note(rl_modes: str) -> str:
             if rl_modes == "base" else "")
 
 
+def speed_note(speed: float) -> str:
+    """The results header's words for ``EvalConfig.speed``."""
+    return (f", their waypoints x {speed:g} (forward speed x {speed:g}, the same turn rate; "
+            f"a diagnostic, not the policies as trained)" if speed != 1.0 else "")
+
+
 def load_driver(path: str, robot: str, goal: str, spacing: float, sample: bool = False,
                 split: str = "heldout", locomotion: str = "ideal",
                 pedestrians: str = "scripted", goals: str = "final",
@@ -376,6 +388,8 @@ def check(cfg: EvalConfig) -> None:
             raise ConfigError(f"references: unknown {c!r} (known: {', '.join(REFERENCES)})")
     if not cfg.policy and not cfg.references:
         raise ConfigError("nothing to evaluate: give --policy and/or references")
+    if not (math.isfinite(cfg.speed) and cfg.speed > 0):
+        raise ConfigError(f"speed: must be finite and > 0, got {cfg.speed}")
     if cfg.bench.train_styles != "narrow" and cfg.bench.split != "train":
         raise ConfigError(f"bench.train_styles={cfg.bench.train_styles} draws train styles: "
                           f"it needs bench.split=train (the held-out styles have no variants)")
@@ -529,6 +543,7 @@ def run(cfg: EvalConfig) -> dict:
                                         cfg.bench.split, loco, cfg.bench.pedestrians,
                                         cfg.bench.goals, cfg.rl_modes,
                                         cfg.bench.train_styles)
+                driver = dataclasses.replace(driver, speed=cfg.speed)
             print(f"[{i + 1}/{len(jobs)}] {label} ({driver.kind}) on {robot} ({loco}): "
                   f"{n} episodes")
             metrics, traj, lay = run_suite(driver, episodes, cfg.bench.steps, width,
@@ -560,7 +575,8 @@ def run(cfg: EvalConfig) -> dict:
                 f"per task, episodes of at most {cfg.bench.steps} steps "
                 f"({cfg.bench.steps / 5:.0f} s at 5 Hz); policies act with "
                 f"{'a draw from' if cfg.sample else 'the most likely trajectory of'} their "
-                f"mixture{rl_modes_note(cfg.rl_modes)}. SR with its Wilson 95% interval; RC, "
+                f"mixture{rl_modes_note(cfg.rl_modes)}{speed_note(cfg.speed)}. SR with its "
+                f"Wilson 95% interval; RC, "
                 f"CT, SPL: mean with a normal 95% interval.")
         table = markdown(results, head)
         run_.path("results.md").write_text(table)

@@ -270,7 +270,9 @@ def test_config_errors_name_the_key(tmp_path):
     cfg = evaluate.presets()["tiny"]
     for key, value, match in [("tasks", ("flying",), "tasks: unknown task"),
                               ("robots", ("hovercraft",), "robots: unknown robot"),
-                              ("references", ("oracle",), "references: unknown")]:
+                              ("references", ("oracle",), "references: unknown"),
+                              ("speed", 0.0, "speed: must be finite and > 0"),
+                              ("speed", math.nan, "speed: must be finite and > 0")]:
         with pytest.raises(ConfigError, match=match):
             evaluate.check(type(cfg)(**{**cfg.__dict__, key: value}))
     with pytest.raises(ConfigError, match="does not exist"):
@@ -288,6 +290,35 @@ def test_config_errors_name_the_key(tmp_path):
     with pytest.raises(CheckpointError, match="p.msgpack"):
         evaluate.run(dataclasses.replace(cfg, policy=(str(f),), out_dir=str(out)))
     assert not out.exists()
+
+
+def test_speed_scales_the_waypoints_handed_to_the_tracker():
+    """``EvalConfig.speed`` (a diagnostic): the controller hands the tracker the policy's
+    waypoints x speed, for a stateless and a feature-cached policy alike; under the PD
+    controller that is the forward speed x speed at the same turn rate."""
+    import types
+
+    from envs.sidewalk import pd_control
+    from s2e_jax.models.config import named
+    from s2e_jax.models.inference import env_controller
+
+    model = named("tiny")
+    env_cfg = evaluate.bench_env("wheeled", model.image_size, model.context, model.horizon)
+    wp = jp.array([[0.4, 0.1], [0.8, 0.3]])
+    state = types.SimpleNamespace(obs={"goal_point": jp.zeros(2)},
+                                  info={"rng": jax.random.PRNGKey(0), "steps": jp.int32(0)})
+    stateless = lambda obs, rng: wp[None]                         # noqa: E731
+    cached = (lambda obs: {"c": jp.zeros((1, 3))},
+              lambda obs, cache, rng: (wp[None], cache))
+    for speed in (1.0, 0.5):
+        a = env_controller(stateless, env_cfg, model, speed).act(None, state, None)
+        b, _ = env_controller(cached, env_cfg, model, speed).act(None, state, {"c": jp.zeros(3)})
+        np.testing.assert_array_equal(a, wp * speed)
+        np.testing.assert_array_equal(b, wp * speed)
+    v1, w1 = pd_control(wp, 0, 0.2, 10.0, 10.0)
+    v2, w2 = pd_control(wp * 0.5, 0, 0.2, 10.0, 10.0)
+    assert float(v2) == pytest.approx(0.5 * float(v1)) and float(w2) == pytest.approx(float(w1))
+    assert "waypoints x 0.5" in evaluate.speed_note(0.5) and evaluate.speed_note(1.0) == ""
 
 
 @pytest.mark.slow

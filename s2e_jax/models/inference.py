@@ -208,10 +208,13 @@ def make_mixture(cfg: ModelConfig, params, anchors: jax.Array, *, kind: str = "b
     return mixture
 
 
-def env_controller(policy, env_cfg, model_cfg: ModelConfig):
+def env_controller(policy, env_cfg, model_cfg: ModelConfig, speed: float = 1.0):
     """An ``envs.expert.Controller`` running a policy on one world's observation: a
     stateless ``policy(obs, rng)``, or ``(start, step)`` of ``make_cached_policy`` (the cache
-    is the controller's carry, started at the episode's first observation)."""
+    is the controller's carry, started at the episode's first observation). ``speed``
+    scales the waypoints ``[T, 2]`` (robot frame) handed to the tracker: under the PD
+    controller (``envs.sidewalk.pd_control``) the forward speed x ``speed`` and the same turn
+    rate (a diagnostic; 1 = as the policy predicts)."""
     # lazy: the deploy runtime loads policies through this module without the simulator
     from envs.expert import Controller
 
@@ -237,12 +240,13 @@ def env_controller(policy, env_cfg, model_cfg: ModelConfig):
         def act_cached(env, state, cache):
             cache1 = jax.tree.map(lambda x: x[None], cache)
             wp, nxt = step(batch1(state), cache1, key(state))
-            return wp[0], jax.tree.map(lambda x: x[0], nxt)
+            return wp[0] * speed if speed != 1.0 else wp[0], jax.tree.map(lambda x: x[0], nxt)
 
         return Controller(init, act_cached, carries=True)
 
     def act(env, state, _):
-        return policy(batch1(state), key(state))[0]
+        wp = policy(batch1(state), key(state))[0]
+        return wp * speed if speed != 1.0 else wp
 
     return Controller(lambda env, state: jp.zeros(()), act)
 
