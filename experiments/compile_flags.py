@@ -5,7 +5,9 @@
 
 Each (program, flag set) runs in a fresh Python process with the persistent compilation cache
 off, so every row is a cold compile: trace + lowering, XLA compile, the first and the second
-call (seconds), and a checksum of the outputs (flags that change the numbers show it). The
+call (seconds), and a checksum of the outputs (flags that change the numbers show it); the
+last two columns are the process's CPU seconds (all threads) of trace + lowering and of the
+compile, which a busy machine moves less than the wall clock. The
 programs are the tests' tiny configs:
 
 - ``env``: reset + a 4-step scan of ``SidewalkEnv.step`` vmapped over 4 worlds (3 + 3
@@ -61,14 +63,18 @@ else:
     state = pretrain.init_state(cfg, anchors, None)
     fn = lambda st, bb: pretrain.train_step(cfg, st, bb, anchors)[1]
     args = (state, batch)
+c0 = time.process_time()
 t0 = time.perf_counter(); lowered = jax.jit(fn).lower(*args)
+c1 = time.process_time()
 t1 = time.perf_counter(); compiled = lowered.compile()
+c2 = time.process_time()
 t2 = time.perf_counter(); out = jax.block_until_ready(compiled(*args))
 t3 = time.perf_counter(); out = jax.block_until_ready(compiled(*args))
 t4 = time.perf_counter()
 total = float(sum(jp.sum(x.astype(jp.float32)) for x in jax.tree.leaves(out)))
 print("ROW", json.dumps(dict(lower_s=t1 - t0, compile_s=t2 - t1, first_s=t3 - t2,
-                             second_s=t4 - t3, checksum=total)))
+                             second_s=t4 - t3, checksum=total, lower_cpu_s=c1 - c0,
+                             compile_cpu_s=c2 - c1)))
 """
 
 
@@ -108,12 +114,14 @@ def run(cfg: CompileFlagsConfig) -> str:
         raise ConfigError(f"programs: unknown {sorted(unknown)} (env, pretrain)")
     sets = [f.strip() for f in cfg.flags.split(";") if f.strip()]
     lines = ["| program | XLA_FLAGS | trace + lower s | compile s | first call s | "
-             "second call s | checksum |", "|---|---|---:|---:|---:|---:|---:|"]
+             "second call s | checksum | trace + lower CPU s | compile CPU s |",
+             "|---|---|---:|---:|---:|---:|---:|---:|---:|"]
     for program in cfg.programs:
         for flags in sets:
             r = measure(program, flags)
             lines.append(f"| {program} | `{flags}` | {r['lower_s']:.1f} | {r['compile_s']:.1f}"
-                         f" | {r['first_s']:.2f} | {r['second_s']:.3f} | {r['checksum']:.6g} |")
+                         f" | {r['first_s']:.2f} | {r['second_s']:.3f} | {r['checksum']:.6g} | "
+                         f"{r['lower_cpu_s']:.1f} | {r['compile_cpu_s']:.1f} |")
             print(lines[-1], flush=True)
     text = "\n".join(lines)
     return report(cfg, "compile.md", text)

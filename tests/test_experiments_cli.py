@@ -80,6 +80,7 @@ def test_compile_flags_times_a_cold_compile_per_flag_set(tmp_path):
     assert len(rows) == 2 and all(r[0].strip() == "pretrain" for r in rows)
     assert all(float(r[3]) > 0 for r in rows)                  # compile seconds
     assert rows[0][6] == rows[1][6]                            # same program, same outputs
+    assert all(float(r[8]) > 0 for r in rows)                  # compile CPU seconds
     assert (tmp_path / "t.md").read_text().strip() == text
     assert len(list(tmp_path.glob("compile-flags-*/compile.md"))) == 1
     with pytest.raises(ConfigError, match="unknown"):
