@@ -85,7 +85,7 @@ def build(methods: dict[str, dict], baseline: str) -> str:
     for m, eps in methods.items():
         if set(eps) != keys:
             raise ConfigError(f"{m} covers {len(eps)} episodes, {baseline} "
-                             f"{len(keys)}, {len(set(eps) & keys)} shared: not the same suite")
+                              f"{len(keys)}, {len(set(eps) & keys)} shared: not the same suite")
     tasks = [t for t in TASK_ORDER if any(k[0] == t for k in keys)]
     names = dict(ROWS)
     order = [k for k, _ in ROWS if k in methods] + [m for m in methods if m not in names]

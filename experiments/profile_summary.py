@@ -66,13 +66,19 @@ def group(name: str) -> str:
     return re.sub(r"[._]\d+$", "", name)
 
 
-def summarise(trace: dict, top: int = 30) -> tuple[list[dict], dict]:
-    """Rows ``{op, ms, count, share}`` (largest first) and totals for the device events."""
+def device_events(trace: dict) -> tuple[list[dict], bool]:
+    """The complete events on the device streams (every one where the trace has no device
+    process) and whether it had one."""
     procs = {e["pid"]: e.get("args", {}).get("name", "") for e in trace["traceEvents"]
              if e.get("ph") == "M" and e.get("name") == "process_name"}
     device = {p for p, n in procs.items() if "/device:" in n and "CPU" not in n}
-    events = [e for e in trace["traceEvents"] if e.get("ph") == "X" and "dur" in e
-              and (not device or e["pid"] in device)]
+    return [e for e in trace["traceEvents"] if e.get("ph") == "X" and "dur" in e
+            and (not device or e["pid"] in device)], bool(device)
+
+
+def summarise(trace: dict, top: int = 30) -> tuple[list[dict], dict]:
+    """Rows ``{op, ms, count, share}`` (largest first) and totals for the device events."""
+    events, device = device_events(trace)
     if not events:
         raise ConfigError("path: the trace has no complete events")
     by = collections.defaultdict(lambda: [0.0, 0])
@@ -85,7 +91,7 @@ def summarise(trace: dict, top: int = 30) -> tuple[list[dict], dict]:
     rows = [{"op": k, "ms": v[0] / 1e3, "count": v[1], "share": v[0] / busy}
             for k, v in sorted(by.items(), key=lambda kv: -kv[1][0])[:top]]
     return rows, {"busy_ms": busy / 1e3, "span_ms": span / 1e3, "events": len(events),
-                  "device_events": bool(device)}
+                  "device_events": device}
 
 
 def op_names(hlo_text: str) -> dict[str, str]:
@@ -99,13 +105,10 @@ def op_names(hlo_text: str) -> dict[str, str]:
 
 def instances(trace: dict, names: dict[str, str], top: int = 30) -> list[dict]:
     """The costliest HLO instructions (``args.hlo_op``), each with its op_name."""
-    procs = {e["pid"]: e.get("args", {}).get("name", "") for e in trace["traceEvents"]
-             if e.get("ph") == "M" and e.get("name") == "process_name"}
-    device = {p for p, n in procs.items() if "/device:" in n and "CPU" not in n}
     by = collections.defaultdict(lambda: [0.0, 0])
-    for e in trace["traceEvents"]:
+    for e in device_events(trace)[0]:
         op = e.get("args", {}).get("hlo_op")
-        if e.get("ph") == "X" and op and (not device or e["pid"] in device):
+        if op:
             by[op][0] += e["dur"]
             by[op][1] += 1
     busy = sum(v[0] for v in by.values()) or 1.0
