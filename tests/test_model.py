@@ -180,6 +180,34 @@ def test_fused_attention_kernel_matches_flax(model_params):
         check(dataclasses.replace(CFG, attention="flash"))
 
 
+def test_fused_attention_pads_odd_lengths_and_keeps_the_real_rows():
+    """cuDNN takes a mask only at even sequence lengths: the kernel path pads Q and K / V by
+    one (padded keys masked, padded query rows dropped). Odd Q = 3 / K = 5 with a key mask
+    give Flax's outputs and input gradients; even lengths are not padded."""
+    from s2e_jax.models.policy import attention
+
+    rng = np.random.default_rng(0)
+    cfg_x = dataclasses.replace(CFG, attention="xla")
+    for q_len, k_len in ((3, 5), (4, 6)):
+        q = jp.asarray(rng.normal(size=(2, q_len, CFG.d_model)), jp.float32)
+        kv = jp.asarray(rng.normal(size=(2, k_len, CFG.d_model)), jp.float32)
+        keep = jp.asarray(rng.random((2, k_len)) < 0.6).at[:, 0].set(True)
+        mask = keep[:, None, None, :]
+        ref = attention(CFG, CFG.heads, "a")
+        params = ref.init(jax.random.PRNGKey(1), q, kv, mask=mask)
+        fused = attention(cfg_x, CFG.heads, "a")
+        a = ref.apply(params, q, kv, mask=mask)
+        b = fused.apply(params, q, kv, mask=mask)
+        assert b.shape == (2, q_len, CFG.d_model)
+        np.testing.assert_allclose(np.asarray(a), np.asarray(b), rtol=1e-5, atol=1e-5)
+        def total(x, m, p, kv, mask):
+            return m.apply(p, x, kv, mask=mask).sum()
+
+        ga = jax.grad(total)(q, ref, params, kv, mask)
+        gb = jax.grad(total)(q, fused, params, kv, mask)
+        np.testing.assert_allclose(np.asarray(ga), np.asarray(gb), rtol=1e-4, atol=1e-5)
+
+
 def test_vit_encoder_behind_the_same_interface():
     cfg = dataclasses.replace(CFG, encoder="vit", vit_patch=2, vit_layers=1)
     check(cfg)

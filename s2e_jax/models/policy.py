@@ -158,8 +158,25 @@ def attention(cfg: ModelConfig, num_heads: int, name: str) -> nn.MultiHeadDotPro
         return nn.MultiHeadDotProductAttention(num_heads=num_heads, dtype=_dtype(cfg), name=name)
 
     def fn(query, key, value, mask=None, dtype=None):
-        return jax.nn.dot_product_attention(query, key, value, mask=mask,
-                                            implementation=cfg.attention)
+        if mask is None:
+            return jax.nn.dot_product_attention(query, key, value,
+                                                implementation=cfg.attention)
+        # cuDNN takes a mask only as a full [B, H, Q, K] bias, and then (training) only even
+        # sequence lengths: pad Q and K / V by one where odd (padded keys masked out, padded
+        # query rows dropped), which leaves the outputs of the real rows unchanged.
+        b, q, h, _ = query.shape
+        k = key.shape[1]
+        pq, pk = q % 2, k % 2
+        mask = jp.broadcast_to(mask, (b, h, q, k))
+        if pq or pk:
+            query = jp.pad(query, ((0, 0), (0, pq), (0, 0), (0, 0)))
+            key = jp.pad(key, ((0, 0), (0, pk), (0, 0), (0, 0)))
+            value = jp.pad(value, ((0, 0), (0, pk), (0, 0), (0, 0)))
+            mask = jp.pad(mask, ((0, 0), (0, 0), (0, pq), (0, pk)), constant_values=pq > 0)
+            mask = mask.at[..., k:].set(False) if pk else mask
+        out = jax.nn.dot_product_attention(query, key, value, mask=mask,
+                                           implementation=cfg.attention)
+        return out[:, :q]
 
     return nn.MultiHeadDotProductAttention(num_heads=num_heads, dtype=_dtype(cfg), name=name,
                                            attention_fn=fn)
