@@ -4,6 +4,7 @@
 # config, steps, cls_weight and seed, only the model's variant changed (single: one anchor,
 # one Gaussian; discrete: 8 anchors, the anchor itself as the trajectory). Then NavBench-MJX
 # full suite held-out (416 episodes, deterministic on the CPU), paired against bc_wide.
+# bc_single / bc_discrete.msgpack left the tree after their eval: POLICY_bc_*.md here say how to get them back.
 set -x
 export JAX_PLATFORMS=cpu
 B=results/cpu-2026-12-17/encoder/config_cnn.json

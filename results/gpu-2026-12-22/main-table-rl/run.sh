@@ -10,6 +10,7 @@
 #   the same with METHOD=scratch NAME=scratch and EXTRA adding BC's architecture:
 #     model.image_size=64 model.cnn_widths=16,32,64 model.d_model=64 model.heads=4
 #     model.encoder_layers=2 model.decoder_layers=2 model.context=2 model.num_anchors=8
+# The two exports left the tree after this eval: POLICY_rl_*.md here say how to get them back.
 set -x
 export JAX_PLATFORMS=cpu
 V=results/cpu-2026-12-19/bc-wide-cls10
