@@ -11,14 +11,17 @@ styles, the same scenes, routes and seeds (the styles also move some obstacles, 
 runs' labels differ in places). Every live step gives the
 current camera frame and its label: the nearest active obstacle surface whose centre lies in
 the corridor ahead (``experiments.obstacle_gap.ahead_distance``) is nearer than ``near``.
-Each frame's features, three ways:
+Each frame's features, four ways:
 
 - ``policy``: the policy's visual encoder, its feature map average-pooled to the model's
   patch grid (the current-frame tokens the decoder and the RAM branch read, before their
   projection);
 - ``random init``: the same encoder at a random initialisation (what the architecture alone
   makes linearly readable);
-- ``pixels``: the RGB frame average-pooled to 16 x 16.
+- ``pixels``: the RGB frame average-pooled to 16 x 16;
+- ``depth``: the rendered depth image (which the model is not given; the camera renders it),
+  as inverse depth ``1 / max(d, 0.5 m)`` average-pooled to 16 x 16: what a depth input would
+  offer the policy.
 
 A ridge classifier on standardised features is fitted on the train-style episodes of even
 index (its penalty chosen on a quarter of them held back) and scored by ROC AUC on the
@@ -112,7 +115,7 @@ def probe(x: np.ndarray, y: np.ndarray, episode: np.ndarray, tests: dict) -> dic
 
 def expert_frames(env_cfg, episodes: dict, steps: int) -> dict:
     """The expert drives ``episodes``: ``frame [T, N, H, W, 3]`` uint8 (the current camera
-    frame), ``ahead [T, N]`` (m, ``inf`` if none), ``alive [T, N]``."""
+    frame), ``depth [T, N, H, W]`` (m), ``ahead [T, N]`` (m, ``inf`` if none), ``alive``."""
     import jax
     import jax.numpy as jp
 
@@ -128,7 +131,7 @@ def expert_frames(env_cfg, episodes: dict, steps: int) -> dict:
             s, finished = carry
             a = jax.vmap(lambda st, p: exp.act(env, st, p))(s, plan)
             xy, yaw = jax.vmap(env.robot.pose)(s.data.qpos)
-            out = dict(frame=s.obs["frames"][:, -1], alive=~finished,
+            out = dict(frame=s.obs["frames"][:, -1], depth=s.obs["depth"], alive=~finished,
                        ahead=jax.vmap(ahead_distance)(s.info["layout"], xy, yaw))
             nxt = jax.vmap(env.step)(s, a)
             keep = lambda a, b: jp.where(finished.reshape(finished.shape + (1,) * (a.ndim - 1)),
@@ -143,7 +146,8 @@ def expert_frames(env_cfg, episodes: dict, steps: int) -> dict:
 
 
 def featurizers(driver, seed: int) -> dict:
-    """``name -> f(frames [n, H, W, 3] uint8) -> [n, D]`` (numpy, in batches of 256)."""
+    """``name -> f(frames [n, H, W, 3] uint8, depth [n, H, W]) -> [n, D]`` (numpy, in
+    batches of 256)."""
     import jax
     import jax.numpy as jp
 
@@ -159,15 +163,20 @@ def featurizers(driver, seed: int) -> dict:
 
     def pooled(fn):
         pool = jax.jit(lambda f: grid_pool(f, m.patch_grid).reshape(f.shape[0], -1))
-        return lambda im: np.asarray(pool(fn(im)))
+        return lambda im, _: np.asarray(pool(fn(im)))
 
-    def pixels(im):
+    def pixels(im, _):
         f = jp.asarray(im, jp.float32) / 255.0
         return np.asarray(grid_pool(f, PIXEL_GRID).reshape(f.shape[0], -1))
 
-    fns = {k: pooled(v) for k, v in maps.items()} | {"pixels": pixels}
-    return {k: (lambda im, fn=fn: np.concatenate(
-        [fn(im[i:i + 256]) for i in range(0, len(im), 256)])) for k, fn in fns.items()}
+    def inverse_depth(_, d):
+        f = 1.0 / jp.maximum(jp.asarray(d, jp.float32), 0.5)[..., None]
+        return np.asarray(grid_pool(f, PIXEL_GRID).reshape(f.shape[0], -1))
+
+    fns = {k: pooled(v) for k, v in maps.items()} | {"pixels": pixels, "depth": inverse_depth}
+    return {k: (lambda im, d, fn=fn: np.concatenate(
+        [fn(im[i:i + 256], d[i:i + 256]) for i in range(0, len(im), 256)]))
+        for k, fn in fns.items()}
 
 
 def run(cfg: FeatureProbeConfig) -> str:
@@ -195,14 +204,14 @@ def run(cfg: FeatureProbeConfig) -> str:
         alive = np.asarray(out["alive"])
         episode = np.broadcast_to(np.arange(alive.shape[1]), alive.shape)[alive]
         data[split] = (np.asarray(out["frame"])[alive], np.asarray(out["ahead"])[alive] < cfg.near,
-                       episode)
+                       episode, np.asarray(out["depth"])[alive])
     feats = featurizers(drivers["train"], cfg.seed)
     ytr, eptr = data["train"][1], data["train"][2]
     yho, epho = data["heldout"][1], data["heldout"][2]
     odd_tr, odd_ho = eptr % 2 == 1, epho % 2 == 1
     rows = []
     for name, fn in feats.items():
-        xtr, xho = fn(data["train"][0]), fn(data["heldout"][0])
+        xtr, xho = (fn(data[k][0], data[k][3]) for k in ("train", "heldout"))
         r = probe(xtr, ytr, eptr, {"train": (xtr[odd_tr], ytr[odd_tr]),
                                    "heldout": (xho[odd_ho], yho[odd_ho])})
         rows.append(f"| {name} | {xtr.shape[1]} | {r['penalty']:g} | {r['train']:.3f} | "

@@ -77,7 +77,7 @@ def test_feature_probe_refuses_bad_input(tmp_path, capsys, args, key):
 @pytest.mark.slow
 def test_feature_probe_runs_on_the_suite(exported, tmp_path):
     """End to end at a tiny size: one row per feature set, with the dims of each (the tiny
-    model's 8 x 8 grid of its encoder's channels; 16 x 16 x 3 pixels)."""
+    model's 8 x 8 grid of its encoder's channels; 16 x 16 x 3 pixels, 16 x 16 depth)."""
     from experiments import feature_probe
     from s2e_jax.models.config import named
 
@@ -90,6 +90,6 @@ def test_feature_probe_runs_on_the_suite(exported, tmp_path):
     rows = {r.split("|")[1].strip(): r.split("|")[2].strip() for r in table.splitlines()
             if r.startswith("| ") and not r.startswith("| features")}
     m = named("tiny")
-    assert set(rows) == {"policy", "random init", "pixels"}
+    assert set(rows) == {"policy", "random init", "pixels", "depth"}
     assert int(rows["policy"]) == int(rows["random init"]) == m.cnn_widths[-1] * m.patch_grid**2
-    assert int(rows["pixels"]) == 16 * 16 * 3
+    assert int(rows["pixels"]) == 16 * 16 * 3 and int(rows["depth"]) == 16 * 16
