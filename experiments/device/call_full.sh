@@ -2,7 +2,9 @@
 # Device calls of 2026-12-14: long RL runs from the `small` BC policy of 2026-12-13 (carried
 # as .devpol/), each over several calls on a warm machine. METHOD=full (RAM-PPO), perpart
 # (RAM-PPO with the per-part KL budget, the ablation of 2026-12-18), decft
-# (DecFT-RL) or scratch (S2E-PPO); TASK=mixed (default since the first run, which
+# (DecFT-RL), scratch (S2E-PPO) or fullft (PPO on every weight from BC, the encoder
+# included: 2026-12-22's feature probe found the frozen encoder's features poor at telling
+# an obstacle ahead); TASK=mixed (default since the first run, which
 # trained in `both` only) or one task. STAGE=train starts the run (checkpoints every 10
 # iterations under /tmp/rl), STAGE=resume continues it for RL_MIN more minutes (RL_MIN counts
 # the whole finetune command, setup and compile included); EVAL=1 then runs NavBench-MJX
@@ -24,6 +26,7 @@ M=${METHOD:-full}
 case $M in
   full) MODE="mode=ram" ;; perpart) MODE="mode=ram ppo.kl_budget=per_part ppo.ratio=factored" ;;
   decft) MODE="mode=decft" ;; scratch) MODE="mode=full scratch=true" ;;
+  fullft) MODE="mode=full" ;;   # every weight from BC, the encoder too (the probe's lever)
 esac
 ARGS="policy=$POL out_dir=/tmp/rl name=${NAME:-$M} $MODE envs=2048 iterations=100000 checkpoint_every=10 keep=1 ppo.minibatches=4 ppo.reward_scale=0.01 init_log_std=-2.0 env.task=${TASK:-mixed} ${EXTRA:-}"
 R=$(ls -d /tmp/rl/${NAME:-$M}-* 2>/dev/null | head -1)
