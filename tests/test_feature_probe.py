@@ -90,6 +90,11 @@ def test_feature_probe_runs_on_the_suite(exported, tmp_path):
     rows = {r.split("|")[1].strip(): r.split("|")[2].strip() for r in table.splitlines()
             if r.startswith("| ") and not r.startswith("| features")}
     m = named("tiny")
-    assert set(rows) == {"policy", "random init", "pixels", "depth"}
+    from s2e_jax.models.efficientnet import packaged_weights
+
+    effnet = {"imagenet s8", "imagenet s16"} if packaged_weights() else set()
+    assert set(rows) == {"policy", "random init", "pixels", "depth"} | effnet
     assert int(rows["policy"]) == int(rows["random init"]) == m.cnn_widths[-1] * m.patch_grid**2
     assert int(rows["pixels"]) == 16 * 16 * 3 and int(rows["depth"]) == 16 * 16
+    if effnet:           # 16 x 16 frames: a 2 x 2 map of 40 channels, 1 x 1 of 112
+        assert (int(rows["imagenet s8"]), int(rows["imagenet s16"])) == (4 * 40, 112)
