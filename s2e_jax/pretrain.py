@@ -31,6 +31,7 @@ from s2e_jax.data.loader import LoaderConfig, make_loader
 from s2e_jax.loop import HostLoop, due
 from s2e_jax.models.config import GoalMode, ModelConfig, check, named
 from s2e_jax.models.policy import (
+    PRETRAINED,
     S2EPolicy,
     frozen_mask,
     pretrained_encoder,
@@ -137,7 +138,7 @@ def optimizer(cfg: PretrainConfig) -> optax.GradientTransformation:
     (``optax.apply_if_finite``: zero update, inner state kept, counted)."""
     opt = [optax.clip_by_global_norm(cfg.grad_clip),
            optax.adamw(schedule(cfg), weight_decay=cfg.weight_decay)]
-    if cfg.model.encoder == "efficientnet_lite0":
+    if cfg.model.encoder in PRETRAINED:
         opt.append(optax.masked(optax.set_to_zero(), lambda p: frozen_mask(p, cfg.model)))
     return optax.apply_if_finite(optax.chain(*opt), max_consecutive_errors=cfg.max_bad_steps)
 

@@ -249,9 +249,8 @@ def test_bad_weights_name_the_key_and_both_shapes(state_dict):
 # -------------------------------------------------------------------------- in the policy
 
 def _model(weights, **kw):
-    kw = dict(dict(image_size=32, effnet_features="s4"), **kw)
-    return dataclasses.replace(named("tiny"), encoder="efficientnet_lite0",
-                               encoder_weights=weights, **kw)
+    kw = dict(dict(image_size=32, effnet_features="s4", encoder="efficientnet_lite0"), **kw)
+    return dataclasses.replace(named("tiny"), encoder_weights=weights, **kw)
 
 
 def _batch(cfg, b=2, seed=0):
@@ -361,3 +360,39 @@ def test_pretrain_run_resume_export_keep_the_weights(weights, state_dict, tmp_pa
     got = params["visual_encoder"]
     for a, b in zip(jax.tree.leaves(want), jax.tree.leaves(got), strict=True):
         np.testing.assert_array_equal(np.asarray(a), np.asarray(b))
+
+
+@pytest.mark.slow
+def test_cnn_beside_the_pretrained_encoder(weights, state_dict):
+    """``encoder=cnn+efficientnet_lite0``: the two maps of one size concatenated (8 CNN + 24
+    EfficientNet s4 channels), the ImageNet weights loaded into the ``effnet`` part only;
+    two train steps move the CNN and leave every EfficientNet leaf bitwise unchanged; the
+    strides must agree (refused naming both)."""
+    from s2e_jax.models.policy import visual_encoder
+
+    m = _model(weights, encoder="cnn+efficientnet_lite0", cnn_widths=(8, 8))
+    check(m)
+    with pytest.raises(ConfigError, match=r"1 stride-2 stages \(stride 2\).*s4 \(stride 4\)"):
+        check(dataclasses.replace(m, cnn_widths=(8,)))
+    cfg = dataclasses.replace(pretrain.presets()["tiny"], model=m, lr=1e-2, warmup=1)
+    state = pretrain.init_state(cfg, ANCHORS)
+    enc = state.params["visual_encoder"]
+    assert set(enc) == {"cnn", "effnet"}
+    np.testing.assert_array_equal(np.asarray(enc["effnet"]["_conv_stem"]["kernel"]),
+                                  state_dict["_conv_stem.weight"].transpose(2, 3, 1, 0))
+    fmap = visual_encoder(m).apply({"params": enc}, _batch(m)["goal_image"])
+    assert fmap.shape == (2, 8, 8, 8 + 24)
+    step = jax.jit(lambda s, b: pretrain.train_step(cfg, s, b, ANCHORS))
+    new, _ = step(state, _batch(m))
+    new, metrics = step(new, _batch(m, seed=1))
+    assert np.isfinite(float(metrics["loss/total"]))
+    mask = frozen_mask(state.params, m)
+    flat = jax.tree_util.tree_flatten_with_path(state.params)[0]
+    for (path, a), b, frozen in zip(flat, jax.tree.leaves(new.params), jax.tree.leaves(mask),
+                                    strict=True):
+        k = jax.tree_util.keystr(path)
+        assert frozen == ("'effnet'" in k), k
+        if frozen:
+            np.testing.assert_array_equal(np.asarray(a), np.asarray(b), err_msg=k)
+    assert not np.array_equal(np.asarray(enc["cnn"]["down0"]["kernel"]),
+                              np.asarray(new.params["visual_encoder"]["cnn"]["down0"]["kernel"]))

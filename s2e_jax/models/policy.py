@@ -9,7 +9,8 @@ head predicts the mode scores, the Gaussian mixture over the normalised trajecto
 scale per mode; the metric trajectory is ``shape * scale * spacing``.
 
 The visual encoder (``visual_encoder``: frames -> feature maps) is a CNN or ViT trained with
-the policy, or EfficientNet-Lite0 with ImageNet weights (``cfg.encoder="efficientnet_lite0"``):
+the policy, or EfficientNet-Lite0 with ImageNet weights (``cfg.encoder="efficientnet_lite0"``,
+or beside the CNN: ``"cnn+efficientnet_lite0"``, the two maps concatenated):
 :func:`pretrained_encoder` reads its parameters from ``cfg.encoder_weights``, and unless
 ``cfg.encoder_trainable`` it is frozen (a ``stop_gradient`` on its output, and
 :func:`frozen_mask` keeps it out of the optimizer); its BatchNorm statistics never train.
@@ -75,12 +76,34 @@ class ViTEncoder(nn.Module):
         return nn.LayerNorm(name="norm")(tokens).reshape(n, h, w, d)
 
 
+class CNNPlusPretrained(nn.Module):
+    """``encoder=cnn+efficientnet_lite0``: the trained CNN's map ``[N, h, w, C1]`` and
+    EfficientNet-Lite0's at ``effnet_features`` ``[N, h, w, C2]`` concatenated on the
+    channels (parameters ``cnn`` and ``effnet``; the second frozen unless
+    ``encoder_trainable``)."""
+
+    cfg: ModelConfig
+
+    @nn.compact
+    def __call__(self, frames: jax.Array) -> jax.Array:
+        c = self.cfg
+        a = CNNEncoder(c, name="cnn")(frames)
+        b = EfficientNetLite0(c.effnet_features, _dtype(c), frozen=not c.encoder_trainable,
+                              name="effnet")(frames)
+        return jp.concatenate([a, b.astype(a.dtype)], -1)
+
+
+PRETRAINED = ("efficientnet_lite0", "cnn+efficientnet_lite0")   # encoders with ImageNet weights
+
+
 def visual_encoder(cfg: ModelConfig) -> nn.Module:
     """The module ``cfg.encoder`` names: ``[N, H, W, 3] uint8`` -> ``[N, h, w, C]``."""
     if cfg.encoder == "cnn":
         return CNNEncoder(cfg)
     if cfg.encoder == "vit":
         return ViTEncoder(cfg)
+    if cfg.encoder == "cnn+efficientnet_lite0":
+        return CNNPlusPretrained(cfg)
 
     return EfficientNetLite0(cfg.effnet_features, _dtype(cfg), frozen=not cfg.encoder_trainable)
 
@@ -89,14 +112,16 @@ def pretrained_encoder(cfg: ModelConfig) -> dict | None:
     """The visual encoder's parameters read from ``cfg.encoder_weights`` (None for an encoder
     trained from scratch). Raises :class:`~s2e_jax.config.ConfigError` without a weights file,
     or when it lacks a tensor or holds one of another shape (naming the key and both shapes);
-    nothing is compiled."""
-    if cfg.encoder != "efficientnet_lite0":
+    nothing is compiled. For ``cnn+efficientnet_lite0``: ``{"effnet": ...}``, the part of the
+    encoder it replaces."""
+    if cfg.encoder not in PRETRAINED:
         return None
     if not cfg.encoder_weights:
-        raise ConfigError("model.encoder=efficientnet_lite0 needs model.encoder_weights=PATH"
+        raise ConfigError(f"model.encoder={cfg.encoder} needs model.encoder_weights=PATH"
                           + _packaged_hint())
     try:
-        return load_params(cfg.encoder_weights, cfg.effnet_features)
+        p = load_params(cfg.encoder_weights, cfg.effnet_features)
+        return {"effnet": p} if cfg.encoder == "cnn+efficientnet_lite0" else p
     except ConfigError as e:
         raise ConfigError(f"model.encoder_weights: {e}") from None
 
@@ -108,22 +133,31 @@ def with_encoder(params: dict, encoder: dict | None) -> dict:
         return params
     if "visual_encoder" not in params:
         return dict(params, base=with_encoder(params["base"], encoder))
-    old = jax.tree.structure(params["visual_encoder"])
-    if jax.tree.structure(encoder) != old:
-        raise ValueError("the pretrained encoder's parameter tree differs from the model's")
-    return dict(params, visual_encoder=jax.tree.map(jp.asarray, encoder))
+    enc = dict(params["visual_encoder"])
+    if set(encoder) == set(enc):         # the whole encoder, checked as one tree
+        if jax.tree.structure(encoder) != jax.tree.structure(params["visual_encoder"]):
+            raise ValueError("the pretrained encoder's parameter tree differs from the model's")
+        return dict(params, visual_encoder=jax.tree.map(jp.asarray, encoder))
+    for k, v in encoder.items():         # a part of it (cnn+efficientnet_lite0: "effnet")
+        if k not in enc or jax.tree.structure(v) != jax.tree.structure(enc[k]):
+            raise ValueError(f"the pretrained encoder's {k!r} tree differs from the model's")
+        enc[k] = jax.tree.map(jp.asarray, v)
+    return dict(params, visual_encoder=enc)
 
 
 def frozen_mask(params, cfg: ModelConfig):
     """Which leaves of ``params`` never train (True): the whole pretrained visual encoder
     unless ``cfg.encoder_trainable``, else its BatchNorm statistics. None when nothing is
-    frozen (the CNN and ViT encoders)."""
-    if cfg.encoder != "efficientnet_lite0":
+    frozen (the CNN and ViT encoders); with ``cnn+efficientnet_lite0`` only its ``effnet``
+    part."""
+    if cfg.encoder not in PRETRAINED:
         return None
 
     def label(path, _):
         keys = [getattr(p, "key", str(p)) for p in path]
         if "visual_encoder" not in keys:
+            return False
+        if cfg.encoder == "cnn+efficientnet_lite0" and "effnet" not in keys:
             return False
         return not cfg.encoder_trainable or keys[-1] in ("mean", "var")
 
