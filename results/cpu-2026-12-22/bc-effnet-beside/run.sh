@@ -3,7 +3,8 @@
 # stride 8 beside the trained CNN's (model.encoder=cnn+efficientnet_lite0: 64 + 40 channels
 # at 8x8). Then NavBench-MJX full suite held-out (deterministic, CPU), paired with bc_wide,
 # and the probe of its own features. Written 2026-12-22 (thirty-ninth session), NOT RUN YET:
-# about 10 min of collect, an hour of training and 15 min of eval on this 2-core CPU.
+# measured 2026-12-22: collect 8 min 15 s; training 1.07 steps/s (4,500 steps about 70 min,
+# alone); then 15 min of eval on this 2-core CPU.
 set -x
 export JAX_PLATFORMS=cpu
 B=results/cpu-2026-12-17/encoder/config_cnn.json
