@@ -25,6 +25,8 @@
 # shards (call_sweep.sh, call_bc.sh) carry .whlmin again. Then bc_single / bc_discrete.msgpack
 # (2.9 MB, results/cpu-2026-12-22/main-table/, to be evaluated on the CPU) came in: 38.5 MB
 # + .whlrl fits; a .whlmin call needs them out of the tree first (git rm after their eval).
+# Thirty-ninth session: they and the two main-table RL exports left the tree after their
+# evals (POLICY_*.md): 35.4 MB + .whlmin 30.0 MB, 1.7 MB under, so .whlmin calls fit again.
 set -x
 W=${W:-.whlmin}
 python3 -m pip install -q --no-index --no-deps --no-compile --no-cache-dir --upgrade --target /tmp/site $W/*.whl
