@@ -8,3 +8,4 @@ D=results/cpu-2026-12-22/feature-probe
 python -m experiments.feature_probe policy=results/cpu-2026-12-19/bc-wide-cls10/bc_wide.msgpack train_styles=wide out_dir=/tmp/s39/probe out=$D/probe_bc_wide.md
 python -m experiments.feature_probe policy=results/cpu-2026-12-19/bc-cls-weight/bc_cls10.msgpack train_styles=narrow out_dir=/tmp/s39/probe out=$D/probe_cls10_narrow.md
 python -m experiments.feature_probe policy=results/cpu-2026-12-19/bc-cls-weight/bc_cls10.msgpack train_styles=wide out_dir=/tmp/s39/probe out=$D/probe_cls10_wide.md
+python -m experiments.feature_probe policy=results/cpu-2026-12-19/bc-wide-cls10/bc_wide.msgpack train_styles=wide near=1.5 out_dir=/tmp/s39/probe out=$D/probe_bc_wide_near1.5.md   # the label at 1.5 m (a sensitivity check)
