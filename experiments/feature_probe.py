@@ -191,16 +191,22 @@ def imagenet(size: int) -> dict:
     import jax
     import jax.numpy as jp
 
-    from s2e_jax.models.efficientnet import EfficientNetLite0, load_params, packaged_weights
+    from s2e_jax.models.efficientnet import (
+        EfficientNetLite0,
+        packaged_weights,
+        params_from_state_dict,
+    )
     from s2e_jax.models.policy import grid_pool
+    from s2e_jax.models.torch_legacy import load_state_dict
 
     path = packaged_weights()
     if not path:
         return {}
+    sd = load_state_dict(path)              # read once, both feature points from it
     out = {}
     for feat in ("s8", "s16"):
         net = EfficientNetLite0(feat, jp.float32, frozen=True)
-        params = {"params": load_params(path, feat)}
+        params = {"params": params_from_state_dict(sd, feat, source=path)}
         grid = min(4, size // int(feat[1:]))
         fn = jax.jit(lambda im, net=net, params=params, grid=grid: grid_pool(
             net.apply(params, im).astype(jp.float32), grid).reshape(im.shape[0], -1))
@@ -232,17 +238,18 @@ def run(cfg: FeatureProbeConfig) -> str:
         out = expert_frames(driver.env_cfg, eps, cfg.steps)
         alive = np.asarray(out["alive"])
         episode = np.broadcast_to(np.arange(alive.shape[1]), alive.shape)[alive]
-        data[split] = (np.asarray(out["frame"])[alive], np.asarray(out["ahead"])[alive] < cfg.near,
-                       episode, np.asarray(out["depth"])[alive])
+        data[split] = dict(frame=np.asarray(out["frame"])[alive],
+                           depth=np.asarray(out["depth"])[alive],
+                           y=np.asarray(out["ahead"])[alive] < cfg.near, episode=episode)
     feats = featurizers(drivers["train"], cfg.seed)
-    ytr, eptr = data["train"][1], data["train"][2]
-    yho, epho = data["heldout"][1], data["heldout"][2]
-    odd_tr, odd_ho = eptr % 2 == 1, epho % 2 == 1
+    tr, ho = data["train"], data["heldout"]
+    ytr, yho = tr["y"], ho["y"]
+    odd_tr, odd_ho = tr["episode"] % 2 == 1, ho["episode"] % 2 == 1
     rows = []
     for name, fn in feats.items():
-        xtr, xho = (fn(data[k][0], data[k][3]) for k in ("train", "heldout"))
-        r = probe(xtr, ytr, eptr, {"train": (xtr[odd_tr], ytr[odd_tr]),
-                                   "heldout": (xho[odd_ho], yho[odd_ho])})
+        xtr, xho = fn(tr["frame"], tr["depth"]), fn(ho["frame"], ho["depth"])
+        r = probe(xtr, ytr, tr["episode"], {"train": (xtr[odd_tr], ytr[odd_tr]),
+                                            "heldout": (xho[odd_ho], yho[odd_ho])})
         rows.append(f"| {name} | {xtr.shape[1]} | {r['penalty']:g} | {r['train']:.3f} | "
                     f"{r['heldout']:.3f} |")
     lines = [f"{', '.join(cfg.tasks)} tasks, {len(eps['task'])} episodes, the expert drives; "

@@ -134,11 +134,7 @@ def with_encoder(params: dict, encoder: dict | None) -> dict:
     if "visual_encoder" not in params:
         return dict(params, base=with_encoder(params["base"], encoder))
     enc = dict(params["visual_encoder"])
-    if set(encoder) == set(enc):         # the whole encoder, checked as one tree
-        if jax.tree.structure(encoder) != jax.tree.structure(params["visual_encoder"]):
-            raise ValueError("the pretrained encoder's parameter tree differs from the model's")
-        return dict(params, visual_encoder=jax.tree.map(jp.asarray, encoder))
-    for k, v in encoder.items():         # a part of it (cnn+efficientnet_lite0: "effnet")
+    for k, v in encoder.items():         # all of it, or a part (cnn+efficientnet_lite0: effnet)
         if k not in enc or jax.tree.structure(v) != jax.tree.structure(enc[k]):
             raise ValueError(f"the pretrained encoder's {k!r} tree differs from the model's")
         enc[k] = jax.tree.map(jp.asarray, v)
@@ -196,18 +192,16 @@ def attention(cfg: ModelConfig, num_heads: int, name: str) -> nn.MultiHeadDotPro
             return jax.nn.dot_product_attention(query, key, value,
                                                 implementation=cfg.attention)
         # cuDNN takes a mask only as a full [B, H, Q, K] bias, and then (training) only even
-        # sequence lengths: pad Q and K / V by one where odd (padded keys masked out, padded
-        # query rows dropped), which leaves the outputs of the real rows unchanged.
+        # sequence lengths: pad Q and K / V by one where odd (padded keys masked out, a padded
+        # query row masked as the last real one, then dropped), which leaves the outputs of
+        # the real rows unchanged.
         b, q, h, _ = query.shape
         k = key.shape[1]
         pq, pk = q % 2, k % 2
-        mask = jp.broadcast_to(mask, (b, h, q, k))
-        if pq or pk:
-            query = jp.pad(query, ((0, 0), (0, pq), (0, 0), (0, 0)))
-            key = jp.pad(key, ((0, 0), (0, pk), (0, 0), (0, 0)))
-            value = jp.pad(value, ((0, 0), (0, pk), (0, 0), (0, 0)))
-            mask = jp.pad(mask, ((0, 0), (0, 0), (0, pq), (0, pk)), constant_values=pq > 0)
-            mask = mask.at[..., k:].set(False) if pk else mask
+        seq = lambda x, n: jp.pad(x, ((0, 0), (0, n), (0, 0), (0, 0)))
+        query, key, value = seq(query, pq), seq(key, pk), seq(value, pk)
+        mask = jp.pad(jp.broadcast_to(mask, (b, h, q, k)), ((0, 0), (0, 0), (0, 0), (0, pk)))
+        mask = jp.pad(mask, ((0, 0), (0, 0), (0, pq), (0, 0)), mode="edge")
         out = jax.nn.dot_product_attention(query, key, value, mask=mask,
                                            implementation=cfg.attention)
         return out[:, :q]
