@@ -27,6 +27,8 @@
 # + .whlrl fits; a .whlmin call needs them out of the tree first (git rm after their eval).
 # Thirty-ninth session: they and the two main-table RL exports left the tree after their
 # evals (POLICY_*.md): 35.4 MB + .whlmin 30.0 MB, 1.7 MB under, so .whlmin calls fit again.
+# Fortieth session: the three policies of results/gpu-2026-12-22/bc-effnet-beside came in (5.5 MB)
+# and eleven BC exports of 2026-12-17..19 left (16 MB, POLICY_*.md): 24.9 MB + .whlmin 30.0 MB.
 set -x
 W=${W:-.whlmin}
 python3 -m pip install -q --no-index --no-deps --no-compile --no-cache-dir --upgrade --target /tmp/site $W/*.whl
