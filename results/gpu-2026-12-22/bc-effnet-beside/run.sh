@@ -24,3 +24,4 @@ F=results/cpu-2026-12-21/rl-widebc-340-cpu/episodes_heldout_full_340_cpu.jsonl.g
 python -m experiments.paired_success $V $D/episodes_heldout_full.jsonl.gz a=wide b=ctl out=$D/paired_heldout_wide_vs_ctl.md
 python -m experiments.paired_success $V $D/episodes_heldout_full.jsonl.gz a=wide b=rleff out=$D/paired_heldout_wide_vs_rleff.md
 python -m experiments.paired_success $F $D/episodes_heldout_full.jsonl.gz a=widebc340 b=rleff out=$D/paired_heldout_full340_vs_rleff.md
+python -m experiments.feature_probe policy=$D/bc_eff.msgpack train_styles=wide out_dir=$W/probe out=$D/probe_bc_eff.md   # its own map: the CNN and the ImageNet map together
