@@ -25,3 +25,4 @@ python -m experiments.paired_success $V $D/episodes_heldout_full.jsonl.gz a=wide
 python -m experiments.paired_success $V $D/episodes_heldout_full.jsonl.gz a=wide b=rleff out=$D/paired_heldout_wide_vs_rleff.md
 python -m experiments.paired_success $F $D/episodes_heldout_full.jsonl.gz a=widebc340 b=rleff out=$D/paired_heldout_full340_vs_rleff.md
 python -m experiments.feature_probe policy=$D/bc_eff.msgpack train_styles=wide out_dir=$W/probe out=$D/probe_bc_eff.md   # its own map: the CNN and the ImageNet map together
+python -m experiments.main_table methods=bc=$D/episodes_heldout_full.jsonl.gz:eff,full=$D/episodes_heldout_full.jsonl.gz:rleff,bc-cnn-twin=$D/episodes_heldout_full.jsonl.gz:ctl,full-from-bc_wide=results/cpu-2026-12-21/rl-widebc-340-cpu/episodes_heldout_full_340_cpu.jsonl.gz,bc_wide=results/cpu-2026-12-19/bc-wide-cls10/episodes_heldout_full.jsonl.gz out_dir=$W/mt out=$D/main_table.md   # the eff base: BC and Full, beside the CNN-only rows
