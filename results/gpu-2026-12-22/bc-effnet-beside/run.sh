@@ -26,3 +26,6 @@ python -m experiments.paired_success $V $D/episodes_heldout_full.jsonl.gz a=wide
 python -m experiments.paired_success $F $D/episodes_heldout_full.jsonl.gz a=widebc340 b=rleff out=$D/paired_heldout_full340_vs_rleff.md
 python -m experiments.feature_probe policy=$D/bc_eff.msgpack train_styles=wide out_dir=$W/probe out=$D/probe_bc_eff.md   # its own map: the CNN and the ImageNet map together
 python -m experiments.main_table methods=bc=$D/episodes_heldout_full.jsonl.gz:eff,full=$D/episodes_heldout_full.jsonl.gz:rleff,bc-cnn-twin=$D/episodes_heldout_full.jsonl.gz:ctl,full-from-bc_wide=results/cpu-2026-12-21/rl-widebc-340-cpu/episodes_heldout_full_340_cpu.jsonl.gz,bc_wide=results/cpu-2026-12-19/bc-wide-cls10/episodes_heldout_full.jsonl.gz out_dir=$W/mt out=$D/main_table.md   # the eff base: BC and Full, beside the CNN-only rows
+s2e eval --preset quick image_size=64 references= plots_per_task=0 bench.split=train bench.train_styles=wide --policy eff=$D/bc_eff.msgpack --policy rleff=$D/rl_eff_332.msgpack out_dir=$W/ev name=trainwide   # a diagnostic: the quick suite in the wide train styles
+gzip -n -c $(ls -d $W/ev/trainwide-* | tail -1)/episodes.jsonl > $D/episodes_trainwide_quick.jsonl.gz
+python -m experiments.paired_success $D/episodes_trainwide_quick.jsonl.gz a=eff b=rleff out=$D/paired_trainwide_quick_eff_vs_rleff.md
