@@ -6,7 +6,8 @@ profile_dir=DIR`` makes one per row) and prints a markdown table: the device ops
 ``/device:GPU:*`` streams; on a CPU-only trace, every complete event) grouped by name, with
 their total time, count and share of busy device time, and the busy time against the span
 of the trace. Where the folder also holds the program's optimised HLO (``iteration.hlo.txt``,
-written by ``s2e bench ppo profile_dir=``; ``--hlo FILE`` otherwise), a second table lists the
+written by ``s2e bench ppo profile_dir=``, or ``step.hlo.txt`` by ``s2e bench pretrain
+profile_dir=``; ``--hlo FILE`` otherwise), a second table lists the
 costliest single HLO instructions with the JAX source each came from (its ``op_name``: the
 module path, e.g. ``decoder_0/cross_attn/attn/...``).
 
@@ -148,7 +149,8 @@ def run(cfg: ProfileSummaryConfig) -> str:
     text = f"trace: {f}\n\n" + table(*summarise(trace, cfg.top))
     hlo = pathlib.Path(cfg.hlo) if cfg.hlo else None
     if hlo is None and path.is_dir():
-        hlo = next(iter(sorted(path.rglob("iteration.hlo.txt"))), None)
+        hlo = next(iter(sorted([*path.rglob("iteration.hlo.txt"), *path.rglob("step.hlo.txt")])),
+                   None)
     if hlo:
         names = op_names(hlo.read_text())
         text += (f"\nThe costliest single instructions ({len(names)} named in {hlo}):\n\n"

@@ -14,6 +14,7 @@ from __future__ import annotations
 
 import dataclasses
 import json
+import pathlib
 import sys
 import time
 
@@ -42,6 +43,9 @@ class BenchPretrainConfig:
     # data-parallel scaling: every row at each device count, the batch per device (weak
     # scaling: n devices step n x batch); 0: every local device
     devices: tuple[int, ...] = (0,)
+    # a jax.profiler trace of one timed step per row under this folder (with a Perfetto JSON
+    # and the optimised HLO that experiments/profile_summary.py reads); "": none
+    profile_dir: str = ""
 
 
 def presets() -> dict[str, BenchPretrainConfig]:
@@ -65,7 +69,7 @@ def random_batch(model, batch: int, seed: int = 0) -> tuple[dict, jax.Array]:
 
 
 def measure(model_name: str, per_device: int, dtype: str, steps: int, peak: float,
-            devices: int = 1, attention: str = "flax") -> dict:
+            devices: int = 1, attention: str = "flax", profile_dir: str = "") -> dict:
     """One row: the jitted AGDM step on ``per_device`` x ``devices`` samples (batch sharded
     over the first ``devices`` devices, state replicated)."""
     batch = per_device * devices
@@ -93,6 +97,14 @@ def measure(model_name: str, per_device: int, dtype: str, steps: int, peak: floa
         state, m = compiled(state, b, anchors)
     jax.block_until_ready(m)
     dt = (time.perf_counter() - t0) / steps
+    if profile_dir:
+        where = pathlib.Path(profile_dir) / f"{model_name}-{dtype}-batch{batch}-devices{devices}"
+        where.mkdir(parents=True, exist_ok=True)
+        (where / "step.hlo.txt").write_text(compiled.as_text())
+        _say(f"{what}: tracing one step into {where}")
+        with jax.profiler.trace(str(where), create_perfetto_trace=True):
+            state, m = compiled(state, b, anchors)
+            jax.block_until_ready(m)
     n_params = sum(x.size for x in jax.tree.leaves(state.params))
     model_flops = 3 * forward_flops(model, batch)
     return {"model": model_name, "dtype": dtype, "attention": attention, "devices": devices,
@@ -131,7 +143,8 @@ def run(cfg: BenchPretrainConfig) -> list[dict]:
             for spec in zip(cfg.models, cfg.batch_sizes, cfg.dtypes, strict=True)]
     with Run(cfg.out_dir, cfg.name, cfg) as run_:
         for i, (n, m, b, d) in enumerate(grid):
-            row = measure(m, b, d, cfg.steps, cfg.peak_tflops, n, cfg.attention)
+            row = measure(m, b, d, cfg.steps, cfg.peak_tflops, n, cfg.attention,
+                          cfg.profile_dir)
             rows.append(row)
             with_scaling([r for r in rows if r["model"] == m and r["dtype"] == d],
                          "samples_per_s")

@@ -254,3 +254,22 @@ def test_goal_mode_names_values_and_error():
     assert GoalMode.parse("point") is GoalMode.POINT
     with pytest.raises(ValueError, match="goal must be one of.*'sideways'"):
         GoalMode.parse("sideways")
+
+
+def test_bf16_cnn_keeps_its_maps_in_bf16():
+    """model.dtype=bfloat16: every stage of the CNN (norm and activation included) stays in
+    bf16, the parameters float32, and the map agrees with the float32 encoder's on the same
+    parameters to bf16 precision."""
+    from s2e_jax.models.policy import CNNEncoder
+
+    frames = jp.asarray(np.random.default_rng(1).integers(0, 255, (2, 16, 16, 3)), jp.uint8)
+    ref_enc, enc = CNNEncoder(CFG), CNNEncoder(dataclasses.replace(CFG, dtype="bfloat16"))
+    params = ref_enc.init(jax.random.PRNGKey(0), frames)
+    out, inter = enc.apply(params, frames, capture_intermediates=True, mutable=["intermediates"])
+    norms = {k: v["__call__"][0] for k, v in inter["intermediates"].items() if "norm" in k}
+    assert norms and {str(v.dtype) for v in norms.values()} == {"bfloat16"}
+    assert out.dtype == jp.bfloat16
+    assert {str(x.dtype) for x in jax.tree.leaves(params)} == {"float32"}
+    ref = ref_enc.apply(params, frames)
+    err = np.abs(np.asarray(out, np.float32) - np.asarray(ref))
+    assert err.max() < 0.05 * np.abs(np.asarray(ref)).max() and err.mean() < 0.01

@@ -53,5 +53,11 @@ def test_device_ops_grouped_with_shares_and_sources(tmp_path, capsys):
     out = (tmp_path / "p.md").read_text()
     assert "| `gemm` | 0.06 | 1 | 60.0% |" in out
     assert "cross_attn/attn/softmax" in out and out.strip() in capsys.readouterr().out
+    # s2e bench pretrain names its program step.hlo.txt
+    (d / "iteration.hlo.txt").rename(d / "step.hlo.txt")
+    assert ps.main([str(tmp_path), f"out={tmp_path / 'q.md'}",
+                    f"out_dir={tmp_path / 'runs'}"]) == 0
+    assert "cross_attn/attn/softmax" in (tmp_path / "q.md").read_text()
+    capsys.readouterr()
     assert ps.main([str(tmp_path / "nothing"), f"out_dir={tmp_path / 'r2'}"]) == 2
     assert "does not exist" in capsys.readouterr().err

@@ -47,7 +47,10 @@ class CNNEncoder(nn.Module):
         x = frames.astype(_dtype(self.cfg)) / 127.5 - 1.0
         for i, w in enumerate(self.cfg.cnn_widths):
             x = nn.Conv(w, (3, 3), strides=(2, 2), dtype=_dtype(self.cfg), name=f"down{i}")(x)
-            x = nn.gelu(nn.GroupNorm(num_groups=min(8, w), name=f"norm{i}")(x))
+            # the norm's output in the compute dtype (its statistics stay float32): a float32
+            # output would double the memory traffic of the largest maps in bf16 training
+            x = nn.gelu(nn.GroupNorm(num_groups=min(8, w), dtype=_dtype(self.cfg),
+                                     name=f"norm{i}")(x))
             x = nn.Conv(w, (3, 3), dtype=_dtype(self.cfg), name=f"conv{i}")(x)
             x = nn.gelu(x)
         return x
