@@ -39,6 +39,7 @@ class BenchPretrainConfig:
     dtypes: tuple[str, ...] = ("bfloat16", "bfloat16")
     steps: int = 10
     attention: str = "flax"                       # model.attention of every row
+    norm_dtype: str = "compute"                   # model.norm_dtype of every row
     peak_tflops: float = 989.0                    # H100 SXM bf16 dense
     # data-parallel scaling: every row at each device count, the batch per device (weak
     # scaling: n devices step n x batch); 0: every local device
@@ -69,11 +70,13 @@ def random_batch(model, batch: int, seed: int = 0) -> tuple[dict, jax.Array]:
 
 
 def measure(model_name: str, per_device: int, dtype: str, steps: int, peak: float,
-            devices: int = 1, attention: str = "flax", profile_dir: str = "") -> dict:
+            devices: int = 1, attention: str = "flax", profile_dir: str = "",
+            norm_dtype: str = "compute") -> dict:
     """One row: the jitted AGDM step on ``per_device`` x ``devices`` samples (batch sharded
     over the first ``devices`` devices, state replicated)."""
     batch = per_device * devices
-    model = dataclasses.replace(named(model_name), dtype=dtype, attention=attention)
+    model = dataclasses.replace(named(model_name), dtype=dtype, attention=attention,
+                                norm_dtype=norm_dtype)
     check(model)
     cfg = dataclasses.replace(pretrain.presets()["small"], model=model)
     b, anchors = random_batch(model, batch)
@@ -98,7 +101,8 @@ def measure(model_name: str, per_device: int, dtype: str, steps: int, peak: floa
     jax.block_until_ready(m)
     dt = (time.perf_counter() - t0) / steps
     if profile_dir:
-        where = pathlib.Path(profile_dir) / f"{model_name}-{dtype}-batch{batch}-devices{devices}"
+        where = (pathlib.Path(profile_dir)
+                 / f"{model_name}-{dtype}-norm_{norm_dtype}-batch{batch}-devices{devices}")
         where.mkdir(parents=True, exist_ok=True)
         (where / "step.hlo.txt").write_text(compiled.as_text())
         _say(f"{what}: tracing one step into {where}")
@@ -107,7 +111,8 @@ def measure(model_name: str, per_device: int, dtype: str, steps: int, peak: floa
             jax.block_until_ready(m)
     n_params = sum(x.size for x in jax.tree.leaves(state.params))
     model_flops = 3 * forward_flops(model, batch)
-    return {"model": model_name, "dtype": dtype, "attention": attention, "devices": devices,
+    return {"model": model_name, "dtype": dtype, "attention": attention,
+            "norm_dtype": norm_dtype, "devices": devices,
             "batch": batch,
             "per_device": per_device, "devices_used": len(b["frames"].sharding.device_set),
             "params_m": n_params / 1e6,
@@ -144,7 +149,7 @@ def run(cfg: BenchPretrainConfig) -> list[dict]:
     with Run(cfg.out_dir, cfg.name, cfg) as run_:
         for i, (n, m, b, d) in enumerate(grid):
             row = measure(m, b, d, cfg.steps, cfg.peak_tflops, n, cfg.attention,
-                          cfg.profile_dir)
+                          cfg.profile_dir, cfg.norm_dtype)
             rows.append(row)
             with_scaling([r for r in rows if r["model"] == m and r["dtype"] == d],
                          "samples_per_s")

@@ -273,3 +273,10 @@ def test_bf16_cnn_keeps_its_maps_in_bf16():
     ref = ref_enc.apply(params, frames)
     err = np.abs(np.asarray(out, np.float32) - np.asarray(ref))
     assert err.max() < 0.05 * np.abs(np.asarray(ref)).max() and err.mean() < 0.01
+    # norm_dtype=float32: the earlier bf16 behaviour (float32 maps out of every norm)
+    old = CNNEncoder(dataclasses.replace(CFG, dtype="bfloat16", norm_dtype="float32"))
+    _, inter = old.apply(params, frames, capture_intermediates=True, mutable=["intermediates"])
+    assert {str(v["__call__"][0].dtype) for k, v in inter["intermediates"].items()
+            if "norm" in k} == {"float32"}
+    with pytest.raises(ConfigError, match="norm_dtype"):
+        check(dataclasses.replace(CFG, norm_dtype="float16"))

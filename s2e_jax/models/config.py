@@ -65,6 +65,9 @@ class ModelConfig:
     # the attention kernel (same parameters, same maths): flax (Flax's einsum + softmax),
     # xla or cudnn (jax.nn.dot_product_attention; cudnn: the fused flash kernel, GPU, bf16)
     attention: Literal["flax", "xla", "cudnn"] = "flax"
+    # the CNN's GroupNorm output: the compute dtype (its statistics are float32 either way),
+    # or float32 (what bf16 runs did before 2026-12-23: float32 maps between the convolutions)
+    norm_dtype: Literal["compute", "float32"] = "compute"
 
 
 def named(name: str) -> ModelConfig:
@@ -89,6 +92,8 @@ def check(cfg: ModelConfig) -> None:
 
     if cfg.attention not in ("flax", "xla", "cudnn"):
         raise ConfigError(f"model.attention={cfg.attention!r}: one of flax, xla, cudnn")
+    if cfg.norm_dtype not in ("compute", "float32"):
+        raise ConfigError(f"model.norm_dtype={cfg.norm_dtype!r}: one of compute, float32")
     if cfg.attention == "cudnn" and cfg.dtype != "bfloat16":
         raise ConfigError("model.attention=cudnn needs model.dtype=bfloat16 (cuDNN's fused "
                           "attention runs in half precision)")

@@ -48,8 +48,9 @@ class CNNEncoder(nn.Module):
         for i, w in enumerate(self.cfg.cnn_widths):
             x = nn.Conv(w, (3, 3), strides=(2, 2), dtype=_dtype(self.cfg), name=f"down{i}")(x)
             # the norm's output in the compute dtype (its statistics stay float32): a float32
-            # output would double the memory traffic of the largest maps in bf16 training
-            x = nn.gelu(nn.GroupNorm(num_groups=min(8, w), dtype=_dtype(self.cfg),
+            # output doubles the memory traffic of the largest maps in bf16 training
+            norm_dtype = _dtype(self.cfg) if self.cfg.norm_dtype == "compute" else jp.float32
+            x = nn.gelu(nn.GroupNorm(num_groups=min(8, w), dtype=norm_dtype,
                                      name=f"norm{i}")(x))
             x = nn.Conv(w, (3, 3), dtype=_dtype(self.cfg), name=f"conv{i}")(x)
             x = nn.gelu(x)
