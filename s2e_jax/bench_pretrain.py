@@ -5,9 +5,11 @@ this measures the model; ``s2e bench data`` measures the input side. Model FLOPs
 counted from the jaxpr (``s2e_jax/flops.py``: matmuls and convolutions of the forward pass,
 x 3 for forward + backward); MFU = model FLOPs / step time / the card's peak. XLA's cost
 analysis of the compiled step is reported beside it (on GPU it misses most convolution work;
-with several devices it counts one device's partitioned program). ``devices=1,2,4`` repeats
-every row data parallel on that many devices with the batch per device, and reports the
-scaling efficiency against the one-device row.
+with several devices it counts one device's partitioned program; with ``accum_steps`` one
+microbatch's loop body). ``accum_steps=K`` runs each batch as K accumulated microbatches
+(pretrain's gradient accumulation: the paper's batch 256 at the memory of 256 / K).
+``devices=1,2,4`` repeats every row data parallel on that many devices with the batch per
+device, and reports the scaling efficiency against the one-device row.
 """
 
 from __future__ import annotations
@@ -40,6 +42,8 @@ class BenchPretrainConfig:
     steps: int = 10
     attention: str = "flax"                       # model.attention of every row
     norm_dtype: str = "compute"                   # model.norm_dtype of every row
+    # every row's batch as this many accumulated microbatches (pretrain's accum_steps)
+    accum_steps: int = 1
     peak_tflops: float = 989.0                    # H100 SXM bf16 dense
     # data-parallel scaling: every row at each device count, the batch per device (weak
     # scaling: n devices step n x batch); 0: every local device
@@ -71,20 +75,27 @@ def random_batch(model, batch: int, seed: int = 0) -> tuple[dict, jax.Array]:
 
 def measure(model_name: str, per_device: int, dtype: str, steps: int, peak: float,
             devices: int = 1, attention: str = "flax", profile_dir: str = "",
-            norm_dtype: str = "compute") -> dict:
+            norm_dtype: str = "compute", accum_steps: int = 1) -> dict:
     """One row: the jitted AGDM step on ``per_device`` x ``devices`` samples (batch sharded
     over the first ``devices`` devices, state replicated)."""
     batch = per_device * devices
     model = dataclasses.replace(named(model_name), dtype=dtype, attention=attention,
                                 norm_dtype=norm_dtype)
     check(model)
-    cfg = dataclasses.replace(pretrain.presets()["small"], model=model)
+    cfg = dataclasses.replace(pretrain.presets()["small"], model=model, accum_steps=accum_steps)
+    if accum_steps < 1 or per_device % accum_steps:
+        from s2e_jax.config import ConfigError
+
+        raise ConfigError(f"accum_steps={accum_steps}: must be >= 1 and divide the batch per "
+                          f"device ({per_device})")
     b, anchors = random_batch(model, batch)
     batch_sh, repl = parallel.shardings(parallel.data_mesh(devices))
     b = jax.device_put(b, batch_sh)
     state, anchors = jax.device_put((pretrain.init_state(cfg, anchors), anchors), repl)
     fn = jax.jit(lambda st, bb, a: pretrain.train_step(cfg, st, bb, a), donate_argnums=0)
-    what = f"{model_name} {dtype} batch {batch} on {devices} device(s)"
+    what = (f"{model_name} {dtype} batch {batch}"
+            + (f" ({accum_steps} x {per_device // accum_steps})" if accum_steps > 1 else "")
+            + f" on {devices} device(s)")
     _say(f"{what}: compiling the AGDM step")
     t0 = time.perf_counter()
     compiled = fn.lower(state, b, anchors).compile()
@@ -111,14 +122,17 @@ def measure(model_name: str, per_device: int, dtype: str, steps: int, peak: floa
             jax.block_until_ready(m)
     n_params = sum(x.size for x in jax.tree.leaves(state.params))
     model_flops = 3 * forward_flops(model, batch)
+    stats = jax.devices()[0].memory_stats() or {}
     return {"model": model_name, "dtype": dtype, "attention": attention,
-            "norm_dtype": norm_dtype, "devices": devices,
+            "norm_dtype": norm_dtype, "accum_steps": accum_steps, "devices": devices,
             "batch": batch,
             "per_device": per_device, "devices_used": len(b["frames"].sharding.device_set),
             "params_m": n_params / 1e6,
             "step_s": dt, "samples_per_s": batch / dt, "model_flops_per_step": model_flops,
             "mfu": model_flops / dt / (peak * 1e12 * devices), "xla_flops_per_step": flops,
             "xla_mfu": flops / dt / (peak * 1e12), "compile_s": compile_s,
+            **({"peak_mem_gb": stats["peak_bytes_in_use"] / 1e9}
+               if "peak_bytes_in_use" in stats else {}),
             "device": jax.devices()[0].device_kind}
 
 
@@ -149,7 +163,7 @@ def run(cfg: BenchPretrainConfig) -> list[dict]:
     with Run(cfg.out_dir, cfg.name, cfg) as run_:
         for i, (n, m, b, d) in enumerate(grid):
             row = measure(m, b, d, cfg.steps, cfg.peak_tflops, n, cfg.attention,
-                          cfg.profile_dir, cfg.norm_dtype)
+                          cfg.profile_dir, cfg.norm_dtype, cfg.accum_steps)
             rows.append(row)
             with_scaling([r for r in rows if r["model"] == m and r["dtype"] == d],
                          "samples_per_s")

@@ -79,6 +79,10 @@ class PretrainConfig:
     # weight of the mode cross-entropy in the training loss (1: the paper's AGDM loss); the
     # eval loss stays unweighted, so runs compare
     cls_weight: float = 1.0
+    # gradient accumulation: each step's batch runs as this many microbatches (every K-th
+    # sample), their gradients averaged before the one AdamW step: the same step (the loss is
+    # a mean over samples) with 1/K of the activation memory and the compile of a 1/K batch
+    accum_steps: int = 1
     log_every: int = 50
     eval_every: int = 1000
     eval_batches: int = 8
@@ -175,11 +179,29 @@ def train_step(cfg: PretrainConfig, state: TrainState, batch: dict, anchors: jax
         rng, k_aug = jax.random.split(rng)
         batch = augment.augment_batch(k_aug, batch, cfg.color_jitter)
 
-    def loss_fn(params):
-        out = model.apply({"params": params}, batch, anchors, goal_mode, train=True)
-        return losses.agdm_loss(out, batch, anchors, cfg.model.variant, cfg.cls_weight)
+    def loss_fn(params, b, mode):
+        out = model.apply({"params": params}, b, anchors, mode, train=True)
+        return losses.agdm_loss(out, b, anchors, cfg.model.variant, cfg.cls_weight)
 
-    (_, metrics), grads = jax.value_and_grad(loss_fn, has_aux=True)(state.params)
+    grad_fn = jax.value_and_grad(loss_fn, has_aux=True)
+    k = cfg.accum_steps
+    if k == 1:
+        (_, metrics), grads = grad_fn(state.params, batch, goal_mode)
+    else:
+        # microbatch j = samples j, j + k, ...: [B] -> [B / k, k] keeps a batch sharded over
+        # devices in place (each device's rows stay its own), then the k axis leads the scan
+        micro = jax.tree.map(lambda x: x.reshape((x.shape[0] // k, k) + x.shape[1:])
+                             .swapaxes(0, 1), (batch, goal_mode))
+
+        def body(acc, mb):
+            (_, m), g = grad_fn(state.params, *mb)
+            return jax.tree.map(jp.add, acc, (g, m)), None
+
+        (_, m_shape), g_shape = jax.eval_shape(grad_fn, state.params,
+                                               *jax.tree.map(lambda x: x[0], micro))
+        zeros = jax.tree.map(lambda x: jp.zeros(x.shape, x.dtype), (g_shape, m_shape))
+        (grads, metrics), _ = jax.lax.scan(body, zeros, micro)
+        grads, metrics = jax.tree.map(lambda x: x / k, (grads, metrics))
     updates, opt_state = optimizer(cfg).update(grads, state.opt_state, state.params)
     params = optax.apply_updates(state.params, updates)
     metrics["train/grad_norm"] = optax.tree_utils.tree_norm(grads)
@@ -332,9 +354,11 @@ def run(cfg: PretrainConfig) -> RunResult:
     if not cfg.cls_weight > 0.0:
         raise ConfigError(f"cls_weight={cfg.cls_weight} must be > 0")
     start_distributed(cfg.distributed)
-    if cfg.data.batch_size % jax.device_count():
+    if cfg.accum_steps < 1:
+        raise ConfigError(f"accum_steps={cfg.accum_steps} must be >= 1")
+    if cfg.data.batch_size % (jax.device_count() * cfg.accum_steps):
         raise ConfigError(f"data.batch_size={cfg.data.batch_size} must be a multiple of the "
-                          f"{jax.device_count()} devices")
+                          f"{jax.device_count()} devices x accum_steps={cfg.accum_steps}")
     if not cfg.data.sources:
         raise ConfigError("data.sources: give at least one shard folder")
     loader = make_loader(_loader_cfg(cfg, cfg.data.sources, cfg.data.seed))

@@ -236,3 +236,50 @@ def test_a_non_positive_cls_weight_is_refused_before_anything_runs(tmp_path):
     with pytest.raises(ConfigError, match="cls_weight"):
         pretrain.run(cfg)
     assert not list(tmp_path.iterdir())
+
+
+def test_accumulated_microbatches_make_the_full_batch_step(shards_dir):
+    """accum_steps=2 / 4: microbatches of every K-th sample, gradients averaged, one AdamW
+    step: the loss, gradient norm and Adam moments of the plain step on the same batch (the
+    loss is a mean over samples), to float rounding. (The moments, linear in the gradient,
+    are compared: Adam's normalised update amplifies the rounding of near-zero entries.)"""
+    from s2e_jax.data.loader import make_loader
+
+    cfg = dataclasses.replace(pretrain.presets()["tiny"], lr=3e-3, warmup=1)
+    loader = make_loader(dataclasses.replace(cfg.data, sources=(shards_dir,),
+                                             context=cfg.model.context,
+                                             horizon=cfg.model.horizon))
+    batch = parallel.device_batch(next(loader))
+    anchors = jax.numpy.asarray(np.array([[4.0, 0.0], [3.0, 1.0], [3.0, -1.0], [1.0, 0.0]]))
+    state = pretrain.init_state(cfg, anchors)
+    out = {}
+    for k in (1, 2, 4):
+        c = dataclasses.replace(cfg, accum_steps=k)
+        out[k] = jax.jit(lambda s, b, a, c=c: pretrain.train_step(c, s, b, a))(state, batch,
+                                                                               anchors)
+
+    def moments(st):
+        flat = jax.tree_util.tree_flatten_with_path(st.opt_state)[0]
+        return {jax.tree_util.keystr(p): np.asarray(x) for p, x in flat
+                if ".mu" in jax.tree_util.keystr(p) or ".nu" in jax.tree_util.keystr(p)}
+
+    ref_s, ref_m = out[1]
+    ref = moments(ref_s)
+    assert len(ref) >= 2 * len(jax.tree.leaves(state.params))
+    assert max(np.abs(v).max() for v in ref.values()) > 0     # the step saw gradients
+    for k in (2, 4):
+        s, m = out[k]
+        for key in ("loss/total", "loss/nll", "loss/cls", "loss/reg", "train/grad_norm"):
+            np.testing.assert_allclose(float(m[key]), float(ref_m[key]), rtol=1e-5,
+                                       err_msg=f"{key}, accum_steps={k}")
+        # tolerance against the largest moment of its kind: some leaves' true gradient is 0
+        # (a key bias shifts every logit of a query alike), so theirs is rounding alone
+        scale = {kind: max(np.abs(v).max() for n, v in ref.items() if kind in n)
+                 for kind in (".mu", ".nu")}
+        for name, v in moments(s).items():
+            kind = ".mu" if ".mu" in name else ".nu"
+            np.testing.assert_allclose(v, ref[name], rtol=1e-3, atol=1e-5 * scale[kind],
+                                       err_msg=f"{name}, accum_steps={k}")
+    bad = dataclasses.replace(_cfg(shards_dir, "/tmp/unused"), accum_steps=3)
+    with pytest.raises(ConfigError, match="accum_steps=3"):
+        pretrain.run(bad)
