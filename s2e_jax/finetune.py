@@ -197,10 +197,19 @@ class Action(NamedTuple):
     value: jax.Array         # [B] critic
 
 
+def compute_memory(s: Setup, memory: jax.Array) -> jax.Array:
+    """The encoder memory ``[B, L, d]`` in the policy's compute dtype: every attention that
+    reads it casts it so anyway, so in bf16 the rollout buffer halves and the decoder's outputs
+    do not change (only the critic's pooled context sees the rounding, in rollout and update
+    alike)."""
+    return memory.astype(jp.bfloat16 if s.model_cfg.dtype == "bfloat16" else jp.float32)
+
+
 def _act(s: Setup, params, o, memory, kmask, key, cfg: FinetuneConfig) -> Action:
     """Model input ``o`` and its encoder memory -> the ``Action`` sampled from the GMM;
     ``stored`` is the encoder memory (RAM, DecFT) or the model input (full: the update
     re-encodes it)."""
+    memory = compute_memory(s, memory)
     gmm, scale, value = s.rl.apply({"params": params}, memory, kmask, s.anchors,
                                    method=RLPolicy.heads)
     shape, mode = dist.sample(gmm, key)
@@ -302,6 +311,7 @@ def update(cfg: FinetuneConfig, s: Setup, ts: ppo.TrainState, flat, k_perm):
             goal = jp.full((tr.mode.shape[0],), s.goal_mode)
             memory, kmask = s.rl.apply({"params": params}, tr.memory, goal,
                                        method=RLPolicy.encode)
+            memory = compute_memory(s, memory)
         else:
             memory, kmask = tr.memory, tr.mask
         gmm, _, value = s.rl.apply({"params": params}, memory, kmask, s.anchors,

@@ -206,6 +206,21 @@ def test_bfloat16_compute_keeps_float32_params_and_heads(exported, tmp_path):
                                        method=RLPolicy.heads)
         out[name] = memory, gmm, scale, value
     assert not np.array_equal(np.asarray(out["bf16"][0]), np.asarray(out["f32"][0]))
+    # the rollout stores the memory in the compute dtype: the decoder's outputs are the same
+    # bit for bit (its attentions cast the memory so anyway), the buffer half the size
+    memory, mask = s16.rl.apply({"params": s32.params}, obs, goal, method=RLPolicy.encode)
+    half = finetune.compute_memory(s16, memory)
+    assert memory.dtype == jp.float32 and half.dtype == jp.bfloat16
+    assert finetune.compute_memory(s32, memory).dtype == jp.float32
+    g_full = s16.rl.apply({"params": s32.params}, memory, mask, s16.anchors,
+                          method=RLPolicy.heads)[0]
+    g_half = s16.rl.apply({"params": s32.params}, half, mask, s16.anchors,
+                          method=RLPolicy.heads)[0]
+    for a, b in ((g_full.mean, g_half.mean), (g_full.logits, g_half.logits),
+                 (g_full.log_std, g_half.log_std)):
+        np.testing.assert_array_equal(np.asarray(a), np.asarray(b))
+    act = finetune._act(s16, s32.params, obs, memory, mask, jax.random.PRNGKey(0), cfg32)
+    assert act.stored.dtype == jp.bfloat16
     g32, g16 = out["f32"][1], out["bf16"][1]
     assert g16.mean.dtype == jp.float32 and out["bf16"][3].dtype == jp.float32
     np.testing.assert_allclose(np.asarray(g16.mean), np.asarray(g32.mean), atol=0.1)

@@ -370,7 +370,9 @@ class S2EPolicy(nn.Module):
         b = memory.shape[0]
         q = jp.broadcast_to(self.anchor_mlp(anchors)[None], (b,) + (anchors.shape[0],
                                                                  self.cfg.d_model))
-        q = q.astype(memory.dtype)
+        # the queries' residual stream stays float32 when the memory comes in bf16 (the RL
+        # rollout stores it so; every attention casts it to the compute dtype anyway)
+        q = q.astype(jp.promote_types(memory.dtype, jp.float32))
         outs = []
         for layer, head, norm in zip(self.dec, self.heads, self.dec_norms, strict=True):
             q = layer(q, memory, mask)
