@@ -1,0 +1,18 @@
+#!/bin/bash
+# One command timed twice in one call on one card: the baseline's code (.baseline/, made by
+# make_baseline.sh REV and carried) first, then the working tree's. Rows under $OUT/log.txt,
+# each prefixed "base <rev>" or "head". ARGS is the s2e command line, EACH its time box, e.g.
+#   ARGS="bench pretrain models=paper batch_sizes=64 dtypes=bfloat16 steps=10" \
+#     W=.whlrl bash experiments/device/call_ab.sh      # carry [".whlrl", ".baseline"]
+# The two share the machine's compilation cache: compare step times, not compile times.
+BUDGET=${BUDGET:-570} W=${W:-.whlrl} source experiments/device/common.sh
+[ -f .baseline/REV ] || { echo "no .baseline/: run experiments/device/make_baseline.sh REV and carry it" | tee -a $L; exit 1; }
+: "${ARGS:?ARGS: the s2e command line to time}"
+REV=$(cut -d' ' -f1 .baseline/REV)
+for V in base head; do
+  if [ $V = base ]; then D=$PWD/.baseline; TAG="base $REV"; else D=$PWD; TAG=head; fi
+  # python -m puts the current folder first on sys.path: run from the code's own folder
+  (cd $D && PYTHONPATH=$D:/tmp/site timeout $(left ${EACH:-270}) python3 -m s2e_jax.cli $ARGS) 2>&1 \
+    | grep '^{' | grep -v '"stage"' | sed "s/^/$TAG /" | tee -a $L
+  t "$TAG"
+done
