@@ -49,6 +49,17 @@ s4, m4 = step(jax.device_put(state, repl), db, jax.device_put(anchors, repl))
 np.testing.assert_allclose(float(m1["loss/total"]), float(m4["loss/total"]), rtol=1e-5)
 for a, b in zip(jax.tree.leaves(s1.params), jax.tree.leaves(s4.params), strict=True):
     np.testing.assert_allclose(np.asarray(a), np.asarray(b), rtol=1e-4, atol=1e-6)
+# gradient accumulation on the sharded batch (2 microbatches of every other sample, one per
+# device each): the same loss, gradient norm and Adam moments as the one-device plain step
+acc = jax.jit(lambda s, b, a: pretrain.train_step(dataclasses.replace(cfg, accum_steps=2),
+                                                  s, b, a))
+s4a, m4a = acc(jax.device_put(state, repl), db, jax.device_put(anchors, repl))
+for k in ("loss/total", "train/grad_norm"):
+    np.testing.assert_allclose(float(m1[k]), float(m4a[k]), rtol=1e-5, err_msg=k)
+mu1, mu4 = (jax.tree.leaves(s.opt_state.inner_state[1][0].mu) for s in (s1, s4a))
+scale = max(float(np.abs(np.asarray(x)).max()) for x in mu1)
+for a, b in zip(mu1, mu4, strict=True):
+    np.testing.assert_allclose(np.asarray(a), np.asarray(b), rtol=1e-3, atol=1e-5 * scale)
 print("OK", float(m1["loss/total"]), float(m4["loss/total"]))
 """
 
