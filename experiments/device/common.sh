@@ -29,6 +29,7 @@
 # evals (POLICY_*.md): 35.4 MB + .whlmin 30.0 MB, 1.7 MB under, so .whlmin calls fit again.
 # Fortieth session: the three policies of results/gpu-2026-12-22/bc-effnet-beside came in (5.5 MB)
 # and eleven BC exports of 2026-12-17..19 left (16 MB, POLICY_*.md): 24.9 MB + .whlmin 30.0 MB.
+# Forty-first session: 26.0 MB tracked; + .whlrl (19 MB) + .baseline (2.6 MB, call_ab.sh) fits.
 set -x
 W=${W:-.whlmin}
 # a call that carries no wheels (a warm machine's /tmp/site already holds them) skips the install
