@@ -105,13 +105,9 @@ def measure(cfg: BenchPPOConfig, per_device: int, devices: int = 1) -> dict:
         jax.block_until_ready(m)
         dt = (time.perf_counter() - t0) / cfg.iterations
         if cfg.profile_dir:
-            where = pathlib.Path(cfg.profile_dir) / f"worlds-{n}-devices-{devices}"
-            where.mkdir(parents=True, exist_ok=True)
-            # the optimised HLO: profile_summary.py names each op's source (its op_name)
-            (where / "iteration.hlo.txt").write_text(fn.as_text())
-            with jax.profiler.trace(str(where), create_perfetto_trace=True):
-                ts, env_state, m = fn(ts, env_state)
-                jax.block_until_ready(m)
+            ts, env_state, m = trace_once(
+                pathlib.Path(cfg.profile_dir) / f"worlds-{n}-devices-{devices}",
+                "iteration.hlo.txt", fn, ts, env_state)
         if cfg.split_timing:
             roll = jax.jit(lambda t, e: finetune.rollout(fcfg, s, t, e)[:3])
             jax.block_until_ready(roll(ts, env_state))
@@ -135,6 +131,18 @@ def measure(cfg: BenchPPOConfig, per_device: int, devices: int = 1) -> dict:
     if "peak_bytes_in_use" in stats:    # the first device's peak, its worlds' share
         row["peak_mem_bytes_per_world"] = stats["peak_bytes_in_use"] / per_device
     return row
+
+
+def trace_once(where: pathlib.Path, hlo_name: str, compiled, *args):
+    """One call of ``compiled(*args)`` under a ``jax.profiler`` trace (with a Perfetto JSON)
+    into ``where``, beside the optimised HLO as ``hlo_name`` (profile_summary.py names each
+    op's source from it) -> the call's outputs."""
+    where.mkdir(parents=True, exist_ok=True)
+    (where / hlo_name).write_text(compiled.as_text())
+    with jax.profiler.trace(str(where), create_perfetto_trace=True):
+        out = compiled(*args)
+        jax.block_until_ready(out)
+    return out
 
 
 def device_counts(devices: tuple[int, ...]) -> list[int]:

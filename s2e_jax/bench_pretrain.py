@@ -25,7 +25,7 @@ import jax.numpy as jp
 import numpy as np
 
 from s2e_jax import flops, parallel, pretrain
-from s2e_jax.bench_ppo import device_counts, with_scaling
+from s2e_jax.bench_ppo import device_counts, trace_once, with_scaling
 from s2e_jax.models.config import check, named
 from s2e_jax.models.policy import S2EPolicy
 from s2e_jax.pretrain import dummy_obs
@@ -114,12 +114,8 @@ def measure(model_name: str, per_device: int, dtype: str, steps: int, peak: floa
     if profile_dir:
         where = (pathlib.Path(profile_dir)
                  / f"{model_name}-{dtype}-norm_{norm_dtype}-batch{batch}-devices{devices}")
-        where.mkdir(parents=True, exist_ok=True)
-        (where / "step.hlo.txt").write_text(compiled.as_text())
         _say(f"{what}: tracing one step into {where}")
-        with jax.profiler.trace(str(where), create_perfetto_trace=True):
-            state, m = compiled(state, b, anchors)
-            jax.block_until_ready(m)
+        state, m = trace_once(where, "step.hlo.txt", compiled, state, b, anchors)
     n_params = sum(x.size for x in jax.tree.leaves(state.params))
     model_flops = 3 * forward_flops(model, batch)
     stats = jax.devices()[0].memory_stats() or {}

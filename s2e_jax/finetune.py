@@ -32,7 +32,7 @@ from s2e_jax.loop import HostLoop, due
 from s2e_jax.models.config import GoalMode, ModelConfig, named
 from s2e_jax.models.config import check as check_model
 from s2e_jax.models.inference import encode_cached, frame_maps, model_obs
-from s2e_jax.models.policy import pretrained_encoder, with_encoder
+from s2e_jax.models.policy import compute_dtype, pretrained_encoder, with_encoder
 from s2e_jax.models.rl import RLPolicy, from_pretrained, trainable_mask
 from s2e_jax.parallel import (
     DISTRIBUTED_MOVED,
@@ -202,7 +202,7 @@ def compute_memory(s: Setup, memory: jax.Array) -> jax.Array:
     reads it casts it so anyway, so in bf16 the rollout buffer halves and the decoder's outputs
     do not change (only the critic's pooled context sees the rounding, in rollout and update
     alike)."""
-    return memory.astype(jp.bfloat16 if s.model_cfg.dtype == "bfloat16" else jp.float32)
+    return memory.astype(compute_dtype(s.model_cfg))
 
 
 def _act(s: Setup, params, o, memory, kmask, key, cfg: FinetuneConfig) -> Action:

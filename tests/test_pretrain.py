@@ -62,15 +62,20 @@ def test_resume_is_exact_and_export_round_trips(shards_dir, tmp_path):
     assert mcfg == cfg.model and anchors_a.shape == (cfg.model.num_anchors, 2)
 
 
-def test_loss_decreases_on_a_fixed_batch(shards_dir):
-    cfg = dataclasses.replace(pretrain.presets()["tiny"], lr=3e-3, warmup=1, steps=60)
+def _fixed_batch(cfg, shards_dir):
+    """The first loader batch of ``shards_dir`` on the device and four hand-set anchors."""
     from s2e_jax.data.loader import make_loader
 
     loader = make_loader(dataclasses.replace(cfg.data, sources=(shards_dir,),
                                              context=cfg.model.context,
                                              horizon=cfg.model.horizon))
-    batch = parallel.device_batch(next(loader))
     anchors = jax.numpy.asarray(np.array([[4.0, 0.0], [3.0, 1.0], [3.0, -1.0], [1.0, 0.0]]))
+    return parallel.device_batch(next(loader)), anchors
+
+
+def test_loss_decreases_on_a_fixed_batch(shards_dir):
+    cfg = dataclasses.replace(pretrain.presets()["tiny"], lr=3e-3, warmup=1, steps=60)
+    batch, anchors = _fixed_batch(cfg, shards_dir)
     state = pretrain.init_state(cfg, anchors)
     step = jax.jit(lambda s, b, a: pretrain.train_step(cfg, s, b, a))
     first = None
@@ -243,14 +248,8 @@ def test_accumulated_microbatches_make_the_full_batch_step(shards_dir):
     step: the loss, gradient norm and Adam moments of the plain step on the same batch (the
     loss is a mean over samples), to float rounding. (The moments, linear in the gradient,
     are compared: Adam's normalised update amplifies the rounding of near-zero entries.)"""
-    from s2e_jax.data.loader import make_loader
-
     cfg = dataclasses.replace(pretrain.presets()["tiny"], lr=3e-3, warmup=1)
-    loader = make_loader(dataclasses.replace(cfg.data, sources=(shards_dir,),
-                                             context=cfg.model.context,
-                                             horizon=cfg.model.horizon))
-    batch = parallel.device_batch(next(loader))
-    anchors = jax.numpy.asarray(np.array([[4.0, 0.0], [3.0, 1.0], [3.0, -1.0], [1.0, 0.0]]))
+    batch, anchors = _fixed_batch(cfg, shards_dir)
     state = pretrain.init_state(cfg, anchors)
     out = {}
     for k in (1, 2, 4):

@@ -33,7 +33,8 @@ from s2e_jax.models.efficientnet import EfficientNetLite0, load_params
 NEG = -1e9
 
 
-def _dtype(cfg: ModelConfig):
+def compute_dtype(cfg: ModelConfig):
+    """The dtype of the policy body's computation: ``cfg.dtype`` (parameters stay float32)."""
     return jp.bfloat16 if cfg.dtype == "bfloat16" else jp.float32
 
 
@@ -44,15 +45,16 @@ class CNNEncoder(nn.Module):
 
     @nn.compact
     def __call__(self, frames: jax.Array) -> jax.Array:
-        x = frames.astype(_dtype(self.cfg)) / 127.5 - 1.0
+        dt = compute_dtype(self.cfg)
+        # the norm's output in the compute dtype (its statistics stay float32): a float32
+        # output doubles the memory traffic of the largest maps in bf16 training
+        norm_dtype = dt if self.cfg.norm_dtype == "compute" else jp.float32
+        x = frames.astype(dt) / 127.5 - 1.0
         for i, w in enumerate(self.cfg.cnn_widths):
-            x = nn.Conv(w, (3, 3), strides=(2, 2), dtype=_dtype(self.cfg), name=f"down{i}")(x)
-            # the norm's output in the compute dtype (its statistics stay float32): a float32
-            # output doubles the memory traffic of the largest maps in bf16 training
-            norm_dtype = _dtype(self.cfg) if self.cfg.norm_dtype == "compute" else jp.float32
+            x = nn.Conv(w, (3, 3), strides=(2, 2), dtype=dt, name=f"down{i}")(x)
             x = nn.gelu(nn.GroupNorm(num_groups=min(8, w), dtype=norm_dtype,
                                      name=f"norm{i}")(x))
-            x = nn.Conv(w, (3, 3), dtype=_dtype(self.cfg), name=f"conv{i}")(x)
+            x = nn.Conv(w, (3, 3), dtype=dt, name=f"conv{i}")(x)
             x = nn.gelu(x)
         return x
 
@@ -68,9 +70,9 @@ class ViTEncoder(nn.Module):
     @nn.compact
     def __call__(self, frames: jax.Array) -> jax.Array:
         c = self.cfg
-        x = frames.astype(_dtype(c)) / 127.5 - 1.0
+        x = frames.astype(compute_dtype(c)) / 127.5 - 1.0
         x = nn.Conv(c.d_model, (c.vit_patch, c.vit_patch), strides=(c.vit_patch, c.vit_patch),
-                    dtype=_dtype(c), name="patch_embed")(x)
+                    dtype=compute_dtype(c), name="patch_embed")(x)
         n, h, w, d = x.shape
         tokens = x.reshape(n, h * w, d)
         tokens = tokens + self.param("pos_embed", nn.initializers.normal(0.02), (h * w, d))
@@ -92,7 +94,7 @@ class CNNPlusPretrained(nn.Module):
     def __call__(self, frames: jax.Array) -> jax.Array:
         c = self.cfg
         a = CNNEncoder(c, name="cnn")(frames)
-        b = EfficientNetLite0(c.effnet_features, _dtype(c), frozen=not c.encoder_trainable,
+        b = EfficientNetLite0(c.effnet_features, compute_dtype(c), frozen=not c.encoder_trainable,
                               name="effnet")(frames)
         return jp.concatenate([a, b.astype(a.dtype)], -1)
 
@@ -109,7 +111,8 @@ def visual_encoder(cfg: ModelConfig) -> nn.Module:
     if cfg.encoder == "cnn+efficientnet_lite0":
         return CNNPlusPretrained(cfg)
 
-    return EfficientNetLite0(cfg.effnet_features, _dtype(cfg), frozen=not cfg.encoder_trainable)
+    return EfficientNetLite0(cfg.effnet_features, compute_dtype(cfg),
+                             frozen=not cfg.encoder_trainable)
 
 
 def pretrained_encoder(cfg: ModelConfig) -> dict | None:
@@ -189,7 +192,8 @@ def attention(cfg: ModelConfig, num_heads: int, name: str) -> nn.MultiHeadDotPro
     it (``flax``: Flax's einsum + softmax; ``xla`` / ``cudnn``: ``jax.nn.dot_product_attention``,
     mask ``[B, 1, Q, K]``)."""
     if cfg.attention == "flax":
-        return nn.MultiHeadDotProductAttention(num_heads=num_heads, dtype=_dtype(cfg), name=name)
+        return nn.MultiHeadDotProductAttention(num_heads=num_heads, dtype=compute_dtype(cfg),
+                                               name=name)
 
     def fn(query, key, value, mask=None, dtype=None):
         if mask is None:
@@ -210,7 +214,7 @@ def attention(cfg: ModelConfig, num_heads: int, name: str) -> nn.MultiHeadDotPro
                                            implementation=cfg.attention)
         return out[:, :q]
 
-    return nn.MultiHeadDotProductAttention(num_heads=num_heads, dtype=_dtype(cfg), name=name,
+    return nn.MultiHeadDotProductAttention(num_heads=num_heads, dtype=compute_dtype(cfg), name=name,
                                            attention_fn=fn)
 
 
@@ -251,7 +255,7 @@ class EncoderLayer(nn.Module):
              else mask[:, None, :, None] & mask[:, None, None, :])
         h = attention(c, c.heads, "self_attn")(h, h, mask=m)
         x = x + h
-        ff = MLP((c.ff_mult * c.d_model, c.d_model), _dtype(c), name="ff")
+        ff = MLP((c.ff_mult * c.d_model, c.d_model), compute_dtype(c), name="ff")
         h = ff(nn.LayerNorm(name="ln2")(x))
         return x + h
 
@@ -269,7 +273,7 @@ class DecoderLayer(nn.Module):
         if c.ram:
             cross = cross + ResidualCrossAttention(c, name="ram")(h, memory, mask)
         q = q + cross
-        ff = MLP((c.ff_mult * c.d_model, c.d_model), _dtype(c), name="ff")
+        ff = MLP((c.ff_mult * c.d_model, c.d_model), compute_dtype(c), name="ff")
         h = ff(nn.LayerNorm(name="ln3")(q))
         return q + h
 
@@ -361,7 +365,7 @@ class S2EPolicy(nn.Module):
         n_obs = c.context + c.patch_grid**2
         mask = jp.concatenate([jp.ones((b, n_obs), bool), use_pt[:, None],
                                jp.repeat(use_img[:, None], c.goal_grid**2, 1)], 1)
-        x = x.astype(_dtype(c))
+        x = x.astype(compute_dtype(c))
         for layer in self.enc:
             x = layer(x, mask)
         return self.enc_norm(x), mask
