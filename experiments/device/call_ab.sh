@@ -11,11 +11,14 @@
 #   FLAGS="--xla_gpu_enable_command_buffer=FUSION,CUBLAS,CUBLASLT,CUSTOM_CALL,CUDNN,CONDITIONAL,WHILE"
 # MORE="key=value ..." adds a last row: the working tree's code with ARGS plus MORE, e.g.
 #   MORE="env.camera.render_nearest=8"      # the renderer's per-frame culling (issue 20.1)
+# ROWS picks and orders the rows (default "base head flags more", the last two when set), e.g.
+# ROWS="head more" on a machine that may be taken back: a shorter call, the rest on the warm one.
 BUDGET=${BUDGET:-570} W=${W:-.whlrl} source experiments/device/common.sh
-[ -f .baseline/REV ] || { echo "no .baseline/: run experiments/device/make_baseline.sh REV and carry it" | tee -a $L; exit 1; }
+ROWS=${ROWS:-base head ${FLAGS:+flags} ${MORE:+more}}
+[[ " $ROWS " != *" base "* ]] || [ -f .baseline/REV ] || { echo "no .baseline/: run experiments/device/make_baseline.sh REV and carry it" | tee -a $L; exit 1; }
 : "${ARGS:?ARGS: the s2e command line to time}"
-REV=$(cut -d' ' -f1 .baseline/REV)
-for V in base head ${FLAGS:+flags} ${MORE:+more}; do
+REV=$(cut -d' ' -f1 .baseline/REV 2>/dev/null || echo none)
+for V in $ROWS; do
   X=${XLA_FLAGS:-}; A=$ARGS
   if [ $V = base ]; then D=$PWD/.baseline; TAG="base $REV"; else D=$PWD; TAG=head; fi
   if [ $V = flags ]; then X="$X $FLAGS"; TAG="head+flags"; echo "flags: $FLAGS" | tee -a $L; fi
