@@ -34,13 +34,14 @@ class BenchEnvConfig:
     # render alone) under this folder, beside the optimised HLO that
     # experiments/profile_summary.py reads; "": none
     profile_dir: str = ""
+    # the RL training env's camera (finetune.env: render_nearest=8)
     env: EnvConfig = EnvConfig(task="both", scene=SceneConfig(obstacles_min=30),
-                               camera=CameraConfig(height=64, width=64))
+                               camera=CameraConfig(height=64, width=64, render_nearest=8))
 
 
 def presets() -> dict[str, BenchEnvConfig]:
     base = BenchEnvConfig()
-    cam = CameraConfig(height=32, width=32)
+    cam = dataclasses.replace(base.env.camera, height=32, width=32)
     return {"default": base,
             "cpu": dataclasses.replace(base, worlds=(16, 64), steps=4, repeats=2,
                                        env=dataclasses.replace(base.env, camera=cam))}
@@ -137,6 +138,9 @@ def run(cfg: BenchEnvConfig) -> list[dict]:
         for n in progress(cfg.worlds, desc="bench env"):
             row = measure(env, n, cfg.steps, cfg.repeats, cfg.split_timing, cfg.profile_dir)
             row["device"] = jax.devices()[0].device_kind
+            # the levers a row depends on (0: every slot)
+            row.update(contact_nearest=cfg.env.contact_nearest,
+                       render_nearest=cfg.env.camera.render_nearest)
             rows.append(row)
             run_.log(n, {f"bench/{k}": v for k, v in row.items() if k != "device"})
             print(json.dumps(row), flush=True)

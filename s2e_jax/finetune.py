@@ -23,7 +23,7 @@ import numpy as np
 import optax
 
 from envs import wrappers
-from envs.config import TASKS, EnvConfig
+from envs.config import TASKS, CameraConfig, EnvConfig
 from envs.sidewalk import SidewalkEnv
 from s2e_jax import distributions as dist
 from s2e_jax import ppo
@@ -66,7 +66,11 @@ class FinetuneConfig:
     iterations: int = 300
     spacing: float = 0.25                 # waypoint spacing the policy was trained with (m)
     goal: Literal["point", "image", "both"] = "both"
-    env: EnvConfig = EnvConfig(task="both", mode="train")   # camera follows the model
+    # the camera follows the model; the renderer tests each ray against the 8 nearest slots
+    # of a kind in view (env.camera.render_nearest: the same frames whenever no more than 8
+    # are in view; 2.05x the render of every slot on an H200; 0: every slot, as evaluation)
+    env: EnvConfig = EnvConfig(task="both", mode="train",
+                               camera=CameraConfig(render_nearest=8))
     ppo: ppo.PPOConfig = ppo.PPOConfig()
     seed: int = 0
     # new layouts, routes and pedestrian starts for the worlds' next restarts (the
@@ -97,8 +101,10 @@ class FinetuneConfig:
     # the goal mode is fixed (`goal`), so the memory's key mask is the same for every sample:
     # drop the masked tokens (padding, goal tokens the mode hides) from the memory the rollout
     # stores and the decoder reads, and attend without a mask (the same outputs; the softmax's
-    # select and its backward gone, the buffer holds no mask)
-    static_mask: bool = False
+    # select and its backward gone, the buffer holds no mask; +12% of the RAM-PPO iteration
+    # on an H200). false: the memory and its mask as encoded (needed to pad with
+    # memory_multiple)
+    static_mask: bool = True
     distributed: DistributedConfig = DistributedConfig()
 
 
@@ -142,10 +148,10 @@ class Setup:
                                                  memory_multiple=cfg.memory_multiple)
         if cfg.attention != "policy" or cfg.memory_multiple:
             check_model(self.model_cfg)
-        if cfg.static_mask and self.model_cfg.memory_multiple > 1:
-            raise ConfigError(f"static_mask drops the masked padding tokens that "
-                              f"memory_multiple={self.model_cfg.memory_multiple} adds: use "
-                              f"one of the two")
+        if cfg.static_mask and cfg.memory_multiple > 1:
+            raise ConfigError(f"static_mask (on by default) drops the masked padding tokens "
+                              f"that memory_multiple={cfg.memory_multiple} adds: set "
+                              f"static_mask=false to pad")
         if cfg.ppo.kl_budget == "per_part" and cfg.ppo.ratio != "factored":
             raise ConfigError("ppo.kl_budget=per_part splits the surrogate into its mode and "
                               "shape parts: set ppo.ratio=factored too")

@@ -234,8 +234,9 @@ def test_bfloat16_compute_keeps_float32_params_and_heads(exported, tmp_path):
     np.testing.assert_allclose(np.asarray(gx.mean), np.asarray(g32.mean), atol=1e-4)
     with pytest.raises(ConfigError, match="bfloat16"):
         finetune.Setup(dataclasses.replace(cfg32, attention="cudnn"))
-    # memory_multiple=: masked padding tokens in the rollout's memory, the same heads
-    sp = finetune.Setup(dataclasses.replace(cfg32, memory_multiple=16))
+    # memory_multiple=: masked padding tokens in the rollout's memory, the same heads (the
+    # default static_mask drops them: padding needs it off)
+    sp = finetune.Setup(dataclasses.replace(cfg32, memory_multiple=16, static_mask=False))
     assert sp.model_cfg.memory_multiple == 16 and s32.model_cfg.memory_multiple == 1
     memory, mask = sp.rl.apply({"params": s32.params}, obs, goal, method=RLPolicy.encode)
     assert memory.shape[1] % 16 == 0 and not np.asarray(mask[:, -1]).any()
@@ -249,13 +250,14 @@ def test_bfloat16_compute_keeps_float32_params_and_heads(exported, tmp_path):
 def test_static_mask_keeps_the_actions_and_the_update(exported, tmp_path):
     """``static_mask``: the goal mode is fixed (both), so every memory token is a key; the
     policy step stores no mask and the decoder attends without one: the same action and
-    value, and the same parameters after an update of one rollout. With padding it is
-    refused."""
+    value, and the same parameters after an update of one rollout, as with the memory and
+    mask as encoded (static_mask=false). With padding it is refused."""
     from s2e_jax.models.inference import model_obs
     from s2e_jax.models.rl import RLPolicy
 
-    cfg = _cfg(exported[0], tmp_path, 1)
+    cfg = dataclasses.replace(_cfg(exported[0], tmp_path, 1), static_mask=False)
     fixed = dataclasses.replace(cfg, static_mask=True)
+    assert finetune.FinetuneConfig().static_mask     # the default
     s0, s1 = finetune.Setup(cfg), finetune.Setup(fixed)
     ts, env = finetune.init_state(cfg, s0)
     obs = model_obs({k: v for k, v in env.obs.items() if k != "depth"}, cfg.spacing)

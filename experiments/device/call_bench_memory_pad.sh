@@ -8,10 +8,12 @@
 # the fixed goal mode (none for goal both) and attends without a mask (no select, no mask
 # in the buffer). `s2e bench ppo` at 4k worlds (`small`, cached frames, bf16, 32
 # minibatches) for each row of ROWS in one call, the baseline first:
+# static_mask is the default since 2026-12-23 (+12% on an H200): the default ROWS time it
+# against the memory and mask as encoded; padding rows need it off:
 #   W=.whlrl bash experiments/device/call_bench_memory_pad.sh
-#   ROWS="memory_multiple=1 memory_multiple=16 memory_multiple=128" ...   # other rows
+#   ROWS="memory_multiple=1 memory_multiple=16" EXTRA="finetune.static_mask=false" ...
 BUDGET=${BUDGET:-560} W=${W:-.whlrl} source experiments/device/common.sh
-for R in ${ROWS:-memory_multiple=1 memory_multiple=16 static_mask=true}; do
+for R in ${ROWS:-static_mask=false static_mask=true}; do
   timeout $(left 200) $S2E bench ppo out_dir=/tmp/runs worlds=4096 iterations=2 split_timing=false \
     finetune.ppo.minibatches=32 finetune.cache_frames=true finetune.dtype=bfloat16 \
     finetune.$R ${EXTRA:-} 2>&1 | grep '^{' | grep -v '"stage"' \
