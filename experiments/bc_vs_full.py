@@ -35,7 +35,7 @@ import json
 import pathlib
 import sys
 
-from envs.config import TASKS, EnvConfig
+from envs.config import TASKS
 from experiments import paired_success
 from s2e_jax import cli, evaluate, export, finetune, ppo, pretrain
 from s2e_jax.config import ConfigError
@@ -63,7 +63,7 @@ class BCvsFullConfig:
     # it acts with before the most likely trajectory, so the summary reports both ways.
     finetune: FinetuneConfig = FinetuneConfig(
         envs=2048, iterations=100_000, checkpoint_every=50, init_log_std=-2.0,
-        env=EnvConfig(task="mixed", mode="train"),
+        env=dataclasses.replace(FinetuneConfig().env, task="mixed"),   # its camera too
         ppo=ppo.PPOConfig(minibatches=4, reward_scale=0.01))
     sft_episodes: int = 256                  # per task, rollouts of the BC policy
     sft_steps: int = 2000
