@@ -86,7 +86,8 @@ def measure(cfg: BenchPPOConfig, per_device: int, devices: int = 1) -> dict:
         finetune.place(fcfg, *finetune.init_state(fcfg, s), devices=devices))
     row["setup_s"] = time.perf_counter() - t0
     row["devices_used"] = len(env_state.obs["frames"].sharding.device_set)
-    row.update(dtype=s.model_cfg.dtype, cache_frames=fcfg.cache_frames)
+    row.update(dtype=s.model_cfg.dtype, cache_frames=fcfg.cache_frames,
+               static_mask=fcfg.static_mask, render_nearest=s.env_cfg.camera.render_nearest)
     row.update(model_flops(fcfg, s, ts, env_state))
     try:
         t0 = time.perf_counter()

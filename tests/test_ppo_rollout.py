@@ -53,6 +53,7 @@ def test_bench_ppo_reports_a_row(tmp_path):
     assert row["rollout_s"] > 0 and row["compile_s"] > 0 and row["setup_s"] > 0
     assert row["rollout_s"] + row["update_s"] == pytest.approx(row["seconds_per_iteration"])
     assert row["temp_bytes_per_world"] > 0 and row["updates_per_iteration"] == 2
+    assert row["static_mask"] is True and row["render_nearest"] == 8    # the defaults
     assert row["update_flops"] > 0 and row["rollout_flops"] > 0
     assert row["update_mfu"] == pytest.approx(
         row["update_flops"] / row["update_s"] / (cfg.peak_tflops * 1e12))
