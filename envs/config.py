@@ -96,7 +96,13 @@ class CameraConfig:
     # pedestrians) whose bounding spheres meet the camera's view frustum, picked per frame
     # (envs/render.py: cull); the frame is the same (up to float rounding) whenever no more
     # than k of a kind are in view, else the farthest in view are left out. 0: every slot
+    # (the default: evaluation, data collection); RL training uses TRAINING_RENDER_NEAREST
     render_nearest: int = 0
+
+
+# render_nearest of RL training (finetune.env) and of `s2e bench env`, which times that env:
+# 2.05x the render of every slot at 8k worlds on an H200 (BENCHMARKS.md, 2026-12-23)
+TRAINING_RENDER_NEAREST = 8
 
 
 @dataclasses.dataclass(frozen=True)

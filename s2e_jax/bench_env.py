@@ -17,7 +17,7 @@ import jax
 import jax.numpy as jp
 
 from envs import render as render_lib
-from envs.config import CameraConfig, EnvConfig, SceneConfig
+from envs.config import TRAINING_RENDER_NEAREST, CameraConfig, EnvConfig, SceneConfig
 from envs.sidewalk import SidewalkEnv
 from s2e_jax.run import Run, progress
 
@@ -34,9 +34,10 @@ class BenchEnvConfig:
     # render alone) under this folder, beside the optimised HLO that
     # experiments/profile_summary.py reads; "": none
     profile_dir: str = ""
-    # the RL training env's camera (finetune.env: render_nearest=8)
+    # the RL training env's renderer (finetune.env)
     env: EnvConfig = EnvConfig(task="both", scene=SceneConfig(obstacles_min=30),
-                               camera=CameraConfig(height=64, width=64, render_nearest=8))
+                               camera=CameraConfig(height=64, width=64,
+                                                   render_nearest=TRAINING_RENDER_NEAREST))
 
 
 def presets() -> dict[str, BenchEnvConfig]:

@@ -23,7 +23,7 @@ import numpy as np
 import optax
 
 from envs import wrappers
-from envs.config import TASKS, CameraConfig, EnvConfig
+from envs.config import TASKS, TRAINING_RENDER_NEAREST, CameraConfig, EnvConfig
 from envs.sidewalk import SidewalkEnv
 from s2e_jax import distributions as dist
 from s2e_jax import ppo
@@ -66,11 +66,10 @@ class FinetuneConfig:
     iterations: int = 300
     spacing: float = 0.25                 # waypoint spacing the policy was trained with (m)
     goal: Literal["point", "image", "both"] = "both"
-    # the camera follows the model; the renderer tests each ray against the 8 nearest slots
-    # of a kind in view (env.camera.render_nearest: the same frames whenever no more than 8
-    # are in view; 2.05x the render of every slot on an H200; 0: every slot, as evaluation)
+    # the camera follows the model; the renderer culls to the nearest slots in view
+    # (env.camera.render_nearest; 0: every slot, as evaluation)
     env: EnvConfig = EnvConfig(task="both", mode="train",
-                               camera=CameraConfig(render_nearest=8))
+                               camera=CameraConfig(render_nearest=TRAINING_RENDER_NEAREST))
     ppo: ppo.PPOConfig = ppo.PPOConfig()
     seed: int = 0
     # new layouts, routes and pedestrian starts for the worlds' next restarts (the
