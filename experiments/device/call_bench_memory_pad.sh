@@ -12,11 +12,14 @@
 # against the memory and mask as encoded; padding rows need it off:
 #   W=.whlrl bash experiments/device/call_bench_memory_pad.sh
 #   ROWS="memory_multiple=1 memory_multiple=16" EXTRA="finetune.static_mask=false" ...
+# A row of several overrides joins them with commas (each under finetune.), e.g. the old
+# defaults against the new ones:
+#   ROWS="static_mask=false,env.camera.render_nearest=0 static_mask=true" ...
 BUDGET=${BUDGET:-560} W=${W:-.whlrl} source experiments/device/common.sh
 for R in ${ROWS:-static_mask=false static_mask=true}; do
   timeout $(left 200) $S2E bench ppo out_dir=/tmp/runs worlds=4096 iterations=2 split_timing=false \
     finetune.ppo.minibatches=32 finetune.cache_frames=true finetune.dtype=bfloat16 \
-    finetune.$R ${EXTRA:-} 2>&1 | grep '^{' | grep -v '"stage"' \
+    finetune.${R//,/ finetune.} ${EXTRA:-} 2>&1 | grep '^{' | grep -v '"stage"' \
     | sed "s/^/$R /" | tee -a $L
   t "bench ppo $R"
 done
