@@ -102,7 +102,9 @@ def presets() -> dict[str, PretrainConfig]:
     base = PretrainConfig()
     # the `small` family trains on the sim datasets: their 64x64 frames live on the device
     # and 8 grain workers: on the H100 machine (16 CPUs) 0 workers fed 3.2k samples/s to a
-    # step that takes 12.6k/s; 8 workers 31k/s (BENCHMARKS.md)
+    # step that takes 12.6k/s; 8 workers 31k/s (BENCHMARKS.md, 2026-12-13; since 2026-12-24
+    # the index mode batches before it iterates: 19-20k samples/s with 0 workers on the
+    # 2-core CPU, 26-30k with 2)
     # goals up to 250 steps ahead (clipped to the trajectory's end, the collected episode's
     # goal): NavBench-MJX routes put the goal 10-30 m away, while offsets of 5-40 steps gave
     # goals at 4.7 m median, 8.8 m p90 (CPU expert data; RESULTS.md)

@@ -7,6 +7,7 @@ names its index (JPEG error is far below 5). Trajectories are at 5 Hz already (t
 
 from __future__ import annotations
 
+import itertools
 import json
 
 import numpy as np
@@ -75,11 +76,25 @@ def one_pass(src, n, **kw):
     return make_loader(LoaderConfig(sources=(src,), batch_size=n, **kw))
 
 
-def test_straight_line_geometry_goal_and_frames(data):
+def with_images(loader, b):
+    """A batch with ``frames`` / ``goal_image`` (gathered from the frame table in the index
+    mode)."""
+    if "frames" in b:
+        return b
+    table = loader.frame_table()
+    return {**b, "frames": table[b["frame_index"]], "goal_image": table[b["goal_index"]]}
+
+
+FRAMES = pytest.mark.parametrize("frames", ["decode", "index"])
+
+
+@FRAMES
+def test_straight_line_geometry_goal_and_frames(data, frames):
     n, h, ctx = 25 - 10, 10, 10
-    loader = one_pass(data["line"], n, horizon=h, context=ctx, goal_min=5, goal_max=40, seed=3)
+    loader = one_pass(data["line"], n, horizon=h, context=ctx, goal_min=5, goal_max=40, seed=3,
+                      frames=frames)
     assert loader.num_samples == (n,)
-    b = next(loader)
+    b = with_images(loader, next(loader))
     t = b["sample_index"]
     assert sorted(t.tolist()) == list(range(n))           # one trajectory: index == t
     k = np.arange(1, h + 1)
@@ -101,18 +116,20 @@ def test_straight_line_geometry_goal_and_frames(data):
     assert b["frames"].dtype == np.uint8 and b["frames"].shape == (n, ctx + 1, 16, 16, 3)
 
 
-def test_padding_at_trajectory_start(data):
-    loader = one_pass(data["line"], 15, context=4)
-    b = next(loader)
+@FRAMES
+def test_padding_at_trajectory_start(data, frames):
+    loader = one_pass(data["line"], 15, context=4, frames=frames)
+    b = with_images(loader, next(loader))
     j = int(np.flatnonzero(b["sample_index"] == 2)[0])
     np.testing.assert_array_equal(frame_ids(b["frames"][j]), [0, 0, 0, 1, 2])
     j = int(np.flatnonzero(b["sample_index"] == 9)[0])
     np.testing.assert_array_equal(frame_ids(b["frames"][j]), [5, 6, 7, 8, 9])
 
 
-def test_heading_up_is_forward_in_robot_frame(data):
+@FRAMES
+def test_heading_up_is_forward_in_robot_frame(data, frames):
     n = 22 - 10
-    b = next(one_pass(data["up"], n))
+    b = next(one_pass(data["up"], n, frames=frames))
     k = np.arange(1, 11)
     np.testing.assert_allclose(b["waypoints"], np.broadcast_to(
         np.stack([k * STEP, 0 * k], -1), (n, 10, 2)), atol=1e-5)
@@ -120,11 +137,12 @@ def test_heading_up_is_forward_in_robot_frame(data):
     np.testing.assert_allclose(b["goal_point"][:, 0], b["goal_offset"] * STEP, atol=1e-5)
 
 
-def test_quarter_circle_turn(data):
+@FRAMES
+def test_quarter_circle_turn(data, frames):
     # On a circle the next points in the robot frame are the same at every t:
     # (R sin(k d), R (1 - cos(k d))), a left turn (+y); each step is the chord 2 R sin(d / 2).
     n, h = N_ARC - 5, 5
-    b = next(one_pass(data["arc"], n, horizon=h))
+    b = next(one_pass(data["arc"], n, horizon=h, frames=frames))
     k = np.arange(1, h + 1) * DELTA
     want = np.stack([R * np.sin(k), R * (1 - np.cos(k))], -1) / SPACING
     np.testing.assert_allclose(b["waypoints"], np.broadcast_to(want, (n, h, 2)), atol=2e-4)
@@ -166,10 +184,11 @@ def test_epochs_reshuffle_and_cover(data):
         next(loader)
 
 
-@pytest.mark.parametrize("workers", [0, 2])
-def test_resume_is_exact(data, workers):
+@pytest.mark.parametrize("workers,frames", [(0, "decode"), (2, "decode"), (0, "index"),
+                                            (2, "index")])
+def test_resume_is_exact(data, workers, frames):
     cfg = LoaderConfig(sources=(data["many"], data["line"]), weights=(0.7, 0.3),
-                       batch_size=8, seed=5, workers=workers)
+                       batch_size=8, seed=5, workers=workers, frames=frames)
     loader = make_loader(cfg)
     first(loader, 3)
     state = json.loads(json.dumps(loader.get_state()))
@@ -180,7 +199,7 @@ def test_resume_is_exact(data, workers):
     assert same(after, first(resumed, 2))
     resumed.close()
     other = make_loader(LoaderConfig(sources=cfg.sources, weights=cfg.weights, batch_size=8,
-                                     seed=6, workers=workers))
+                                     seed=6, workers=workers, frames=frames))
     with pytest.raises(ValueError, match="seed"):
         other.set_state(state)
 
@@ -274,3 +293,39 @@ def test_index_mode_gathers_the_same_frames(data):
     assert spec.keys() == b.keys()
     for k, (shape, dtype) in spec.items():
         assert (b[k].shape, b[k].dtype) == (shape, dtype), k
+
+
+@pytest.mark.parametrize("workers,epochs,drop", [(0, 0, True), (2, 1, False)])
+def test_index_mode_is_the_decode_modes_stream(data, workers, epochs, drop):
+    """frames="index" batches before it iterates (loader docstring); its batches hold the
+    samples of the per-sample pipeline's, in the same order, with workers (each batching its
+    slice of the stream) and at the end of a finite stream with a partial last batch."""
+    srcs = (data["many"], data["line"], data["up"])
+    kw = dict(sources=srcs, batch_size=7, seed=4, workers=workers, epochs=epochs,
+              drop_remainder=drop, threads=2)
+    with make_loader(LoaderConfig(**kw)) as dec, \
+            make_loader(LoaderConfig(**kw, frames="index")) as idx:
+        n = 6 if epochs == 0 else 10**6
+        a, b = list(itertools.islice(dec, n)), list(itertools.islice(idx, n))
+    assert len(a) == len(b) and (epochs == 0 or len(b[-1]["sample_index"]) < 7)
+    for x, y in zip(a, b, strict=True):
+        assert y.keys() == x.keys() - {"frames", "goal_image"} | {"frame_index", "goal_index"}
+        for k in x.keys() & y.keys():
+            np.testing.assert_array_equal(x[k], y[k], err_msg=k)
+
+
+def test_index_mode_resumes_a_version_1_state(data):
+    """Before 2026-12-24 the index mode's grain state counted samples (``next_index`` 24 after
+    three batches of 8); such a state resumes at the same batch."""
+    cfg = LoaderConfig(sources=(data["many"],), batch_size=8, seed=2, frames="index")
+    with make_loader(cfg) as loader:
+        first(loader, 3)
+        state = loader.get_state()
+        want = first(loader, 2)
+    assert state["version"] == 2 and state["grain"] == {"next_index": 3}
+    old = {**state, "version": 1, "grain": {"next_index": 24}}
+    with make_loader(cfg) as resumed:
+        resumed.set_state(old)
+        assert same(want, first(resumed, 2))
+    with make_loader(cfg) as other, pytest.raises(ValueError, match="v1 or v2"):
+        other.set_state({**state, "version": 7})

@@ -11,7 +11,7 @@
 #   W=.whlmin bash experiments/device/call_pretrain_loop.sh     # carry [".whlmin"]
 BUDGET=${BUDGET:-480} W=${W:-.whlmin} source experiments/device/common.sh
 DT=${DTYPE:-float32}
-timeout $(left 90) $S2E bench data out_dir=/tmp/runs workers=8 modes=index loader.batch_size=256 \
+timeout $(left 90) $S2E bench data out_dir=/tmp/runs workers=[0,2,8] modes=index loader.batch_size=256 \
   loader.threads=16 batches=10 trajectories=${TRAJ:-200} steps=120 2>&1 | grep '^{' | tee -a $L
 t bench_data
 SRC=$(dirname $(ls /tmp/runs/bench-data-*/synthetic/MANIFEST.json | head -1))

@@ -11,6 +11,17 @@ Pipeline, per source (one shard folder each)::
       .batch(local batch size)
       [.mp_prefetch(workers)]                          # grain worker processes
 
+With ``frames="index"`` nothing is decoded, and grain's per-element iteration (about 100 us a
+sample) cost more than the sample itself; that mode batches before iterating instead::
+
+    MapDataset.range(batches)                          # batch j: the same samples as above
+      .map(batch j's keys from the mixed stream -> one vectorised sample batch)
+      .to_iter_dataset(ReadOptions) [.mp_prefetch(workers)]
+
+with batch ``j`` made of the samples that the per-sample pipeline puts in batch ``j`` (worker
+``j % W`` of ``W`` takes the stream's samples ``w::W`` and batches them in turn), so both
+modes give the same stream of samples for every config.
+
 A *sample position* is every ``(trajectory, t)`` with ``t + horizon <= last index``; the
 positions of a source are numbered globally (trajectory by trajectory). A sample is a pure
 function of ``(seed, source, sample index, epoch)``: the goal offset is drawn from
@@ -41,6 +52,7 @@ from __future__ import annotations
 import dataclasses
 import json
 import math
+import sys
 import time
 from collections.abc import Iterator
 from typing import Any, Literal
@@ -50,7 +62,12 @@ import numpy as np
 from s2e_jax.data.record import to_robot_frame
 from s2e_jax.data.shards import ShardReader
 
-STATE_VERSION = 1
+# 2 (2026-12-24): frames="index" counts batches, not samples, in grain's ``next_index``; a
+# version 1 state of that mode is converted (the same stream position)
+STATE_VERSION = 2
+# frames="index": one thread builds whole batches (more only contend for the GIL: 2-core CPU,
+# 2026-12-24, 19.7k samples/s with one against 16.0k with two), two batches ahead
+INDEX_THREADS, INDEX_BUFFER = 1, 2
 
 
 @dataclasses.dataclass(frozen=True)
@@ -68,7 +85,8 @@ class LoaderConfig:
     workers: int = 0                       # grain worker processes; 0 = in this process
     drop_remainder: bool = True            # only matters for a finite stream (epochs > 0)
     epochs: int = 0                        # passes over the data; 0 = repeat forever
-    threads: int = 16                      # decode threads per process (grain ReadOptions)
+    threads: int = 16                      # decode threads per process (grain ReadOptions;
+                                           # frames="decode" only)
     verify: bool = False                   # sha256 every shard file on open (slow when large;
                                            # sizes and the manifest are always checked)
     # "decode": samples carry their frames; "index": samples carry row indices into
@@ -120,6 +138,7 @@ class _Source:
         return int(rng.integers(self.cfg.goal_min, self.cfg.goal_max + 1))
 
     def sample(self, index: int, epoch: int) -> dict[str, np.ndarray]:
+        """One sample with its frames (``frames="decode"``; the index mode: :meth:`samples`)."""
         cfg = self.cfg
         traj, t = self.locate(index)
         a, n = int(self.offsets[traj]), int(self.offsets[traj + 1] - self.offsets[traj])
@@ -139,11 +158,6 @@ class _Source:
             "sample_index": np.int32(index),
             "goal_offset": np.int32(g - t),
         }
-        if cfg.frames == "index":
-            base = self.frame_base + a
-            out["frame_index"] = (base + past).astype(np.int32)
-            out["goal_index"] = np.int32(base + g)
-            return out
         cache: dict[int, np.ndarray] = {}
 
         def frame(i: int) -> np.ndarray:
@@ -155,6 +169,41 @@ class _Source:
         out["goal_image"] = frame(g)
         return out
 
+    def samples(self, index: np.ndarray, epoch: np.ndarray) -> dict[str, np.ndarray]:
+        """:meth:`sample` of ``frames="index"`` for many samples at once: ``index``,
+        ``epoch`` ``[n]`` -> the same fields with a leading ``[n]`` axis."""
+        cfg = self.cfg
+        traj = np.searchsorted(self.starts, index, side="right") - 1
+        t = index - self.starts[traj]
+        a, n = self.offsets[traj], self.offsets[traj + 1] - self.offsets[traj]
+        drawn = np.array([self.goal_offset(i, e) for i, e in zip(index, epoch, strict=True)],
+                         np.int64).reshape(index.shape)
+        g = np.minimum(t + drawn, n - 1)
+        past = np.clip(t[:, None] + np.arange(-cfg.context, 1), 0, None)       # [n, k+1]
+        now, yaw, sp = self.positions[a + t], self.yaw[a + t], self.spacing[traj]
+        c, s = np.cos(yaw)[:, None], np.sin(yaw)[:, None]
+
+        def robot(xy):                                # [n, m, 2] world -> robot frame
+            d = xy - now[:, None]
+            return np.stack([c * d[..., 0] + s * d[..., 1], -s * d[..., 0] + c * d[..., 1]], -1)
+
+        way = robot(self.positions[(a + t)[:, None] + 1 + np.arange(cfg.horizon)])
+        way = way / sp[:, None, None]
+        goal = robot(self.positions[a + g][:, None])[:, 0] / sp[:, None]
+        steps = np.diff(np.concatenate([np.zeros((len(index), 1, 2)), way], 1), axis=1)
+        return {
+            "goal_point": goal.astype(np.float32),
+            "waypoints": way.astype(np.float32),
+            "velocity_scale": np.linalg.norm(steps, axis=-1).mean(-1).astype(np.float32),
+            "dataset_id": self.dataset[traj].astype(np.int32),
+            "spacing": sp.astype(np.float32),
+            "source_id": np.full(len(index), self.source_id, np.int32),
+            "sample_index": index.astype(np.int32),
+            "goal_offset": (g - t).astype(np.int32),
+            "frame_index": (self.frame_base + a[:, None] + past).astype(np.int32),
+            "goal_index": (self.frame_base + a + g).astype(np.int32),
+        }
+
 
 class _Decode:
     """The grain map over ``(source, sample, epoch)`` triples (picklable for workers)."""
@@ -165,6 +214,50 @@ class _Decode:
     def __call__(self, key: tuple[int, int, int]) -> dict[str, np.ndarray]:
         s, i, e = key
         return self.sources[s].sample(i, e)
+
+
+class _BatchDecode:
+    """The grain map over batch numbers of ``frames="index"`` (picklable for workers):
+    batch ``j`` holds the keys (``_Tag``'s triples) at positions ``w + W * (r * B + [0, B))``
+    of the mixed stream ``keys`` (``w = j % W``, ``r = j // W``, ``W = max(workers, 1)``, at
+    most ``length``): the samples that worker ``w`` puts in its ``r``-th batch."""
+
+    def __init__(self, keys, sources: list[_Source], workers: int, batch: int, length: int):
+        self.keys, self.sources = keys, sources
+        self.workers, self.batch, self.length = max(workers, 1), batch, length
+
+    def __call__(self, j: int) -> dict[str, np.ndarray]:
+        w, r = j % self.workers, j // self.workers
+        pos = w + self.workers * (r * self.batch + np.arange(self.batch))
+        trip = np.array([self.keys[int(p)] for p in pos[pos < self.length]], np.int64)
+        parts = {}
+        for s in np.unique(trip[:, 0]):
+            rows = np.flatnonzero(trip[:, 0] == s)
+            parts[int(s)] = rows, self.sources[int(s)].samples(trip[rows, 1], trip[rows, 2])
+        _, first = next(iter(parts.values()))
+        out = {k: np.empty((len(trip),) + v.shape[1:], v.dtype) for k, v in first.items()}
+        for rows, sample in parts.values():
+            for k, v in sample.items():
+                out[k][rows] = v
+        return out
+
+
+def _num_batches(length: int, workers: int, batch: int, drop_remainder: bool) -> int:
+    """Batches of a stream of ``length`` samples that ``workers`` workers (0: none) each
+    batch from their slice ``w::W``."""
+    w = max(workers, 1)
+    per = [len(range(k, length, w)) for k in range(min(w, length))]
+    return sum(n // batch if drop_remainder else -(-n // batch) for n in per)
+
+
+def _v1_index_state(state: Any, batch: int) -> Any:
+    """A version 1 grain state of ``frames="index"`` (samples in ``next_index``) in batches."""
+    if isinstance(state, dict):
+        return {k: (-(-v // batch) if k == "next_index" and isinstance(v, int)
+                    else _v1_index_state(v, batch)) for k, v in state.items()}
+    if isinstance(state, list):
+        return [_v1_index_state(v, batch) for v in state]
+    return state
 
 
 class _Tag:
@@ -267,13 +360,23 @@ class Loader:
             mix_w.append(float(weights[s]))
         self.weights = tuple(float(w) for w in weights)
         ds = streams[0] if len(streams) == 1 else grain.MapDataset.mix(streams, mix_w)
-        # Decoding is a MapDataset map so that the ReadOptions threads run it in parallel
-        # (a map after to_iter_dataset would run in the consuming thread).
-        ds = ds.map(_Decode(self.sources))
-        buffer = max(2 * self.local_batch_size, cfg.threads)
-        it = ds.to_iter_dataset(grain.ReadOptions(num_threads=cfg.threads,
-                                                  prefetch_buffer_size=buffer))
-        it = it.batch(self.local_batch_size, drop_remainder=cfg.drop_remainder)
+        if cfg.frames == "index":
+            b = self.local_batch_size
+            n = sys.maxsize if cfg.epochs == 0 else len(ds)
+            count = n if cfg.epochs == 0 else _num_batches(n, cfg.workers, b,
+                                                           cfg.drop_remainder)
+            batches = grain.MapDataset.range(count).map(
+                _BatchDecode(ds, self.sources, cfg.workers, b, n))
+            it = batches.to_iter_dataset(grain.ReadOptions(
+                num_threads=INDEX_THREADS, prefetch_buffer_size=INDEX_BUFFER))
+        else:
+            # Decoding is a MapDataset map so that the ReadOptions threads run it in parallel
+            # (a map after to_iter_dataset would run in the consuming thread).
+            ds = ds.map(_Decode(self.sources))
+            buffer = max(2 * self.local_batch_size, cfg.threads)
+            it = ds.to_iter_dataset(grain.ReadOptions(num_threads=cfg.threads,
+                                                      prefetch_buffer_size=buffer))
+            it = it.batch(self.local_batch_size, drop_remainder=cfg.drop_remainder)
         if cfg.workers > 0:
             it = it.mp_prefetch(grain.MultiprocessingOptions(num_workers=cfg.workers,
                                                              per_worker_buffer_size=2))
@@ -310,15 +413,18 @@ class Loader:
 
     def set_state(self, state: dict[str, Any]) -> None:
         """Resume at ``state`` (from :meth:`get_state` of a loader with the same config)."""
-        if not isinstance(state, dict) or state.get("version") != STATE_VERSION:
-            raise ValueError(f"loader state: not a v{STATE_VERSION} loader state")
+        if not isinstance(state, dict) or state.get("version") not in (1, STATE_VERSION):
+            raise ValueError(f"loader state: not a v1 or v{STATE_VERSION} loader state")
         mine, theirs = self._stream_key(), state.get("stream", {})
         diff = sorted(k for k in mine.keys() | theirs.keys() if mine.get(k) != theirs.get(k))
         if diff:
             raise ValueError("loader state: saved for a different data stream (differs in "
                              + ", ".join(f"{k}: {theirs.get(k)!r} -> {mine.get(k)!r}"
                                          for k in diff) + ")")
-        self._iterator().set_state(state["grain"])
+        grain_state = state["grain"]
+        if state["version"] == 1 and self.cfg.frames == "index":
+            grain_state = _v1_index_state(grain_state, self.local_batch_size)
+        self._iterator().set_state(grain_state)
 
     def close(self) -> None:
         if self._iter is not None and hasattr(self._iter, "close"):
