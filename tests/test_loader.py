@@ -296,26 +296,29 @@ def test_index_mode_gathers_the_same_frames(data):
 
 
 @pytest.mark.parametrize("workers,epochs,drop", [(0, 0, True), (2, 1, False)])
-def test_index_mode_is_the_decode_modes_stream(data, workers, epochs, drop):
-    """frames="index" batches before it iterates (loader docstring); its batches hold the
-    samples of the per-sample pipeline's, in the same order, with workers (each batching its
-    slice of the stream) and at the end of a finite stream with a partial last batch."""
+def test_batches_are_grains_own_batching(data, workers, epochs, drop):
+    """The loader batches before it iterates (its docstring); its batches hold the samples
+    that grain's own per-sample batching of the same stream gives, in order: with workers
+    (each batching its slice) and at the end of a finite stream (partial last batches)."""
+    import grain
+
     srcs = (data["many"], data["line"], data["up"])
-    kw = dict(sources=srcs, batch_size=7, seed=4, workers=workers, epochs=epochs,
-              drop_remainder=drop, threads=2)
-    with make_loader(LoaderConfig(**kw)) as dec, \
-            make_loader(LoaderConfig(**kw, frames="index")) as idx:
-        n = 6 if epochs == 0 else 10**6
-        a, b = list(itertools.islice(dec, n)), list(itertools.islice(idx, n))
-    assert len(a) == len(b) and (epochs == 0 or len(b[-1]["sample_index"]) < 7)
-    for x, y in zip(a, b, strict=True):
-        assert y.keys() == x.keys() - {"frames", "goal_image"} | {"frame_index", "goal_index"}
-        for k in x.keys() & y.keys():
-            np.testing.assert_array_equal(x[k], y[k], err_msg=k)
+    cfg = LoaderConfig(sources=srcs, batch_size=7, seed=4, workers=workers, epochs=epochs,
+                       drop_remainder=drop, threads=2, frames="index")
+    n = 6 if epochs == 0 else 10**6
+    with make_loader(cfg) as loader:
+        ref = loader.keys.to_iter_dataset().batch(7, drop_remainder=drop)
+        if workers:
+            ref = ref.mp_prefetch(grain.MultiprocessingOptions(num_workers=workers))
+        want, got = list(itertools.islice(ref, n)), list(itertools.islice(loader, n))
+    assert len(got) == len(want) and (epochs == 0 or len(got[-1]["sample_index"]) < 7)
+    for (source, index, _), b in zip(want, got, strict=True):
+        np.testing.assert_array_equal(b["source_id"], source)
+        np.testing.assert_array_equal(b["sample_index"], index)
 
 
-def test_index_mode_resumes_a_version_1_state(data):
-    """Before 2026-12-24 the index mode's grain state counted samples (``next_index`` 24 after
+def test_a_version_1_state_resumes(data):
+    """Before 2026-12-24 the loader's grain state counted samples (``next_index`` 24 after
     three batches of 8); such a state resumes at the same batch."""
     cfg = LoaderConfig(sources=(data["many"],), batch_size=8, seed=2, frames="index")
     with make_loader(cfg) as loader:

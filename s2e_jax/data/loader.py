@@ -6,21 +6,22 @@ Pipeline, per source (one shard folder each)::
       .shuffle(seed_s).repeat(epochs)                  # a fresh permutation every epoch
       .map_with_index(-> (source, sample, epoch))
     MapDataset.mix(sources, weights)                   # deterministic interleave by weight
-      .map(decode a sample)                            # 11 + 1 JPEGs, poses -> robot frame
-      .to_iter_dataset(ReadOptions)                    # decode in threads, prefetch
-      .batch(local batch size)
+
+then over batch numbers (``Loader.keys`` is the mixed stream above)::
+
+    MapDataset.range(batches)
+      .map(batch j's keys -> one vectorised sample batch)   # poses -> robot frame, and with
+                                                            # frames="decode" its 11 + 1 frames
+                                                            # (read and decoded in threads)
+      .to_iter_dataset(ReadOptions)                    # two batches ahead
       [.mp_prefetch(workers)]                          # grain worker processes
 
-With ``frames="index"`` nothing is decoded, and grain's per-element iteration (about 100 us a
-sample) cost more than the sample itself; that mode batches before iterating instead::
-
-    MapDataset.range(batches)                          # batch j: the same samples as above
-      .map(batch j's keys from the mixed stream -> one vectorised sample batch)
-      .to_iter_dataset(ReadOptions) [.mp_prefetch(workers)]
-
-with batch ``j`` made of the samples that the per-sample pipeline puts in batch ``j`` (worker
-``j % W`` of ``W`` takes the stream's samples ``w::W`` and batches them in turn), so both
-modes give the same stream of samples for every config.
+Batch ``j`` holds the samples that ``keys.to_iter_dataset().batch(B)[.mp_prefetch(W)]``
+would: worker ``w = j % W`` of ``W`` takes the stream's samples ``w::W`` and batches them in
+turn (its ``r = j // W``-th batch), a partial last batch per worker at the end of a finite
+stream unless ``drop_remainder``. Batching before iterating saves grain's per-element
+iteration, which cost about 100 us a sample, more than an index-mode sample itself (before
+2026-12-24 the loader iterated samples; the same stream).
 
 A *sample position* is every ``(trajectory, t)`` with ``t + horizon <= last index``; the
 positions of a source are numbered globally (trajectory by trajectory). A sample is a pure
@@ -30,7 +31,7 @@ the waypoints and frames do not). The batch stream is a pure function of the con
 process index/count and ``workers`` (grain's worker processes each batch their own slice),
 which is why ``get_state``/``set_state`` resume exactly and a changed stream is refused.
 
-Sample (numpy, decoded before batching; a batch stacks them along a leading axis)::
+Sample (numpy; a batch has them along a leading axis)::
 
     frames          [context+1, H, W, 3] uint8   past frames then the current, oldest first;
                                                   padded at a trajectory start with frame 0
@@ -59,15 +60,11 @@ from typing import Any, Literal
 
 import numpy as np
 
-from s2e_jax.data.record import to_robot_frame
 from s2e_jax.data.shards import ShardReader
 
-# 2 (2026-12-24): frames="index" counts batches, not samples, in grain's ``next_index``; a
-# version 1 state of that mode is converted (the same stream position)
+# 2 (2026-12-24): grain's ``next_index`` counts batches, not samples; a version 1 state is
+# converted (the same stream position)
 STATE_VERSION = 2
-# frames="index": one thread builds whole batches (more only contend for the GIL: 2-core CPU,
-# 2026-12-24, 19.7k samples/s with one against 16.0k with two), two batches ahead
-INDEX_THREADS, INDEX_BUFFER = 1, 2
 
 
 @dataclasses.dataclass(frozen=True)
@@ -85,8 +82,7 @@ class LoaderConfig:
     workers: int = 0                       # grain worker processes; 0 = in this process
     drop_remainder: bool = True            # only matters for a finite stream (epochs > 0)
     epochs: int = 0                        # passes over the data; 0 = repeat forever
-    threads: int = 16                      # decode threads per process (grain ReadOptions;
-                                           # frames="decode" only)
+    threads: int = 16                      # frame-decode threads per process (frames="decode")
     verify: bool = False                   # sha256 every shard file on open (slow when large;
                                            # sizes and the manifest are always checked)
     # "decode": samples carry their frames; "index": samples carry row indices into
@@ -127,51 +123,15 @@ class _Source:
         self.image_size = tuple(int(v) for v in self.reader.manifest["image_size"])
         self.cfg = cfg
 
-    def locate(self, index: int) -> tuple[int, int]:
-        """Sample index -> (trajectory, t)."""
-        traj = int(np.searchsorted(self.starts, index, side="right") - 1)
-        return traj, int(index - self.starts[traj])
-
     def goal_offset(self, index: int, epoch: int) -> int:
         """The drawn goal offset (before clipping) of sample ``index`` in ``epoch``."""
         rng = np.random.default_rng([self.cfg.seed, self.source_id, int(index), int(epoch)])
         return int(rng.integers(self.cfg.goal_min, self.cfg.goal_max + 1))
 
-    def sample(self, index: int, epoch: int) -> dict[str, np.ndarray]:
-        """One sample with its frames (``frames="decode"``; the index mode: :meth:`samples`)."""
-        cfg = self.cfg
-        traj, t = self.locate(index)
-        a, n = int(self.offsets[traj]), int(self.offsets[traj + 1] - self.offsets[traj])
-        g = min(t + self.goal_offset(index, epoch), n - 1)
-        past = np.clip(np.arange(t - cfg.context, t + 1), 0, None)
-        pos, yaw, sp = self.positions[a:a + n], float(self.yaw[a + t]), float(self.spacing[traj])
-        way = to_robot_frame(pos[t + 1:t + 1 + cfg.horizon], pos[t], yaw) / sp
-        goal = to_robot_frame(pos[g], pos[t], yaw) / sp
-        steps = np.diff(np.concatenate([np.zeros((1, 2)), way]), axis=0)
-        out = {
-            "goal_point": goal.astype(np.float32),
-            "waypoints": way.astype(np.float32),
-            "velocity_scale": np.float32(np.linalg.norm(steps, axis=-1).mean()),
-            "dataset_id": np.int32(self.dataset[traj]),
-            "spacing": np.float32(sp),
-            "source_id": np.int32(self.source_id),
-            "sample_index": np.int32(index),
-            "goal_offset": np.int32(g - t),
-        }
-        cache: dict[int, np.ndarray] = {}
-
-        def frame(i: int) -> np.ndarray:
-            if i not in cache:
-                cache[i] = self.reader.frame(a + i)
-            return cache[i]
-
-        out["frames"] = np.stack([frame(int(i)) for i in past])
-        out["goal_image"] = frame(g)
-        return out
-
     def samples(self, index: np.ndarray, epoch: np.ndarray) -> dict[str, np.ndarray]:
-        """:meth:`sample` of ``frames="index"`` for many samples at once: ``index``,
-        ``epoch`` ``[n]`` -> the same fields with a leading ``[n]`` axis."""
+        """Samples ``index`` of ``epoch`` (both ``[n]``) -> every field but the images, with a
+        leading ``[n]`` axis (``frame_index`` / ``goal_index`` are rows of the loader's frame
+        table)."""
         cfg = self.cfg
         traj = np.searchsorted(self.starts, index, side="right") - 1
         t = index - self.starts[traj]
@@ -205,26 +165,22 @@ class _Source:
         }
 
 
-class _Decode:
-    """The grain map over ``(source, sample, epoch)`` triples (picklable for workers)."""
-
-    def __init__(self, sources: list[_Source]):
-        self.sources = sources
-
-    def __call__(self, key: tuple[int, int, int]) -> dict[str, np.ndarray]:
-        s, i, e = key
-        return self.sources[s].sample(i, e)
-
-
 class _BatchDecode:
-    """The grain map over batch numbers of ``frames="index"`` (picklable for workers):
-    batch ``j`` holds the keys (``_Tag``'s triples) at positions ``w + W * (r * B + [0, B))``
-    of the mixed stream ``keys`` (``w = j % W``, ``r = j // W``, ``W = max(workers, 1)``, at
-    most ``length``): the samples that worker ``w`` puts in its ``r``-th batch."""
+    """The grain map over batch numbers (picklable for workers): batch ``j`` holds the keys
+    (``_Tag``'s triples) at positions ``w + W * (r * B + [0, B))`` of the mixed stream
+    ``keys`` (``w = j % W``, ``r = j // W``, ``W = max(workers, 1)``, below ``length``): the
+    samples that worker ``w`` puts in its ``r``-th batch; with ``frames="decode"`` their
+    frames read in ``threads`` threads."""
 
-    def __init__(self, keys, sources: list[_Source], workers: int, batch: int, length: int):
+    def __init__(self, keys, sources: list[_Source], workers: int, batch: int, length: int,
+                 frames: str, threads: int):
         self.keys, self.sources = keys, sources
         self.workers, self.batch, self.length = max(workers, 1), batch, length
+        self.frames, self.threads = frames, threads
+        self._pool = None
+
+    def __getstate__(self):
+        return {**self.__dict__, "_pool": None}      # a thread pool does not pickle
 
     def __call__(self, j: int) -> dict[str, np.ndarray]:
         w, r = j % self.workers, j // self.workers
@@ -239,7 +195,30 @@ class _BatchDecode:
         for rows, sample in parts.values():
             for k, v in sample.items():
                 out[k][rows] = v
+        if self.frames == "decode":
+            past, goal = out.pop("frame_index"), out.pop("goal_index")
+            ids, inv = np.unique(np.concatenate([past.ravel(), goal]), return_inverse=True)
+            images = np.stack(self._read(ids))[inv]                # every frame read once
+            out["frames"] = images[:past.size].reshape(past.shape + images.shape[1:])
+            out["goal_image"] = images[past.size:]
         return out
+
+    def _read(self, ids: np.ndarray) -> list[np.ndarray]:
+        """Frame-table rows ``ids`` (sorted) -> their decoded frames: each source's in
+        ``threads`` chunks, a chunk one ``ShardReader.frames`` call."""
+        from concurrent.futures import ThreadPoolExecutor
+
+        bases = np.array([src.frame_base for src in self.sources])
+        which = np.searchsorted(bases, ids, side="right") - 1
+        jobs = [(self.sources[s].reader, chunk - bases[s]) for s in np.unique(which)
+                for chunk in np.array_split(ids[which == s], self.threads) if len(chunk)]
+        if self.threads <= 1:
+            parts = [r.frames(i) for r, i in jobs]
+        else:
+            if self._pool is None:
+                self._pool = ThreadPoolExecutor(self.threads)
+            parts = list(self._pool.map(lambda job: job[0].frames(job[1]), jobs))
+        return [f for part in parts for f in part]
 
 
 def _num_batches(length: int, workers: int, batch: int, drop_remainder: bool) -> int:
@@ -250,13 +229,13 @@ def _num_batches(length: int, workers: int, batch: int, drop_remainder: bool) ->
     return sum(n // batch if drop_remainder else -(-n // batch) for n in per)
 
 
-def _v1_index_state(state: Any, batch: int) -> Any:
-    """A version 1 grain state of ``frames="index"`` (samples in ``next_index``) in batches."""
+def _v1_state(state: Any, batch: int) -> Any:
+    """A version 1 grain state (samples in ``next_index``) in batches."""
     if isinstance(state, dict):
         return {k: (-(-v // batch) if k == "next_index" and isinstance(v, int)
-                    else _v1_index_state(v, batch)) for k, v in state.items()}
+                    else _v1_state(v, batch)) for k, v in state.items()}
     if isinstance(state, list):
-        return [_v1_index_state(v, batch) for v in state]
+        return [_v1_state(v, batch) for v in state]
     return state
 
 
@@ -360,23 +339,15 @@ class Loader:
             mix_w.append(float(weights[s]))
         self.weights = tuple(float(w) for w in weights)
         ds = streams[0] if len(streams) == 1 else grain.MapDataset.mix(streams, mix_w)
-        if cfg.frames == "index":
-            b = self.local_batch_size
-            n = sys.maxsize if cfg.epochs == 0 else len(ds)
-            count = n if cfg.epochs == 0 else _num_batches(n, cfg.workers, b,
-                                                           cfg.drop_remainder)
-            batches = grain.MapDataset.range(count).map(
-                _BatchDecode(ds, self.sources, cfg.workers, b, n))
-            it = batches.to_iter_dataset(grain.ReadOptions(
-                num_threads=INDEX_THREADS, prefetch_buffer_size=INDEX_BUFFER))
-        else:
-            # Decoding is a MapDataset map so that the ReadOptions threads run it in parallel
-            # (a map after to_iter_dataset would run in the consuming thread).
-            ds = ds.map(_Decode(self.sources))
-            buffer = max(2 * self.local_batch_size, cfg.threads)
-            it = ds.to_iter_dataset(grain.ReadOptions(num_threads=cfg.threads,
-                                                      prefetch_buffer_size=buffer))
-            it = it.batch(self.local_batch_size, drop_remainder=cfg.drop_remainder)
+        self.keys = ds
+        b = self.local_batch_size
+        n = sys.maxsize if cfg.epochs == 0 else len(ds)
+        count = n if cfg.epochs == 0 else _num_batches(n, cfg.workers, b, cfg.drop_remainder)
+        batches = grain.MapDataset.range(count).map(
+            _BatchDecode(ds, self.sources, cfg.workers, b, n, cfg.frames, cfg.threads))
+        # the batch map in one thread (more only contend for the GIL; the decode mode reads
+        # frames in its own threads), two batches ahead
+        it = batches.to_iter_dataset(grain.ReadOptions(num_threads=1, prefetch_buffer_size=2))
         if cfg.workers > 0:
             it = it.mp_prefetch(grain.MultiprocessingOptions(num_workers=cfg.workers,
                                                              per_worker_buffer_size=2))
@@ -422,8 +393,8 @@ class Loader:
                              + ", ".join(f"{k}: {theirs.get(k)!r} -> {mine.get(k)!r}"
                                          for k in diff) + ")")
         grain_state = state["grain"]
-        if state["version"] == 1 and self.cfg.frames == "index":
-            grain_state = _v1_index_state(grain_state, self.local_batch_size)
+        if state["version"] == 1:
+            grain_state = _v1_state(grain_state, self.local_batch_size)
         self._iterator().set_state(grain_state)
 
     def close(self) -> None:
@@ -445,8 +416,9 @@ class Loader:
         h, w = self.image_size
         table = np.empty((self.num_frames, h, w, 3), np.uint8)
         for src in self.sources:
-            for i in range(src.reader.num_frames):
-                table[src.frame_base + i] = src.reader.frame(i)
+            for i in range(0, src.reader.num_frames, 4096):
+                ids = np.arange(i, min(i + 4096, src.reader.num_frames))
+                table[src.frame_base + ids] = np.stack(src.reader.frames(ids))
         return table
 
     # -- shapes ---------------------------------------------------------------------------------

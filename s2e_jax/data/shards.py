@@ -349,15 +349,32 @@ class ShardReader:
 
     def frame(self, i: int) -> np.ndarray:
         """Decoded RGB frame ``[H, W, 3] uint8`` of global frame ``i``."""
-        if not 0 <= i < self.num_frames:
-            raise IndexError(f"frame {i} outside [0, {self.num_frames})")
-        shard = int(np.searchsorted(self._starts, i, side="right") - 1)
-        rec = int(i - self._starts[shard])
-        try:
-            data = self._reader(shard).read([rec])[0]
-        except Exception as e:  # noqa: BLE001 - re-raised with the location
-            raise ShardError(f"{self.src / self._files[shard]}: cannot read record {rec} "
-                             f"({e})") from None
+        return self.frames([i])[0]
+
+    def frames(self, ids) -> list[np.ndarray]:
+        """Decoded RGB frames ``[H, W, 3] uint8`` of global frames ``ids``, in order (one
+        read call per shard: about 13 us a raw 64x64 record against 116 us one by one)."""
+        ids = np.asarray(ids, np.int64).reshape(-1)
+        bad = ids[(ids < 0) | (ids >= self.num_frames)]
+        if len(bad):
+            raise IndexError(f"frame {int(bad[0])} outside [0, {self.num_frames})")
+        shards = np.searchsorted(self._starts, ids, side="right") - 1
+        out: list[np.ndarray] = [None] * len(ids)          # type: ignore[list-item]
+        for shard in np.unique(shards):
+            rows = np.flatnonzero(shards == shard)
+            recs = [int(i) for i in ids[rows] - self._starts[shard]]
+            try:
+                data = self._reader(int(shard)).read(recs)
+            except Exception as e:  # noqa: BLE001 - re-raised with the location
+                which = (f"record {recs[0]}" if len(recs) == 1
+                         else f"records {min(recs)}..{max(recs)}")
+                raise ShardError(f"{self.src / self._files[shard]}: cannot read {which} "
+                                 f"({e})") from None
+            for row, rec, d in zip(rows, recs, data, strict=True):
+                out[row] = self._decode(int(shard), rec, d)
+        return out
+
+    def _decode(self, shard: int, rec: int, data: bytes) -> np.ndarray:
         if self._raw:
             h, w = self.manifest["image_size"]
             if len(data) != h * w * 3:
