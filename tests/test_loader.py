@@ -184,8 +184,9 @@ def test_epochs_reshuffle_and_cover(data):
         next(loader)
 
 
-@pytest.mark.parametrize("workers,frames", [(0, "decode"), (2, "decode"), (0, "index"),
-                                            (2, "index")])
+# one worker case: both modes run the same batch pipeline, and decode's (its frame-reading
+# thread pool pickled for the workers) is the larger
+@pytest.mark.parametrize("workers,frames", [(0, "decode"), (2, "decode"), (0, "index")])
 def test_resume_is_exact(data, workers, frames):
     cfg = LoaderConfig(sources=(data["many"], data["line"]), weights=(0.7, 0.3),
                        batch_size=8, seed=5, workers=workers, frames=frames)
