@@ -281,6 +281,8 @@ class Loader:
 
     ``get_state()`` is a JSON-ready dict; ``set_state(state)`` on a loader built from the same
     config (same process index/count) makes the next batch the one that followed the state.
+    ``keys``: the mixed stream of ``(source, sample, epoch)`` triples (a grain MapDataset)
+    that the batches are drawn from (module docstring).
     """
 
     def __init__(self, cfg: LoaderConfig, *, process_index: int | None = None,
