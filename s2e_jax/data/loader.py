@@ -345,8 +345,9 @@ class Loader:
         b = self.local_batch_size
         n = sys.maxsize if cfg.epochs == 0 else len(ds)
         count = n if cfg.epochs == 0 else _num_batches(n, cfg.workers, b, cfg.drop_remainder)
-        batches = grain.MapDataset.range(count).map(
-            _BatchDecode(ds, self.sources, cfg.workers, b, n, cfg.frames, cfg.threads))
+        self._decode = _BatchDecode(ds, self.sources, cfg.workers, b, n, cfg.frames,
+                                    cfg.threads)
+        batches = grain.MapDataset.range(count).map(self._decode)
         # the batch map in one thread (more only contend for the GIL; the decode mode reads
         # frames in its own threads), two batches ahead
         it = batches.to_iter_dataset(grain.ReadOptions(num_threads=1, prefetch_buffer_size=2))
@@ -403,6 +404,9 @@ class Loader:
         if self._iter is not None and hasattr(self._iter, "close"):
             self._iter.close()
         self._iter = None
+        if self._decode._pool is not None:      # frames="decode" without workers
+            self._decode._pool.shutdown()
+            self._decode._pool = None
         for src in self.sources:
             src.reader.close()
 
