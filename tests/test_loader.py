@@ -274,6 +274,7 @@ def test_errors_name_the_problem(data, tmp_path):
 def test_benchmark_reports_throughput(data):
     r = benchmark(LoaderConfig(sources=(data["many"],), batch_size=8), batches=2)
     assert r["samples_per_s"] > 0 and r["batch_size"] == 8 and r["batches"] == 2
+    assert r["warmup_batches"] == 1          # no worker processes: the first batch only
 
 
 def test_index_mode_gathers_the_same_frames(data):

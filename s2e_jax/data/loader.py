@@ -450,16 +450,22 @@ def make_loader(cfg: LoaderConfig, *, process_index: int | None = None,
 
 
 def benchmark(cfg: LoaderConfig, batches: int = 20) -> dict[str, float]:
-    """Loader throughput: time ``batches`` batches after one warm-up batch."""
+    """Loader throughput: time ``batches`` batches after a warm-up of one batch per worker
+    process (each makes its first batch only once started: timing from the first batch
+    alone counts the others' start-up)."""
     with make_loader(cfg) as loader:
         t0 = time.perf_counter()
         next(loader)
         first = time.perf_counter() - t0
+        warmup = max(cfg.workers, 1)
+        for _ in range(warmup - 1):
+            next(loader)
         t0 = time.perf_counter()
         for _ in range(batches):
             next(loader)
         dt = time.perf_counter() - t0
         n = batches * loader.local_batch_size
     return {"samples_per_s": n / dt, "batches_per_s": batches / dt, "seconds": dt,
-            "first_batch_s": first, "batches": batches, "batch_size": loader.local_batch_size,
+            "first_batch_s": first, "warmup_batches": warmup, "batches": batches,
+            "batch_size": loader.local_batch_size,
             "workers": cfg.workers, "threads": cfg.threads}
