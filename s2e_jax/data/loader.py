@@ -60,6 +60,7 @@ from typing import Any, Literal
 
 import numpy as np
 
+from s2e_jax.data.record import to_robot_frame
 from s2e_jax.data.shards import ShardReader
 
 # 2 (2026-12-24): grain's ``next_index`` counts batches, not samples; a version 1 state is
@@ -140,16 +141,10 @@ class _Source:
                          np.int64).reshape(index.shape)
         g = np.minimum(t + drawn, n - 1)
         past = np.clip(t[:, None] + np.arange(-cfg.context, 1), 0, None)       # [n, k+1]
-        now, yaw, sp = self.positions[a + t], self.yaw[a + t], self.spacing[traj]
-        c, s = np.cos(yaw)[:, None], np.sin(yaw)[:, None]
-
-        def robot(xy):                                # [n, m, 2] world -> robot frame
-            d = xy - now[:, None]
-            return np.stack([c * d[..., 0] + s * d[..., 1], -s * d[..., 0] + c * d[..., 1]], -1)
-
-        way = robot(self.positions[(a + t)[:, None] + 1 + np.arange(cfg.horizon)])
-        way = way / sp[:, None, None]
-        goal = robot(self.positions[a + g][:, None])[:, 0] / sp[:, None]
+        now, yaw, sp = self.positions[a + t][:, None], self.yaw[a + t][:, None], self.spacing[traj]
+        future = self.positions[(a + t)[:, None] + 1 + np.arange(cfg.horizon)]  # [n, T, 2]
+        way = to_robot_frame(future, now, yaw) / sp[:, None, None]
+        goal = to_robot_frame(self.positions[a + g][:, None], now, yaw)[:, 0] / sp[:, None]
         steps = np.diff(np.concatenate([np.zeros((len(index), 1, 2)), way], 1), axis=1)
         return {
             "goal_point": goal.astype(np.float32),
@@ -212,13 +207,16 @@ class _BatchDecode:
         which = np.searchsorted(bases, ids, side="right") - 1
         jobs = [(self.sources[s].reader, chunk - bases[s]) for s in np.unique(which)
                 for chunk in np.array_split(ids[which == s], self.threads) if len(chunk)]
-        if self.threads <= 1:
-            parts = [r.frames(i) for r, i in jobs]
-        else:
-            if self._pool is None:
-                self._pool = ThreadPoolExecutor(self.threads)
-            parts = list(self._pool.map(lambda job: job[0].frames(job[1]), jobs))
-        return [f for part in parts for f in part]
+        if self.threads > 1 and self._pool is None:
+            self._pool = ThreadPoolExecutor(self.threads)
+        run = map if self._pool is None else self._pool.map
+        return [f for part in run(lambda job: job[0].frames(job[1]), jobs) for f in part]
+
+    def close(self) -> None:
+        """Shuts the frame-reading thread pool down (frames="decode" in this process)."""
+        if self._pool is not None:
+            self._pool.shutdown()
+            self._pool = None
 
 
 def _num_batches(length: int, workers: int, batch: int, drop_remainder: bool) -> int:
@@ -404,9 +402,7 @@ class Loader:
         if self._iter is not None and hasattr(self._iter, "close"):
             self._iter.close()
         self._iter = None
-        if self._decode._pool is not None:      # frames="decode" without workers
-            self._decode._pool.shutdown()
-            self._decode._pool = None
+        self._decode.close()
         for src in self.sources:
             src.reader.close()
 
