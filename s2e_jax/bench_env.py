@@ -19,6 +19,7 @@ import jax.numpy as jp
 from envs import render as render_lib
 from envs.config import TRAINING_RENDER_NEAREST, CameraConfig, EnvConfig, SceneConfig
 from envs.sidewalk import SidewalkEnv
+from s2e_jax import compile_cache
 from s2e_jax.run import Run, progress
 
 
@@ -96,11 +97,13 @@ def measure(env, n: int, steps: int, repeats: int, split: bool, profile_dir: str
     action = jp.tile(jp.stack([jp.linspace(0.12, 1.2, env.cfg.horizon),
                                jp.zeros(env.cfg.horizon)], -1)[None], (n, 1, 1))
     scan = _scanned(env, action, steps)
+    h0 = compile_cache.hits()
     first, best = _time(scan, state, repeats=repeats)
+    hit = compile_cache.hits() > h0
     if profile_dir:
         _trace(profile_dir, n, "step", scan, state)
     out = {"worlds": n, "nav_steps_per_s": n * steps / best, "compile_s": first - best,
-           "seconds_per_scan": best}
+           "compile_cache_hit": hit, "seconds_per_scan": best}
     stats = jax.devices()[0].memory_stats() or {}
     if "peak_bytes_in_use" in stats:
         out["peak_mem_bytes_per_world"] = stats["peak_bytes_in_use"] / n

@@ -18,7 +18,7 @@ import time
 
 import jax
 
-from s2e_jax import finetune, flops, ppo
+from s2e_jax import compile_cache, finetune, flops, ppo
 from s2e_jax.config import ConfigError
 from s2e_jax.finetune import FinetuneConfig
 from s2e_jax.models.config import named
@@ -90,9 +90,11 @@ def measure(cfg: BenchPPOConfig, per_device: int, devices: int = 1) -> dict:
                static_mask=fcfg.static_mask, render_nearest=s.env_cfg.camera.render_nearest)
     row.update(model_flops(fcfg, s, ts, env_state))
     try:
-        t0 = time.perf_counter()
+        t0, h0 = time.perf_counter(), compile_cache.hits()
         fn = finetune.jit_iteration(fcfg, s, ts, env_state).lower(ts, env_state).compile()
         row["compile_s"] = time.perf_counter() - t0
+        # a persistent-cache hit makes compile_s a load, not a compile
+        row["compile_cache_hit"] = compile_cache.hits() > h0
         mem = fn.memory_analysis()
         if mem is not None:
             row["temp_bytes_per_world"] = mem.temp_size_in_bytes / n

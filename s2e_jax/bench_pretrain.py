@@ -24,7 +24,7 @@ import jax
 import jax.numpy as jp
 import numpy as np
 
-from s2e_jax import flops, parallel, pretrain
+from s2e_jax import compile_cache, flops, parallel, pretrain
 from s2e_jax.bench_ppo import device_counts, trace_once, with_scaling
 from s2e_jax.models.config import check, named
 from s2e_jax.models.policy import S2EPolicy
@@ -99,9 +99,10 @@ def measure(model_name: str, per_device: int, dtype: str, steps: int, peak: floa
             + (f" ({accum_steps} x {per_device // accum_steps})" if accum_steps > 1 else "")
             + f" on {devices} device(s)")
     _say(f"{what}: compiling the AGDM step")
-    t0 = time.perf_counter()
+    t0, h0 = time.perf_counter(), compile_cache.hits()
     compiled = fn.lower(state, b, anchors).compile()
     compile_s = time.perf_counter() - t0
+    cache_hit = compile_cache.hits() > h0     # compile_s a load from the persistent cache
     _say(f"{what}: compiled in {compile_s:.1f} s; timing {steps} steps")
     cost = compiled.cost_analysis()
     cost = cost[0] if isinstance(cost, (list, tuple)) else cost
@@ -131,6 +132,7 @@ def measure(model_name: str, per_device: int, dtype: str, steps: int, peak: floa
             "step_s": dt, "samples_per_s": batch / dt, "model_flops_per_step": model_flops,
             "mfu": model_flops / dt / (peak * 1e12 * devices), "xla_flops_per_step": flops,
             "xla_mfu": flops / dt / (peak * 1e12), "compile_s": compile_s,
+            "compile_cache_hit": cache_hit,
             **({"peak_mem_gb": stats["peak_bytes_in_use"] / 1e9}
                if "peak_bytes_in_use" in stats else {}),
             "device": jax.devices()[0].device_kind}

@@ -24,6 +24,7 @@ import sys
 from collections.abc import Callable, Sequence
 from typing import Any
 
+from s2e_jax import compile_cache
 from s2e_jax import config as config_lib
 
 
@@ -225,6 +226,7 @@ def _execute(cmd: Command, args: argparse.Namespace, rest: Sequence[str], prog: 
         print(config_lib.to_json(cfg))
         return 0
     try:
+        compile_cache.enable()
         _load(cmd.run)(cfg)
     except KeyboardInterrupt:
         print(f"{prog}: interrupted", file=sys.stderr)
