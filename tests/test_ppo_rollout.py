@@ -51,6 +51,7 @@ def test_bench_ppo_reports_a_row(tmp_path):
     (row,) = bench_ppo.run(cfg)
     assert row["worlds"] == 4 and row["env_steps_per_s"] > 0 and "error" not in row
     assert row["rollout_s"] > 0 and row["compile_s"] > 0 and row["setup_s"] > 0
+    assert row["compile_cache_hit"] in (True, False)   # the suite's cache may hold it
     assert row["rollout_s"] + row["update_s"] == pytest.approx(row["seconds_per_iteration"])
     assert row["temp_bytes_per_world"] > 0 and row["updates_per_iteration"] == 2
     assert row["static_mask"] is True and row["render_nearest"] == 8    # the defaults
