@@ -341,6 +341,13 @@ def evaluate(cfg, params, loader, anchors, eval_fn, batches: int,
             "eval/loss": float(np.mean(loss)), **{f"eval/{k}": v for k, v in modes.items()}}
 
 
+# where the loop's main thread spends a step, logged per step as ``host/<phase>_ms``:
+# waiting for the loader's next batch, putting it on the devices (and gathering its frames),
+# dispatching the step (asynchronous: it returns before the device finishes, unless the
+# device is behind), and waiting for the step's metrics at a log step (the device's backlog)
+HOST_PHASES = ("loader", "put", "dispatch", "sync")
+
+
 def run(cfg: PretrainConfig) -> RunResult:
     """``s2e pretrain`` -> the run folder and its last metrics."""
 
@@ -408,18 +415,33 @@ def run(cfg: PretrainConfig) -> RunResult:
         last: dict[str, float] = {}
         t_log = time.monotonic()
         last_logged = start
+        host = dict.fromkeys(HOST_PHASES, 0.0)   # the main thread's seconds per phase
         for step in loop.steps(start, cfg.steps):
             # the step counter stays on the host: no per-step sync, the loader runs ahead
-            state, metrics = step_fn(state, device_batch(next(loader), batch_sh, table), anchors)
+            t_a = time.perf_counter()
+            batch = next(loader)
+            t_b = time.perf_counter()
+            batch = device_batch(batch, batch_sh, table)
+            t_c = time.perf_counter()
+            state, metrics = step_fn(state, batch, anchors)
+            t_d = time.perf_counter()
+            host["loader"] += t_b - t_a
+            host["put"] += t_c - t_b
+            host["dispatch"] += t_d - t_c
             # several processes: every one stops at the same step, agreed at log steps
             why = loop.stop_reason(time.monotonic() - t0, agree=due(step, cfg.log_every))
             final = step == cfg.steps or bool(why)
             if due(step, cfg.log_every, final):
+                t_e = time.perf_counter()
                 metrics = jax.device_get(metrics)
+                host["sync"] += time.perf_counter() - t_e
                 now = time.monotonic()
                 metrics["wall_s"] = now - t0
                 metrics["samples_per_s"] = ((step - last_logged) * cfg.data.batch_size
                                             / max(now - t_log, 1e-9))
+                metrics.update({f"host/{k}_ms": 1e3 * v / (step - last_logged)
+                                for k, v in host.items()})
+                host = dict.fromkeys(HOST_PHASES, 0.0)
                 t_log, last_logged = now, step
                 if setup:     # the first row: where the time before the loop went
                     metrics.update(setup, **{"setup/first_step_s": now - marks[-1][1]})

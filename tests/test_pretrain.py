@@ -207,6 +207,11 @@ def test_time_box_stops_with_eval_and_checkpoint(shards_dir, tmp_path, capsys):
     assert sum(r[f"setup/{k}_s"] for k in phases) <= r["setup/before_first_step_s"] + 1e-6
     assert r["setup/before_first_step_s"] + r["setup/first_step_s"] == pytest.approx(
         r["wall_s"], abs=1e-3)
+    # where the main thread spent the step: every phase timed, together within the step's
+    # share of the wall clock (the first step: its compile is in the dispatch)
+    host = [r[f"host/{k}_ms"] for k in pretrain.HOST_PHASES]
+    assert all(h >= 0 for h in host) and host[2] > 0
+    assert sum(host) <= 1e3 * r["setup/first_step_s"] + 1e-6
     with Checkpointer(run / "checkpoints", async_save=False) as ck:
         assert ck.latest_step() == 1
 

@@ -6,8 +6,9 @@
 # float32) trains on them for STEPS steps (max_minutes only as a cap: its clock counts setup
 # and compile, which took 113 s to the first step on a fresh H200, 2026-12-23); `s2e bench
 # pretrain` times the same model, batch and dtype on a synthetic device batch. The ratio (median of the loop's logged rates
-# after its first two, over the step's) goes to $OUT/log.txt, and where the run's time before
-# its first step went (the first row's setup/* phases).
+# after its first two, over the step's) goes to $OUT/log.txt, where the run's time before its
+# first step went (the first row's setup/* phases) and where the loop's main thread spends a
+# step (host/* ms per step, medians; 2026-12-24: the loop at 72.5% of the step on an H200).
 #   W=.whlmin bash experiments/device/call_pretrain_loop.sh     # carry [".whlmin"]
 BUDGET=${BUDGET:-480} W=${W:-.whlmin} source experiments/device/common.sh
 DT=${DTYPE:-float32}
@@ -32,4 +33,8 @@ step = json.loads(open(sys.argv[2]).readline())["samples_per_s"]
 loop = statistics.median(rates[2:] or rates[-1:])
 print(json.dumps({"loop_samples_per_s": loop, "logged": len(rates), "step_samples_per_s": step,
                   "loop_over_step": loop / step}))
+# where the loop's main thread spent a step (medians over the same windows; since 2026-12-24)
+host = {k: statistics.median(r[k] for r in rows[2:] or rows[-1:])
+        for k in rows[-1] if k.startswith("host/")}
+print(json.dumps({**host, "step_ms": 256e3 / step, "loop_ms": 256e3 / loop}))
 EOF
