@@ -5,7 +5,7 @@ rerun, a resume or another evaluation of the same config then loads them from di
 of compiling again (the RAM-PPO iteration: about a minute of compile on a GPU, once).
 
 - ``S2E_COMPILE_CACHE``: unset -> ``$XDG_CACHE_HOME/s2e-jax/xla`` (``~/.cache/s2e-jax/xla``);
-  a folder; ``0`` / ``off`` / ``none``: no cache.
+  a folder; ``0`` / ``off`` / ``none`` / empty: no cache.
 - ``S2E_COMPILE_CACHE_GB`` (default 8; 0: no limit): past this size the least recently
   used entries are removed.
 - A cache already chosen (``JAX_COMPILATION_CACHE_DIR``, or ``jax.config`` set by the
