@@ -322,6 +322,7 @@ def test_staggered_start_spreads_the_first_episode_clocks(go2):
     np.testing.assert_array_equal(np.asarray(s1.info["steps"]), start + 1)
 
 
+@pytest.mark.slow   # job-level (a training run, its resume, the policy file): `make test` runs it
 def test_tiny_training_run_resume_and_policy_file(tmp_path):
     from s2e_jax import locomotion as job
     from s2e_jax.run import read_metrics
