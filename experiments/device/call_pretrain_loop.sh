@@ -34,7 +34,8 @@ loop = statistics.median(rates[2:] or rates[-1:])
 print(json.dumps({"loop_samples_per_s": loop, "logged": len(rates), "step_samples_per_s": step,
                   "loop_over_step": loop / step}))
 # where the loop's main thread spent a step (medians over the same windows; since 2026-12-24)
-host = {k: statistics.median(r[k] for r in rows[2:] or rows[-1:])
-        for k in rows[-1] if k.startswith("host/")}
+logged = [r for r in rows if "samples_per_s" in r]  # the last row is the final eval's
+host = {k: statistics.median(r[k] for r in logged[2:] or logged[-1:])
+        for k in logged[-1] if k.startswith("host/")}
 print(json.dumps({**host, "step_ms": 256e3 / step, "loop_ms": 256e3 / loop}))
 EOF
