@@ -94,6 +94,9 @@ class FinetuneConfig:
     # the attention kernel (model.attention: flax / xla / cudnn; same parameters): "policy"
     # keeps the export's
     attention: Literal["policy", "flax", "xla", "cudnn"] = "policy"
+    # model.cross_attention (the decoder's: project / fold, same parameters) for the rollout
+    # and the update; "policy" keeps the export's
+    cross_attention: Literal["policy", "project", "fold"] = "policy"
     # model.memory_multiple (masked padding tokens, no parameters) for the rollout and the
     # update; 0 keeps the export's
     memory_multiple: int = 0
@@ -142,10 +145,13 @@ class Setup:
             self.model_cfg = dataclasses.replace(self.model_cfg, dtype=cfg.dtype)
         if cfg.attention != "policy":
             self.model_cfg = dataclasses.replace(self.model_cfg, attention=cfg.attention)
+        if cfg.cross_attention != "policy":
+            self.model_cfg = dataclasses.replace(self.model_cfg,
+                                                 cross_attention=cfg.cross_attention)
         if cfg.memory_multiple:
             self.model_cfg = dataclasses.replace(self.model_cfg,
                                                  memory_multiple=cfg.memory_multiple)
-        if cfg.attention != "policy" or cfg.memory_multiple:
+        if cfg.attention != "policy" or cfg.memory_multiple or cfg.cross_attention != "policy":
             check_model(self.model_cfg)
         if cfg.static_mask and cfg.memory_multiple > 1:
             raise ConfigError(f"static_mask (on by default) drops the masked padding tokens "

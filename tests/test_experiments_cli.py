@@ -85,3 +85,32 @@ def test_compile_flags_times_a_cold_compile_per_flag_set(tmp_path):
     assert len(list(tmp_path.glob("compile-flags-*/compile.md"))) == 1
     with pytest.raises(ConfigError, match="unknown"):
         compile_flags.run(compile_flags.CompileFlagsConfig(programs=("nope",)))
+
+
+def test_bench_update_refuses_a_bad_variant_before_compiling(capsys, tmp_path):
+    from experiments import bench_update
+
+    assert bench_update.main(["variants=cross_attention=fused", f"out_dir={tmp_path}"]) == 2
+    assert "cross_attention=fused" in capsys.readouterr().err
+    assert bench_update.main(["variants=no_such=1", f"out_dir={tmp_path}"]) == 2
+    assert "no_such" in capsys.readouterr().err
+    assert list(tmp_path.iterdir()) == []
+
+
+@pytest.mark.slow
+def test_bench_update_times_two_variants_of_the_same_maths(tmp_path):
+    """The tiny model's update, projected and folded cross-attention: a row each with a time,
+    the folded one's parameters after one update equal to the projected one's (float32)."""
+    from experiments import bench_update
+
+    cfg = dataclasses.replace(bench_update.presets()["tiny"], out_dir=str(tmp_path),
+                              finetune=dataclasses.replace(
+                                  bench_update.presets()["tiny"].finetune, dtype="float32"))
+    bench_update.run(cfg)
+    (run,) = tmp_path.glob("bench-update-*")
+    rows = json.loads((run / "update.json").read_text())
+    assert [r["variant"] for r in rows] == ["cross_attention=project", "cross_attention=fold"]
+    assert all(r["ms_per_update"] > 0 and "error" not in r for r in rows)
+    assert rows[0]["memory_tokens"] == rows[1]["memory_tokens"] > 0
+    assert 0 <= rows[1]["max_param_diff"] < 1e-4 and rows[1]["speedup"] > 0
+    assert "| cross_attention=fold |" in (run / "update.md").read_text()

@@ -208,6 +208,68 @@ def test_fused_attention_pads_odd_lengths_and_keeps_the_real_rows():
         np.testing.assert_allclose(np.asarray(ga), np.asarray(gb), rtol=1e-4, atol=1e-5)
 
 
+def test_folded_cross_attention_matches_flax():
+    """``model.cross_attention=fold`` (the key and value projections folded into the queries
+    and the output): Flax's multi-head attention's parameters, created alike (same tree and
+    values from one key), and its outputs and gradients (parameters and inputs) to float32
+    rounding, with non-zero biases, with and without a key mask; a bad value is refused."""
+    from s2e_jax.models.policy import CrossAttention
+
+    rng = np.random.default_rng(0)
+    fold = dataclasses.replace(CFG, cross_attention="fold")
+    q = jp.asarray(rng.normal(size=(2, 4, CFG.d_model)), jp.float32)
+    mem = jp.asarray(rng.normal(size=(2, 7, CFG.d_model)), jp.float32)
+    keep = jp.asarray(rng.random((2, 7)) < 0.6).at[:, 0].set(True)
+    ref, folded = CrossAttention(CFG), CrossAttention(fold)
+    for mask in (None, keep):
+        p = ref.init(jax.random.PRNGKey(1), q, mem, mask)
+        p_fold = folded.init(jax.random.PRNGKey(1), q, mem, mask)
+        assert jax.tree.structure(p) == jax.tree.structure(p_fold)
+        for x, y in zip(jax.tree.leaves(p), jax.tree.leaves(p_fold), strict=True):
+            np.testing.assert_array_equal(np.asarray(x), np.asarray(y))
+        # biases of the key (dropped: the softmax does not see it) and value (added after)
+        p = jax.tree.map(lambda x: x + jp.asarray(rng.normal(size=x.shape) * 0.3, x.dtype), p)
+        a, b = ref.apply(p, q, mem, mask), folded.apply(p, q, mem, mask)
+        np.testing.assert_allclose(np.asarray(a), np.asarray(b), rtol=1e-5, atol=1e-5)
+        weights = jp.asarray(rng.normal(size=a.shape), jp.float32)
+
+        def total(p, x, m, net, mask=mask, weights=weights):
+            return (net.apply(p, x, m, mask) * weights).sum()
+
+        ga = jax.grad(total, argnums=(0, 1, 2))(p, q, mem, ref)
+        gb = jax.grad(total, argnums=(0, 1, 2))(p, q, mem, folded)
+        for x, y in zip(jax.tree.leaves(ga), jax.tree.leaves(gb), strict=True):
+            np.testing.assert_allclose(np.asarray(x), np.asarray(y), rtol=1e-4, atol=1e-4)
+    with pytest.raises(ConfigError, match="project, fold"):
+        check(dataclasses.replace(CFG, cross_attention="fused"))
+
+
+def test_folded_cross_attention_in_the_whole_policy(model_params):
+    """The whole policy with every decoder cross-attention folded (RAM branches too): the
+    same heads in every goal mode as projected, from the same parameters."""
+    from s2e_jax.models.rl import RLPolicy
+
+    model, params = model_params
+    folded = S2EPolicy(dataclasses.replace(CFG, cross_attention="fold"))
+    for m in (jp.array([0, 1, 2]), jp.array([3, 3, 3])):
+        a = jax.jit(model.apply)(params, _obs(), ANCHORS, m)
+        b = jax.jit(folded.apply)(params, _obs(), ANCHORS, m)
+        for k in ("logits", "mean", "log_std", "scale"):
+            np.testing.assert_allclose(np.asarray(a[k]), np.asarray(b[k]), rtol=1e-4,
+                                       atol=1e-4)
+    rl, rl_fold = RLPolicy(CFG), RLPolicy(dataclasses.replace(CFG, cross_attention="fold"))
+    goal = jp.array([3, 3, 3])
+    rp = jax.jit(rl.init)(jax.random.PRNGKey(2), _obs(), goal, ANCHORS)
+    # open the RAM branches' gates so that their folded attentions count
+    rp = jax.tree_util.tree_map_with_path(
+        lambda path, x: x + 0.05 if any("gate" in str(k) for k in path) else x, rp)
+    a, b = rl.apply(rp, _obs(), goal, ANCHORS), rl_fold.apply(rp, _obs(), goal, ANCHORS)
+    np.testing.assert_allclose(np.asarray(a[0].mean), np.asarray(b[0].mean), rtol=1e-4,
+                               atol=1e-4)
+    np.testing.assert_allclose(np.asarray(a[0].logits), np.asarray(b[0].logits), rtol=1e-4,
+                               atol=1e-4)
+
+
 def test_memory_padding_keeps_the_outputs(model_params):
     """``model.memory_multiple=16`` pads the encoder's 83 tokens with 13 masked ones: the same
     parameters, every head, the pooled context and the parameter gradient as without it, in

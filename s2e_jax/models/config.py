@@ -65,6 +65,12 @@ class ModelConfig:
     # the attention kernel (same parameters, same maths): flax (Flax's einsum + softmax),
     # xla or cudnn (jax.nn.dot_product_attention; cudnn: the fused flash kernel, GPU, bf16)
     attention: Literal["flax", "xla", "cudnn"] = "flax"
+    # the decoder's cross-attentions (same parameters, same maths): "project" the memory into
+    # keys and values (flax, or cfg.attention's kernel), or "fold" the key and value
+    # projections into the queries and the output (policy.FoldedAttention: with 16 queries
+    # and 91 memory tokens about two thirds of the multiply-adds; cfg.attention then unused
+    # there)
+    cross_attention: Literal["project", "fold"] = "project"
     # the CNN's GroupNorm output: the compute dtype (its statistics are float32 either way),
     # or float32 (what bf16 runs did before 2026-12-23: float32 maps between the convolutions)
     norm_dtype: Literal["compute", "float32"] = "compute"
@@ -101,6 +107,9 @@ def check(cfg: ModelConfig) -> None:
 
     if cfg.attention not in ("flax", "xla", "cudnn"):
         raise ConfigError(f"model.attention={cfg.attention!r}: one of flax, xla, cudnn")
+    if cfg.cross_attention not in ("project", "fold"):
+        raise ConfigError(f"model.cross_attention={cfg.cross_attention!r}: one of project, "
+                          "fold")
     if cfg.norm_dtype not in ("compute", "float32"):
         raise ConfigError(f"model.norm_dtype={cfg.norm_dtype!r}: one of compute, float32")
     if not (isinstance(cfg.memory_multiple, int) and cfg.memory_multiple >= 1):

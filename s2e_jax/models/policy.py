@@ -221,15 +221,60 @@ def attention(cfg: ModelConfig, num_heads: int, name: str) -> nn.MultiHeadDotPro
                                            attention_fn=fn)
 
 
+class FoldedAttention(nn.Module):
+    """Flax's multi-head attention with its parameters (``query`` / ``key`` / ``value`` /
+    ``out``), the key and value projections folded into the queries and the output
+    (``cfg.cross_attention="fold"``): with M queries and N > M memory tokens the memory is
+    never projected. Per head h (key and value kernels ``W_k``, ``W_v`` ``[d, h, e]``):
+
+        logits_h = (q_h W_k,h^T) memory^T / sqrt(e)       (q_h . b_k is the same for every
+        out_h = (softmax(logits_h) memory) W_v,h + b_v     key: the softmax drops it; a row
+                                                            of weights sums to one)
+
+    The same maths as :func:`attention` (flax), other float rounding; 8.1 against 12.7 M
+    multiply-adds per sample for ``small``'s decoder (M=16, N=91, d=256, 8 heads).
+    ``q [B, M, d]``, ``memory [B, N, d]``, ``mask [B, 1, 1, N]`` or None -> ``[B, M, d]``."""
+
+    cfg: ModelConfig
+    num_heads: int
+
+    @nn.compact
+    def __call__(self, q, memory, mask=None):
+        dt = compute_dtype(self.cfg)
+        d, h = q.shape[-1], self.num_heads
+        dense = lambda name: nn.DenseGeneral((h, d // h), axis=-1, dtype=dt, name=name)  # noqa: E731
+        query = dense("query")(q)                                          # [B, M, h, e]
+
+        def weights(name):   # a projection's parameters, created as flax's (its dummy call
+            layer = dense(name)  # on one zero row is dead code once traced)
+            layer(jp.zeros((1, memory.shape[-1]), dt))
+            return layer.variables["params"]
+
+        wk, wv = weights("key"), weights("value")
+        mem = memory.astype(dt)
+        query = query / jp.sqrt(d // h).astype(dt)
+        qk = jp.einsum("bmhe,che->bhmc", query, wk["kernel"].astype(dt))   # [B, h, M, d]
+        logits = jp.einsum("bhmc,bnc->bhmn", qk, mem)                      # [B, h, M, N]
+        if mask is not None:
+            logits = jp.where(mask, logits, jp.finfo(dt).min)
+        w = jax.nn.softmax(logits).astype(dt)
+        pm = jp.einsum("bhmn,bnc->bmhc", w, mem)                           # [B, M, h, d]
+        x = (jp.einsum("bmhc,che->bmhe", pm, wv["kernel"].astype(dt))
+             + wv["bias"].astype(dt))
+        return nn.DenseGeneral(d, axis=(-2, -1), dtype=dt, name="out")(x)
+
+
 class CrossAttention(nn.Module):
     """Queries ``[B, M, d]`` attend to ``memory [B, N, d]`` (key mask ``[B, N]``, or None:
-    every key)."""
+    every key); ``cfg.cross_attention="fold"``: :class:`FoldedAttention` (same parameters)."""
 
     cfg: ModelConfig
 
     @nn.compact
     def __call__(self, q, memory, mask):
         m = None if mask is None else mask[:, None, None, :]
+        if self.cfg.cross_attention == "fold":
+            return FoldedAttention(self.cfg, self.cfg.heads, name="attn")(q, memory, m)
         return attention(self.cfg, self.cfg.heads, "attn")(q, memory, mask=m)
 
 
