@@ -1,0 +1,22 @@
+#!/bin/bash
+# Issue 20.2 (2026-12-24): the RAM-PPO update alone per variant (experiments/bench_update.py:
+# `small`, minibatch 4096, bf16, the finetune defaults), then the whole iteration (`s2e bench
+# ppo` at 4k worlds, as call_bench_memory_pad.sh) with the defaults and with the folded
+# cross-attention (model.cross_attention=fold: the key / value projections folded into the
+# queries and the output, same parameters and maths), one card, one call:
+#   W=.whlrl bash experiments/device/call_bench_update.sh      # carry [".whlrl"]; about 450 s
+# VARIANTS picks the update rows (';' between variants, ',' between a variant's overrides);
+# PPO=0 skips the iteration rows (about 100 s for the update rows alone).
+BUDGET=${BUDGET:-560} W=${W:-.whlrl} source experiments/device/common.sh
+V=${VARIANTS:-cross_attention=project;cross_attention=fold;attention=cudnn;attention=cudnn,cross_attention=fold}
+timeout $(left 200) python3 -m experiments.bench_update out_dir=/tmp/runs "variants=$V" 2>&1 \
+  | grep '^{' | tee -a $L
+cp /tmp/runs/bench-update-*/update.md $OUT/ 2>/dev/null
+t bench_update
+[ "${PPO:-1}" = 0 ] && exit 0
+for R in static_mask=true static_mask=true,cross_attention=fold; do
+  timeout $(left 200) $S2E bench ppo out_dir=/tmp/runs worlds=4096 iterations=2 split_timing=false \
+    finetune.ppo.minibatches=32 finetune.cache_frames=true finetune.dtype=bfloat16 \
+    finetune.${R//,/ finetune.} 2>&1 | grep '^{' | grep -v '"stage"' | sed "s/^/$R /" | tee -a $L
+  t "bench ppo $R"
+done
