@@ -12,8 +12,9 @@ buffer of the iteration's shapes: encoder memory drawn at random, actions drawn 
 policy itself, so the ratios start at one as after a rollout. Each variant is a
 ``;``-separated entry of ``key=value`` finetune overrides joined by ``,`` (e.g.
 ``attention=cudnn,cross_attention=project``); rows give ms per update, the projection to
-one iteration of ``s2e bench ppo`` (``ppo.epochs x minibatches`` updates), compile seconds
-and, against the first variant, the speed-up and the largest difference of the updated RAM
+one iteration of ``s2e bench ppo`` (``ppo.epochs x minibatches`` updates), the update's
+matmul FLOPs (``s2e_jax/flops.py``) and MFU against ``peak_tflops``, compile seconds and,
+against the first variant, the speed-up and the largest difference of the updated RAM
 parameters after the first update (the variants are meant to compute the same maths). A
 variant that fails (a kernel that does not take these shapes) gives a row with ``error``.
 
@@ -45,6 +46,7 @@ class BenchUpdateConfig:
     # ';'-separated variants, each ','-separated finetune overrides; the first is the baseline
     variants: str = "cross_attention=project;cross_attention=fold"
     seed: int = 0
+    peak_tflops: float = 989.0       # the MFU's peak: H100 SXM bf16 dense
     out: str = ""
     finetune: FinetuneConfig = FinetuneConfig(mode="ram", dtype="bfloat16")
 
@@ -126,7 +128,7 @@ def measure(cfg: BenchUpdateConfig, label: str, fcfg: FinetuneConfig) -> tuple[d
     """One row and the RAM parameters after the first update (for the comparison)."""
     import jax
 
-    from s2e_jax import finetune, ppo
+    from s2e_jax import finetune, flops, ppo
 
     row: dict = {"variant": label, "model": cfg.model, "minibatch": cfg.minibatch,
                  "updates": cfg.updates, "device": jax.devices()[0].device_kind}
@@ -139,6 +141,8 @@ def measure(cfg: BenchUpdateConfig, label: str, fcfg: FinetuneConfig) -> tuple[d
     row["memory_tokens"] = int(flat[0].memory.shape[1])
     k_perm = jax.random.PRNGKey(cfg.seed + 1)
     fn = jax.jit(lambda t, f, k: finetune.update(fcfg, s, t, f, k)[:3])
+    # matmul FLOPs of one update as traced (forward and backward, s2e_jax/flops.py)
+    row["flops_per_update"] = flops.count(fn, ts, flat, k_perm) / cfg.updates
     t0 = time.perf_counter()
     compiled = fn.lower(ts, flat, k_perm).compile()
     row["compile_s"] = time.perf_counter() - t0
@@ -150,6 +154,7 @@ def measure(cfg: BenchUpdateConfig, label: str, fcfg: FinetuneConfig) -> tuple[d
     jax.block_until_ready(out)
     ms = 1e3 * (time.perf_counter() - t0) / (cfg.repeats * cfg.updates)
     row["ms_per_update"] = ms
+    row["mfu"] = row["flops_per_update"] / (ms * 1e-3) / (cfg.peak_tflops * 1e12)
     row["memory_dtype"] = str(flat[0].memory.dtype)
     # one `s2e bench ppo` iteration at 4k worlds: epochs x 32 minibatch updates of 4,096
     row["update_s_per_iteration_4k"] = ms * 1e-3 * cfg.finetune.ppo.epochs * 32 * (
@@ -180,8 +185,8 @@ def run(cfg: BenchUpdateConfig) -> str:
                                     strict=True))
         rows.append(row)
         print(json.dumps(row), flush=True)
-    cols = ("variant", "ms_per_update", "speedup", "update_s_per_iteration_4k", "compile_s",
-            "max_param_diff", "error")
+    cols = ("variant", "ms_per_update", "speedup", "update_s_per_iteration_4k",
+            "flops_per_update", "mfu", "compile_s", "max_param_diff", "error")
     fmt = lambda v: f"{v:.4g}" if isinstance(v, float) else str(v)  # noqa: E731
     lines = ["| " + " | ".join(cols) + " |", "|" + "---|" * len(cols)]
     lines += ["| " + " | ".join(fmt(r.get(c, "")) for c in cols) + " |" for r in rows]

@@ -96,7 +96,7 @@ class FinetuneConfig:
     attention: Literal["policy", "flax", "xla", "cudnn"] = "policy"
     # model.cross_attention (the decoder's: project / fold, same parameters) for the rollout
     # and the update; "policy" keeps the export's
-    cross_attention: Literal["policy", "project", "fold"] = "policy"
+    cross_attention: Literal["policy", "project", "fold", "fold_ram"] = "policy"
     # model.memory_multiple (masked padding tokens, no parameters) for the rollout and the
     # update; 0 keeps the export's
     memory_multiple: int = 0

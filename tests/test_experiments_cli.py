@@ -113,4 +113,8 @@ def test_bench_update_times_two_variants_of_the_same_maths(tmp_path):
     assert all(r["ms_per_update"] > 0 and "error" not in r for r in rows)
     assert rows[0]["memory_tokens"] == rows[1]["memory_tokens"] > 0
     assert 0 <= rows[1]["max_param_diff"] < 1e-4 and rows[1]["speedup"] > 0
+    # folded: the memory's 83 tokens are never projected (d=32, 2 heads, 4 queries): per
+    # cross-attention 50k against 191k multiply-adds, so fewer FLOPs per update
+    assert 0 < rows[1]["flops_per_update"] < rows[0]["flops_per_update"]
+    assert all(r["mfu"] > 0 for r in rows)
     assert "| cross_attention=fold |" in (run / "update.md").read_text()

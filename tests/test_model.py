@@ -257,17 +257,21 @@ def test_folded_cross_attention_in_the_whole_policy(model_params):
         for k in ("logits", "mean", "log_std", "scale"):
             np.testing.assert_allclose(np.asarray(a[k]), np.asarray(b[k]), rtol=1e-4,
                                        atol=1e-4)
-    rl, rl_fold = RLPolicy(CFG), RLPolicy(dataclasses.replace(CFG, cross_attention="fold"))
+    rl = RLPolicy(CFG)
     goal = jp.array([3, 3, 3])
     rp = jax.jit(rl.init)(jax.random.PRNGKey(2), _obs(), goal, ANCHORS)
     # open the RAM branches' gates so that their folded attentions count
     rp = jax.tree_util.tree_map_with_path(
         lambda path, x: x + 0.05 if any("gate" in str(k) for k in path) else x, rp)
-    a, b = rl.apply(rp, _obs(), goal, ANCHORS), rl_fold.apply(rp, _obs(), goal, ANCHORS)
-    np.testing.assert_allclose(np.asarray(a[0].mean), np.asarray(b[0].mean), rtol=1e-4,
-                               atol=1e-4)
-    np.testing.assert_allclose(np.asarray(a[0].logits), np.asarray(b[0].logits), rtol=1e-4,
-                               atol=1e-4)
+    a = rl.apply(rp, _obs(), goal, ANCHORS)
+    for form in ("fold", "fold_ram"):   # every cross-attention, the RAM branches' only
+        b = RLPolicy(dataclasses.replace(CFG, cross_attention=form)).apply(
+            rp, _obs(), goal, ANCHORS)
+        np.testing.assert_allclose(np.asarray(a[0].mean), np.asarray(b[0].mean), rtol=1e-4,
+                                   atol=1e-4)
+        np.testing.assert_allclose(np.asarray(a[0].logits), np.asarray(b[0].logits),
+                                   rtol=1e-4, atol=1e-4)
+        assert not np.array_equal(np.asarray(a[0].mean), np.asarray(b[0].mean))  # folded
 
 
 def test_memory_padding_keeps_the_outputs(model_params):

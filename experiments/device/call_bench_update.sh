@@ -3,12 +3,13 @@
 # `small`, minibatch 4096, bf16, the finetune defaults), then the whole iteration (`s2e bench
 # ppo` at 4k worlds, as call_bench_memory_pad.sh) with the defaults and with the folded
 # cross-attention (model.cross_attention=fold: the key / value projections folded into the
-# queries and the output, same parameters and maths), one card, one call:
+# queries and the output, same parameters and maths; fold_ram: the RAM branches' only),
+# one card, one call:
 #   W=.whlrl bash experiments/device/call_bench_update.sh      # carry [".whlrl"]; about 450 s
 # VARIANTS picks the update rows (';' between variants, ',' between a variant's overrides);
 # PPO=0 skips the iteration rows (about 100 s for the update rows alone).
 BUDGET=${BUDGET:-560} W=${W:-.whlrl} source experiments/device/common.sh
-V=${VARIANTS:-cross_attention=project;cross_attention=fold;attention=cudnn;attention=cudnn,cross_attention=fold}
+V=${VARIANTS:-cross_attention=project;cross_attention=fold;cross_attention=fold_ram;attention=cudnn,cross_attention=fold_ram}
 timeout $(left 200) python3 -m experiments.bench_update out_dir=/tmp/runs "variants=$V" 2>&1 \
   | grep '^{' | tee -a $L
 cp /tmp/runs/bench-update-*/update.md $OUT/ 2>/dev/null

@@ -68,9 +68,10 @@ class ModelConfig:
     # the decoder's cross-attentions (same parameters, same maths): "project" the memory into
     # keys and values (flax, or cfg.attention's kernel), or "fold" the key and value
     # projections into the queries and the output (policy.FoldedAttention: with 16 queries
-    # and 91 memory tokens about two thirds of the multiply-adds; cfg.attention then unused
-    # there)
-    cross_attention: Literal["project", "fold"] = "project"
+    # and 91 memory tokens about two thirds of the forward multiply-adds; cfg.attention then
+    # unused there); "fold_ram": the RAM branches' only (in a RAM-PPO update the frozen
+    # branch's projections of the constant memory need no backward, the RAM branch's do)
+    cross_attention: Literal["project", "fold", "fold_ram"] = "project"
     # the CNN's GroupNorm output: the compute dtype (its statistics are float32 either way),
     # or float32 (what bf16 runs did before 2026-12-23: float32 maps between the convolutions)
     norm_dtype: Literal["compute", "float32"] = "compute"
@@ -107,9 +108,9 @@ def check(cfg: ModelConfig) -> None:
 
     if cfg.attention not in ("flax", "xla", "cudnn"):
         raise ConfigError(f"model.attention={cfg.attention!r}: one of flax, xla, cudnn")
-    if cfg.cross_attention not in ("project", "fold"):
+    if cfg.cross_attention not in ("project", "fold", "fold_ram"):
         raise ConfigError(f"model.cross_attention={cfg.cross_attention!r}: one of project, "
-                          "fold")
+                          "fold, fold_ram")
     if cfg.norm_dtype not in ("compute", "float32"):
         raise ConfigError(f"model.norm_dtype={cfg.norm_dtype!r}: one of compute, float32")
     if not (isinstance(cfg.memory_multiple, int) and cfg.memory_multiple >= 1):

@@ -266,14 +266,18 @@ class FoldedAttention(nn.Module):
 
 class CrossAttention(nn.Module):
     """Queries ``[B, M, d]`` attend to ``memory [B, N, d]`` (key mask ``[B, N]``, or None:
-    every key); ``cfg.cross_attention="fold"``: :class:`FoldedAttention` (same parameters)."""
+    every key); folded (:class:`FoldedAttention`, same parameters) with
+    ``cfg.cross_attention="fold"``, and with ``"fold_ram"`` in the RAM branches only
+    (``ram=True``)."""
 
     cfg: ModelConfig
+    ram: bool = False
 
     @nn.compact
     def __call__(self, q, memory, mask):
         m = None if mask is None else mask[:, None, None, :]
-        if self.cfg.cross_attention == "fold":
+        form = self.cfg.cross_attention
+        if form == "fold" or (form == "fold_ram" and self.ram):
             return FoldedAttention(self.cfg, self.cfg.heads, name="attn")(q, memory, m)
         return attention(self.cfg, self.cfg.heads, "attn")(q, memory, mask=m)
 
@@ -287,7 +291,7 @@ class ResidualCrossAttention(nn.Module):
     def __call__(self, q, memory, mask):
         d = self.cfg.d_model
         zin = nn.Dense(d, kernel_init=nn.initializers.zeros, name="gate_in")(q)
-        out = CrossAttention(self.cfg, name="cross_attn")(zin, memory, mask)
+        out = CrossAttention(self.cfg, ram=True, name="cross_attn")(zin, memory, mask)
         return nn.Dense(d, kernel_init=nn.initializers.zeros, name="gate_out")(out)
 
 
