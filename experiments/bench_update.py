@@ -133,10 +133,7 @@ def measure(cfg: BenchUpdateConfig, label: str, fcfg: FinetuneConfig) -> tuple[d
     row: dict = {"variant": label, "model": cfg.model, "minibatch": cfg.minibatch,
                  "updates": cfg.updates, "device": jax.devices()[0].device_kind}
     s = finetune.Setup(fcfg)
-    train, _, _ = ppo.split(s.params, s.mask)
-    opt_state, lr = ppo.init_optimizer(fcfg.ppo, train)
-    ts = ppo.TrainState(params=s.params, opt_state=opt_state, lr=lr,
-                        rng=jax.random.PRNGKey(cfg.seed), iteration=jax.numpy.zeros((), "int32"))
+    ts = finetune.init_train_state(fcfg, s, jax.random.PRNGKey(cfg.seed))
     flat = synthetic_buffer(fcfg, s, ts, cfg.seed)
     row["memory_tokens"] = int(flat[0].memory.shape[1])
     k_perm = jax.random.PRNGKey(cfg.seed + 1)
@@ -156,9 +153,10 @@ def measure(cfg: BenchUpdateConfig, label: str, fcfg: FinetuneConfig) -> tuple[d
     row["ms_per_update"] = ms
     row["mfu"] = row["flops_per_update"] / (ms * 1e-3) / (cfg.peak_tflops * 1e12)
     row["memory_dtype"] = str(flat[0].memory.dtype)
-    # one `s2e bench ppo` iteration at 4k worlds: epochs x 32 minibatch updates of 4,096
-    row["update_s_per_iteration_4k"] = ms * 1e-3 * cfg.finetune.ppo.epochs * 32 * (
-        cfg.minibatch / 4096)
+    # one `s2e bench ppo` iteration at 4k worlds: epochs x (4,096 x horizon / minibatch)
+    # updates of this size (4,096: 5 x 32)
+    pc = cfg.finetune.ppo
+    row["update_s_per_iteration_4k"] = ms * 1e-3 * pc.epochs * 4096 * pc.horizon / cfg.minibatch
     return row, first
 
 

@@ -210,14 +210,19 @@ def place(cfg: FinetuneConfig, ts: ppo.TrainState, env_state, devices: int = 0):
     return jax.tree.map(lambda x: put(x, repl), ts), env_state
 
 
-def init_state(cfg: FinetuneConfig, s: Setup):
+def init_train_state(cfg: FinetuneConfig, s: Setup, key: jax.Array) -> ppo.TrainState:
+    """The train state at iteration 0: ``s.params``, fresh optimizer state and learning
+    rate for the trainable leaves, rng ``key``."""
     train, _, _ = ppo.split(s.params, s.mask)
-    key, k_env = jax.random.split(jax.random.PRNGKey(cfg.seed + 1))
     opt_state, lr = ppo.init_optimizer(cfg.ppo, train)
-    ts = ppo.TrainState(params=s.params, opt_state=opt_state, lr=lr, rng=key,
-                        iteration=jp.zeros((), jp.int32))
+    return ppo.TrainState(params=s.params, opt_state=opt_state, lr=lr, rng=key,
+                          iteration=jp.zeros((), jp.int32))
+
+
+def init_state(cfg: FinetuneConfig, s: Setup):
+    key, k_env = jax.random.split(jax.random.PRNGKey(cfg.seed + 1))
     env_state = jax.jit(s.env.reset)(jax.random.split(k_env, cfg.envs))
-    return ts, env_state
+    return init_train_state(cfg, s, key), env_state
 
 
 class Action(NamedTuple):

@@ -15,9 +15,6 @@ timeout $(left 200) python3 -m experiments.bench_update out_dir=/tmp/runs "varia
 cp /tmp/runs/bench-update-*/update.md $OUT/ 2>/dev/null
 t bench_update
 [ "${PPO:-1}" = 0 ] && exit 0
-for R in static_mask=true static_mask=true,cross_attention=fold; do
-  timeout $(left 200) $S2E bench ppo out_dir=/tmp/runs worlds=4096 iterations=2 split_timing=false \
-    finetune.ppo.minibatches=32 finetune.cache_frames=true finetune.dtype=bfloat16 \
-    finetune.${R//,/ finetune.} 2>&1 | grep '^{' | grep -v '"stage"' | sed "s/^/$R /" | tee -a $L
-  t "bench ppo $R"
-done
+# the iteration rows: call_bench_memory_pad.sh's `s2e bench ppo` (wheels already installed)
+ROWS="static_mask=true static_mask=true,cross_attention=fold" W=none BUDGET=$(left 400) \
+  bash experiments/device/call_bench_memory_pad.sh
