@@ -19,13 +19,17 @@ parameters after the first update (the variants are meant to compute the same ma
 variant that fails (a kernel that does not take these shapes) gives a row with ``error``.
 
 The table goes to ``runs/bench-update-<stamp>/update.md`` (and ``out``); each row is also
-printed as a JSON line as soon as it is measured.
+printed as a JSON line as soon as it is measured. ``profile_dir=DIR`` adds a ``jax.profiler``
+trace of one timed call per variant (``DIR/<variant>/``, with the optimised HLO) for
+``python -m experiments.profile_summary DIR/<variant>``.
 """
 
 from __future__ import annotations
 
 import dataclasses
 import json
+import pathlib
+import re
 import sys
 import time
 
@@ -48,6 +52,9 @@ class BenchUpdateConfig:
     seed: int = 0
     peak_tflops: float = 989.0       # the MFU's peak: H100 SXM bf16 dense
     out: str = ""
+    # a jax.profiler trace of one timed call per variant under DIR/<variant> (with the
+    # optimised HLO, update.hlo.txt) for experiments/profile_summary.py; "": none
+    profile_dir: str = ""
     finetune: FinetuneConfig = FinetuneConfig(mode="ram", dtype="bfloat16")
 
 
@@ -124,6 +131,11 @@ def synthetic_buffer(fcfg: FinetuneConfig, s, ts, seed: int):
     return tr, jax.random.normal(k_adv, (n,)), jax.random.normal(k_r, (n,))
 
 
+def profile_folder(label: str) -> str:
+    """A variant's trace folder name: ``attention=cudnn,x=y`` -> ``attention-cudnn_x-y``."""
+    return re.sub(r"[^A-Za-z0-9_.-]+", "-", label.replace(",", "_")).strip("-") or "variant"
+
+
 def measure(cfg: BenchUpdateConfig, label: str, fcfg: FinetuneConfig) -> tuple[dict, object]:
     """One row and the RAM parameters after the first update (for the comparison)."""
     import jax
@@ -152,6 +164,11 @@ def measure(cfg: BenchUpdateConfig, label: str, fcfg: FinetuneConfig) -> tuple[d
     ms = 1e3 * (time.perf_counter() - t0) / (cfg.repeats * cfg.updates)
     row["ms_per_update"] = ms
     row["mfu"] = row["flops_per_update"] / (ms * 1e-3) / (cfg.peak_tflops * 1e12)
+    if cfg.profile_dir:
+        from s2e_jax.bench_ppo import trace_once
+
+        trace_once(pathlib.Path(cfg.profile_dir) / profile_folder(label), "update.hlo.txt",
+                   compiled, ts, flat, k_perm)
     row["memory_dtype"] = str(flat[0].memory.dtype)
     # one `s2e bench ppo` iteration at 4k worlds: epochs x (4,096 x horizon / minibatch)
     # updates of this size (4,096: 5 x 32)

@@ -104,9 +104,21 @@ def test_bench_update_times_two_variants_of_the_same_maths(tmp_path):
     from experiments import bench_update
 
     cfg = dataclasses.replace(bench_update.presets()["tiny"], out_dir=str(tmp_path),
+                              profile_dir=str(tmp_path / "prof"),
                               finetune=dataclasses.replace(
                                   bench_update.presets()["tiny"].finetune, dtype="float32"))
     bench_update.run(cfg)
+    # a trace and the optimised HLO per variant, which profile_summary reads
+    from experiments import profile_summary
+
+    for name in ("cross_attention-project", "cross_attention-fold"):
+        where = tmp_path / "prof" / name
+        assert "HloModule" in (where / "update.hlo.txt").read_text()
+        assert list(where.glob("plugins/profile/*/*.trace.json.gz"))
+    assert profile_summary.main([str(tmp_path / "prof" / "cross_attention-fold"), "top=5",
+                                 f"out_dir={tmp_path / 'summary'}"]) == 0
+    (summary,) = (tmp_path / "summary").glob("profile-summary-*/profile.md")
+    assert "| op | total ms |" in summary.read_text()
     (run,) = tmp_path.glob("bench-update-*")
     rows = json.loads((run / "update.json").read_text())
     assert [r["variant"] for r in rows] == ["cross_attention=project", "cross_attention=fold"]
