@@ -70,7 +70,9 @@ class ModelConfig:
     # projections into the queries and the output (policy.FoldedAttention: with 16 queries
     # and 91 memory tokens about two thirds of the forward multiply-adds; cfg.attention then
     # unused there); "fold_ram": the RAM branches' only (in a RAM-PPO update the frozen
-    # branch's projections of the constant memory need no backward, the RAM branch's do)
+    # branch's projections of the constant memory need no backward, the RAM branch's do).
+    # On an H200 both are slower than "project" in the `small` PPO update (0.87x / 0.95x,
+    # BENCHMARKS.md): fewer FLOPs, worse-shaped products
     cross_attention: Literal["project", "fold", "fold_ram"] = "project"
     # the CNN's GroupNorm output: the compute dtype (its statistics are float32 either way),
     # or float32 (what bf16 runs did before 2026-12-23: float32 maps between the convolutions)
