@@ -13,7 +13,9 @@ SETS=${SETS:-;--xla_gpu_enable_triton_gemm=false;--xla_gpu_exhaustive_tiling_sea
 IFS=';' read -ra FS <<< "$SETS"
 [ "${SETS: -1}" = ";" ] && FS+=("")          # a trailing ';': the defaults again
 for F in "${FS[@]}"; do
-  XLA_FLAGS="${XLA_FLAGS:-} $F" timeout $(left 120) python3 -m experiments.bench_update \
+  # XLA reads a value that does not start with "--" as a file name: no stray blank
+  X=$(echo ${XLA_FLAGS:-} $F)
+  XLA_FLAGS="$X" timeout $(left 120) python3 -m experiments.bench_update \
     out_dir=/tmp/runs variants=${VARIANT:-static_mask=true} > $OUT/row.txt 2>&1
   grep '^{' $OUT/row.txt | sed "s|^|flags=${F:-default} |" | tee -a $L
   grep -q '^{' $OUT/row.txt || { echo "flags=$F: no row; its last lines:"; tail -4 $OUT/row.txt; } \
