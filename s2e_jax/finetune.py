@@ -91,9 +91,11 @@ class FinetuneConfig:
     # compute dtype of the policy's transformer and CNN (parameters stay float32; the GMM
     # heads, log-probs and the critic compute in float32): "policy" keeps the export's
     dtype: Literal["policy", "float32", "bfloat16"] = "policy"
-    # the attention kernel (model.attention: flax / xla / cudnn; same parameters): "policy"
-    # keeps the export's
-    attention: Literal["policy", "flax", "xla", "cudnn"] = "policy"
+    # the attention kernel (model.attention: flax / xla / cudnn; same parameters, the same
+    # maths up to float rounding): "policy" keeps the export's. xla by default: on an H200
+    # the `small` update 26.5 against 29.8 ms with flax's, the iteration 19.0k against 17.8k
+    # env-steps/s (1.07x; BENCHMARKS.md, 2026-12-24)
+    attention: Literal["policy", "flax", "xla", "cudnn"] = "xla"
     # model.cross_attention (the decoder's: project / fold, same parameters) for the rollout
     # and the update; "policy" keeps the export's
     cross_attention: Literal["policy", "project", "fold", "fold_ram"] = "policy"

@@ -228,10 +228,16 @@ def test_bfloat16_compute_keeps_float32_params_and_heads(exported, tmp_path):
                                np.asarray(jax.nn.softmax(g32.logits)), atol=0.05)
     # attention=: the kernel only (same parameters, same heads); cudnn needs bf16
     sx = finetune.Setup(dataclasses.replace(cfg32, attention="xla"))
-    assert sx.model_cfg.attention == "xla" and s32.model_cfg.attention == "flax"
-    memory, mask = sx.rl.apply({"params": s32.params}, obs, goal, method=RLPolicy.encode)
-    gx = sx.rl.apply({"params": s32.params}, memory, mask, s32.anchors, method=RLPolicy.heads)[0]
-    np.testing.assert_allclose(np.asarray(gx.mean), np.asarray(g32.mean), atol=1e-4)
+    sp = finetune.Setup(dataclasses.replace(cfg32, attention="policy"))   # the export's
+    assert sx.model_cfg.attention == "xla" and sp.model_cfg.attention == "flax"
+    heads = {}
+    for name, s in (("xla", sx), ("flax", sp)):
+        memory, mask = s.rl.apply({"params": s32.params}, obs, goal, method=RLPolicy.encode)
+        heads[name] = s.rl.apply({"params": s32.params}, memory, mask, s32.anchors,
+                                 method=RLPolicy.heads)[0]
+    assert not np.array_equal(np.asarray(heads["xla"].mean), np.asarray(heads["flax"].mean))
+    np.testing.assert_allclose(np.asarray(heads["xla"].mean), np.asarray(heads["flax"].mean),
+                               atol=1e-4)
     with pytest.raises(ConfigError, match="bfloat16"):
         finetune.Setup(dataclasses.replace(cfg32, attention="cudnn"))
     # memory_multiple=: masked padding tokens in the rollout's memory, the same heads (the
