@@ -95,7 +95,7 @@ class FinetuneConfig:
     # maths up to float rounding): "policy" keeps the export's. xla by default: on an H200
     # the `small` update 26.5 against 29.8 ms with flax's, the iteration 19.0k against 17.8k
     # env-steps/s (1.07x; BENCHMARKS.md, 2026-12-24)
-    attention: Literal["policy", "flax", "xla", "cudnn"] = "xla"
+    attention: Literal["policy", "flax", "xla", "cudnn", "pallas"] = "xla"
     # model.cross_attention (the decoder's: project / fold, same parameters) for the rollout
     # and the update; "policy" keeps the export's
     cross_attention: Literal["policy", "project", "fold", "fold_ram"] = "policy"

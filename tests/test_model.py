@@ -176,7 +176,7 @@ def test_fused_attention_kernel_matches_flax(model_params):
     np.testing.assert_allclose(np.asarray(a3["mean"]), np.asarray(b3["mean"]), atol=1e-5)
     with pytest.raises(ConfigError, match="bfloat16"):
         check(dataclasses.replace(CFG, attention="cudnn"))
-    with pytest.raises(ConfigError, match="flax, xla, cudnn"):
+    with pytest.raises(ConfigError, match="flax, xla, cudnn, pallas"):
         check(dataclasses.replace(CFG, attention="flash"))
 
 
@@ -206,6 +206,70 @@ def test_fused_attention_pads_odd_lengths_and_keeps_the_real_rows():
         ga = jax.grad(total)(q, ref, params, kv, mask)
         gb = jax.grad(total)(q, fused, params, kv, mask)
         np.testing.assert_allclose(np.asarray(ga), np.asarray(gb), rtol=1e-4, atol=1e-5)
+
+
+def _total(module, params, q, kv, mask):
+    return module.apply(params, q, kv, mask=mask).sum()
+
+
+def test_pallas_attention_matches_flax():
+    """``model.attention=pallas`` (Pallas' fused flash kernel; its interpreter on the CPU):
+    Flax's outputs and gradients (inputs, every parameter) with the same parameters, for 16
+    queries against 16 keys (no padding) and 91 keys (padded to 128, the pads masked by
+    segment ids), in float32 and bf16; a key mask, or 4 queries (Triton's tiles start at
+    16), take XLA's kernel, with the same outputs."""
+    from s2e_jax.models import policy
+    from s2e_jax.models.policy import attention, pallas_supports
+
+    assert pallas_supports(16, 91, 16) and pallas_supports(16, 16, 32)
+    assert not pallas_supports(4, 91, 16) and not pallas_supports(16, 8, 16)
+    assert not pallas_supports(16, 91, 24) and not pallas_supports(256, 256, 16)
+    rng = np.random.default_rng(0)
+    calls = []
+    real = policy.pallas_attention
+    def spy(q, k, v):
+        calls.append(k.shape[1])
+        return real(q, k, v)
+
+    for dtype, tol in (("float32", 2e-5), ("bfloat16", 3e-2)):
+        cfg = dataclasses.replace(CFG, dtype=dtype)
+        cfg_p = dataclasses.replace(cfg, attention="pallas")
+        for q_len, k_len, masked in ((16, 16, False), (16, 91, False), (16, 91, True),
+                                     (4, 91, False)):
+            q = jp.asarray(rng.normal(size=(2, q_len, CFG.d_model)), jp.float32)
+            kv = jp.asarray(rng.normal(size=(2, k_len, CFG.d_model)), jp.float32)
+            mask = None
+            if masked:
+                mask = jp.asarray(rng.random((2, k_len)) < 0.6).at[:, 0].set(True)[:, None,
+                                                                                   None, :]
+            ref = attention(cfg, CFG.heads, "a")
+            params = ref.init(jax.random.PRNGKey(1), q, kv, mask=mask)
+            # non-zero biases, so that their gradients count too
+            params = jax.tree.map(lambda x: x + 0.1 * jp.asarray(rng.normal(size=x.shape),
+                                                                  x.dtype), params)
+            fused = attention(cfg_p, CFG.heads, "a")
+            n0 = len(calls)
+            policy.pallas_attention = spy
+            try:
+                b = fused.apply(params, q, kv, mask=mask)
+                gb = jax.grad(_total, argnums=(1, 2))(fused, params, q, kv, mask)
+            finally:
+                policy.pallas_attention = real
+            # the kernel runs exactly where it should: unmasked, 16 queries
+            assert (len(calls) > n0) == (q_len == 16 and not masked), (q_len, k_len, masked)
+            a = ref.apply(params, q, kv, mask=mask)
+            ga = jax.grad(_total, argnums=(1, 2))(ref, params, q, kv, mask)
+            assert b.shape == a.shape == (2, q_len, CFG.d_model)
+            np.testing.assert_allclose(np.asarray(a, np.float32), np.asarray(b, np.float32),
+                                       rtol=tol, atol=tol)
+            top = max(float(np.abs(np.asarray(x, np.float32)).max()) for x in jax.tree.leaves(ga))
+            for x, y in zip(jax.tree.leaves(ga), jax.tree.leaves(gb), strict=True):
+                # per leaf in float32; in bf16 against the largest gradient (the key bias's
+                # true gradient is zero, a softmax ignores a shift: bf16 leaves it rounding)
+                own = float(np.abs(np.asarray(x, np.float32)).max())
+                scale = max(1.0, own if dtype == "float32" else top)
+                np.testing.assert_allclose(np.asarray(x, np.float32) / scale,
+                                           np.asarray(y, np.float32) / scale, atol=tol)
 
 
 def test_folded_cross_attention_matches_flax():

@@ -4,13 +4,14 @@
 # mask, projected cross-attention) with a jax.profiler trace of one timed call per variant,
 # summarised on the machine by experiments/profile_summary.py. The last whole-iteration
 # profile (2026-12-23, H100) predates the static mask; the fold, built from it, lost on an
-# H200. VARIANTS as call_bench_update.sh (default: the defaults, then attention=xla).
-#   W=.whlrl bash experiments/device/call_profile_update.sh     # carry [".whlrl"]; about 200 s
+# H200. VARIANTS as call_bench_update.sh (default, since 2026-12-24's forty-ninth session: the
+# defaults (XLA's attention kernel), Pallas' fused kernel, cuDNN's, Flax's).
+#   W=.whlrl bash experiments/device/call_profile_update.sh     # carry [".whlrl"]; about 400 s
 # $OUT: log.txt (rows), update.md, profile_<variant>.md, update_<variant>.hlo.txt.gz, and
 # trace_<variant>.json.gz (the trace, if under 15 MB)
 BUDGET=${BUDGET:-560} W=${W:-.whlrl} source experiments/device/common.sh
-V=${VARIANTS:-cross_attention=project;attention=xla}
-timeout $(left 240) python3 -m experiments.bench_update out_dir=/tmp/runs "variants=$V" \
+V=${VARIANTS:-attention=xla;attention=pallas;attention=cudnn;attention=flax}
+timeout $(left 420) python3 -m experiments.bench_update out_dir=/tmp/runs "variants=$V" \
   profile_dir=/tmp/profu 2>&1 | grep '^{' | tee -a $L
 cp /tmp/runs/bench-update-*/update.md $OUT/ 2>/dev/null
 t bench_update

@@ -63,8 +63,11 @@ class ModelConfig:
     dtype: Literal["float32", "bfloat16"] = "float32"
     ram: bool = False                    # residual attention module on every cross-attention
     # the attention kernel (same parameters, same maths): flax (Flax's einsum + softmax),
-    # xla or cudnn (jax.nn.dot_product_attention; cudnn: the fused flash kernel, GPU, bf16)
-    attention: Literal["flax", "xla", "cudnn"] = "flax"
+    # xla or cudnn (jax.nn.dot_product_attention; cudnn: the fused flash kernel, GPU, bf16),
+    # pallas (Pallas' fused flash kernel, Triton on a GPU, where there is no mask and the
+    # query count and head size are powers of two from 16, e.g. the RAM-PPO update's decoder
+    # under the static mask; XLA's kernel elsewhere)
+    attention: Literal["flax", "xla", "cudnn", "pallas"] = "flax"
     # the decoder's cross-attentions (same parameters, same maths): "project" the memory into
     # keys and values (flax, or cfg.attention's kernel), or "fold" the key and value
     # projections into the queries and the output (policy.FoldedAttention: with 16 queries
@@ -108,8 +111,9 @@ def check(cfg: ModelConfig) -> None:
     """Shape constraints, checked before anything is built."""
     from s2e_jax.config import ConfigError
 
-    if cfg.attention not in ("flax", "xla", "cudnn"):
-        raise ConfigError(f"model.attention={cfg.attention!r}: one of flax, xla, cudnn")
+    if cfg.attention not in ("flax", "xla", "cudnn", "pallas"):
+        raise ConfigError(f"model.attention={cfg.attention!r}: one of flax, xla, cudnn, "
+                          "pallas")
     if cfg.cross_attention not in ("project", "fold", "fold_ram"):
         raise ConfigError(f"model.cross_attention={cfg.cross_attention!r}: one of project, "
                           "fold, fold_ram")

@@ -190,18 +190,58 @@ class MLP(nn.Module):
         return x
 
 
+def _pow2(n: int) -> bool:
+    return n > 0 and n & (n - 1) == 0
+
+
+def pallas_supports(q: int, k: int, head_dim: int) -> bool:
+    """Whether :func:`pallas_attention` takes ``q`` queries, ``k`` keys and ``head_dim``
+    (Triton's tiles: powers of two from 16; one query block of at most 128, no more queries
+    than keys)."""
+    return _pow2(q) and 16 <= q <= 128 and q <= k and _pow2(head_dim) and head_dim >= 16
+
+
+def pallas_attention(query, key, value):
+    """Unmasked attention through Pallas' fused flash kernel (``jax.experimental.pallas.ops.
+    gpu.attention.mha``: Triton on a GPU, its interpreter elsewhere): ``[B, Q, H, D]``
+    queries, ``[B, K, H, D]`` keys and values -> ``[B, Q, H, D]``, the logits never
+    written to memory. The kernel's backward takes the queries and keys in the same number
+    of blocks, so both are one block: the keys padded to a power of two (``K = 91`` -> 128),
+    the padded ones masked through the kernel's segment ids (1 for a real key, 0 for a
+    pad; it reads the queries' ids from the same row, and its first ``Q <= K`` entries are
+    real keys). Shapes as :func:`pallas_supports`."""
+    from jax.experimental.pallas.ops.gpu.attention import BlockSizes, mha
+
+    b, q, _, d = query.shape
+    k = key.shape[1]
+    kp = 1 << (k - 1).bit_length()
+    seg = None
+    if kp != k:
+        pad = ((0, 0), (0, kp - k), (0, 0), (0, 0))
+        key, value = jp.pad(key, pad), jp.pad(value, pad)
+        seg = jp.broadcast_to((jp.arange(kp) < k).astype(jp.int32), (b, kp))
+    blocks = BlockSizes(block_q=q, block_k=min(kp, 128), block_q_dkv=q, block_kv_dkv=kp,
+                        block_q_dq=q, block_kv_dq=kp)
+    return mha(query, key, value, seg, sm_scale=d ** -0.5, block_sizes=blocks,
+               interpret=jax.default_backend() != "gpu")
+
+
 def attention(cfg: ModelConfig, num_heads: int, name: str) -> nn.MultiHeadDotProductAttention:
     """Multi-head attention with ``cfg.attention``'s kernel; the parameters do not depend on
     it (``flax``: Flax's einsum + softmax; ``xla`` / ``cudnn``: ``jax.nn.dot_product_attention``,
-    mask ``[B, 1, Q, K]``)."""
+    mask ``[B, 1, Q, K]``; ``pallas``: :func:`pallas_attention` where there is no mask and
+    the shapes suit it, XLA's kernel elsewhere)."""
     if cfg.attention == "flax":
         return nn.MultiHeadDotProductAttention(num_heads=num_heads, dtype=compute_dtype(cfg),
                                                name=name)
+    impl = "xla" if cfg.attention == "pallas" else cfg.attention
 
     def fn(query, key, value, mask=None, dtype=None):
         if mask is None:
-            return jax.nn.dot_product_attention(query, key, value,
-                                                implementation=cfg.attention)
+            if cfg.attention == "pallas" and pallas_supports(query.shape[1], key.shape[1],
+                                                             query.shape[3]):
+                return pallas_attention(query, key, value)
+            return jax.nn.dot_product_attention(query, key, value, implementation=impl)
         # cuDNN takes a mask only as a full [B, H, Q, K] bias, and then (training) only even
         # sequence lengths: pad Q and K / V by one where odd (padded keys masked out, a padded
         # query row masked as the last real one, then dropped), which leaves the outputs of
@@ -213,8 +253,7 @@ def attention(cfg: ModelConfig, num_heads: int, name: str) -> nn.MultiHeadDotPro
         query, key, value = seq(query, pq), seq(key, pk), seq(value, pk)
         mask = jp.pad(jp.broadcast_to(mask, (b, h, q, k)), ((0, 0), (0, 0), (0, 0), (0, pk)))
         mask = jp.pad(mask, ((0, 0), (0, 0), (0, pq), (0, 0)), mode="edge")
-        out = jax.nn.dot_product_attention(query, key, value, mask=mask,
-                                           implementation=cfg.attention)
+        out = jax.nn.dot_product_attention(query, key, value, mask=mask, implementation=impl)
         return out[:, :q]
 
     return nn.MultiHeadDotProductAttention(num_heads=num_heads, dtype=compute_dtype(cfg), name=name,
