@@ -167,13 +167,16 @@ def test_fused_attention_kernel_matches_flax(model_params):
     model, params = model_params
     modes = jp.array([0, 1, 2])
     a = jax.jit(model.apply)(params, _obs(), ANCHORS, modes)
-    fused = S2EPolicy(dataclasses.replace(CFG, attention="xla"))
-    b = jax.jit(fused.apply)(params, _obs(), ANCHORS, modes)
-    for k in ("logits", "mean", "log_std", "rho", "scale", "context"):
-        np.testing.assert_allclose(np.asarray(a[k]), np.asarray(b[k]), rtol=1e-5, atol=1e-5)
-    b3 = jax.jit(fused.apply)(params, _obs(), ANCHORS, jp.array([3, 3, 3]))
     a3 = jax.jit(model.apply)(params, _obs(), ANCHORS, jp.array([3, 3, 3]))
-    np.testing.assert_allclose(np.asarray(a3["mean"]), np.asarray(b3["mean"]), atol=1e-5)
+    # pallas: the encoder's masked self-attention (83 tokens) through the Pallas kernel
+    for kernel in ("xla", "pallas"):
+        fused = S2EPolicy(dataclasses.replace(CFG, attention=kernel))
+        b = jax.jit(fused.apply)(params, _obs(), ANCHORS, modes)
+        for k in ("logits", "mean", "log_std", "rho", "scale", "context"):
+            np.testing.assert_allclose(np.asarray(a[k]), np.asarray(b[k]), rtol=1e-5,
+                                       atol=1e-5, err_msg=f"{kernel} {k}")
+        b3 = jax.jit(fused.apply)(params, _obs(), ANCHORS, jp.array([3, 3, 3]))
+        np.testing.assert_allclose(np.asarray(a3["mean"]), np.asarray(b3["mean"]), atol=1e-5)
     with pytest.raises(ConfigError, match="bfloat16"):
         check(dataclasses.replace(CFG, attention="cudnn"))
     with pytest.raises(ConfigError, match="flax, xla, cudnn, pallas"):
@@ -270,6 +273,61 @@ def test_pallas_attention_matches_flax():
                 scale = max(1.0, own if dtype == "float32" else top)
                 np.testing.assert_allclose(np.asarray(x, np.float32) / scale,
                                            np.asarray(y, np.float32) / scale, atol=tol)
+
+
+def _kept(module, params, x, mask):
+    """Self-attention's sum over the kept rows (a masked row is read by no layer)."""
+    out = module.apply(params, x, x, mask=mask[:, None, None, :])
+    return (out * mask[..., None]).sum()
+
+
+def test_pallas_self_attention_with_a_key_mask_matches_flax():
+    """``model.attention=pallas`` in a self-attention with a key mask (the encoder's): the
+    mask through the kernel's segment ids, 91 tokens padded to 128 (and 16, none): the kept
+    rows' outputs and every gradient those rows give are Flax's with the same key mask,
+    in float32; the encoder layer takes that path."""
+    from s2e_jax.models import policy
+    from s2e_jax.models.policy import attention
+
+    assert policy.pallas_supports(91, 91, 16, self_attention=True)
+    assert not policy.pallas_supports(200, 200, 16, self_attention=True)
+    assert not policy.pallas_supports(16, 91, 16, self_attention=True)
+    rng = np.random.default_rng(1)
+    cfg_p = dataclasses.replace(CFG, attention="pallas")
+    for n in (91, 16):
+        x = jp.asarray(rng.normal(size=(2, n, CFG.d_model)), jp.float32)
+        mask = jp.asarray(rng.random((2, n)) < 0.7).at[:, 0].set(True)
+        ref = attention(CFG, CFG.heads, "a")
+        params = ref.init(jax.random.PRNGKey(2), x, x, mask=mask[:, None, None, :])
+        params = jax.tree.map(lambda p: p + 0.1 * jp.asarray(rng.normal(size=p.shape),
+                                                              p.dtype), params)
+        fused = attention(cfg_p, CFG.heads, "a", self_attention=True)
+        a = ref.apply(params, x, x, mask=mask[:, None, None, :])
+        b = fused.apply(params, x, x, mask=mask[:, None, None, :])
+        keep = np.asarray(mask)
+        np.testing.assert_allclose(np.asarray(a)[keep], np.asarray(b)[keep], atol=2e-5)
+        ga = jax.grad(_kept, argnums=(1, 2))(ref, params, x, mask)
+        gb = jax.grad(_kept, argnums=(1, 2))(fused, params, x, mask)
+        for u, v in zip(jax.tree.leaves(ga), jax.tree.leaves(gb), strict=True):
+            scale = max(1.0, float(np.abs(np.asarray(u)).max()))
+            np.testing.assert_allclose(np.asarray(u) / scale, np.asarray(v) / scale, atol=2e-5)
+    # the encoder layer's self-attention runs the kernel (91 tokens, goal tokens masked)
+    calls = []
+    real = policy.pallas_attention
+    def spy(q, k, v, key_mask=None):
+        calls.append(key_mask is not None)
+        return real(q, k, v, key_mask=key_mask)
+
+    layer = policy.EncoderLayer(cfg_p)
+    x = jp.asarray(rng.normal(size=(2, 91, CFG.d_model)), jp.float32)
+    mask = jp.ones((2, 91), bool).at[:, 80:].set(False)
+    p = layer.init(jax.random.PRNGKey(3), x, mask)
+    policy.pallas_attention = spy
+    try:
+        layer.apply(p, x, mask)
+    finally:
+        policy.pallas_attention = real
+    assert calls == [True]
 
 
 def test_folded_cross_attention_matches_flax():

@@ -64,9 +64,9 @@ class ModelConfig:
     ram: bool = False                    # residual attention module on every cross-attention
     # the attention kernel (same parameters, same maths): flax (Flax's einsum + softmax),
     # xla or cudnn (jax.nn.dot_product_attention; cudnn: the fused flash kernel, GPU, bf16),
-    # pallas (Pallas' fused flash kernel, Triton on a GPU, where there is no mask and the
-    # query count and head size are powers of two from 16, e.g. the RAM-PPO update's decoder
-    # under the static mask; XLA's kernel elsewhere)
+    # pallas (Pallas' fused flash kernel, Triton on a GPU, for the unmasked attentions and
+    # the encoder's key-masked self-attention whose shapes suit Triton's tiles: the decoder
+    # under the static mask, the encoder's 91 tokens padded to 128; XLA's kernel elsewhere)
     attention: Literal["flax", "xla", "cudnn", "pallas"] = "flax"
     # the decoder's cross-attentions (same parameters, same maths): "project" the memory into
     # keys and values (flax, or cfg.attention's kernel), or "fold" the key and value

@@ -194,53 +194,77 @@ def _pow2(n: int) -> bool:
     return n > 0 and n & (n - 1) == 0
 
 
-def pallas_supports(q: int, k: int, head_dim: int) -> bool:
+def pallas_supports(q: int, k: int, head_dim: int, self_attention: bool = False) -> bool:
     """Whether :func:`pallas_attention` takes ``q`` queries, ``k`` keys and ``head_dim``
-    (Triton's tiles: powers of two from 16; one query block of at most 128, no more queries
-    than keys)."""
-    return _pow2(q) and 16 <= q <= 128 and q <= k and _pow2(head_dim) and head_dim >= 16
+    (Triton's tiles: powers of two from 16; one block of at most 128 queries; a
+    cross-attention no more queries than keys, a self-attention ``q == k``, padded to a
+    power of two)."""
+    if not (_pow2(head_dim) and head_dim >= 16):
+        return False
+    if self_attention:
+        return q == k and 16 <= 1 << (k - 1).bit_length() <= 128
+    return _pow2(q) and 16 <= q <= 128 and q <= k
 
 
-def pallas_attention(query, key, value):
-    """Unmasked attention through Pallas' fused flash kernel (``jax.experimental.pallas.ops.
-    gpu.attention.mha``: Triton on a GPU, its interpreter elsewhere): ``[B, Q, H, D]``
-    queries, ``[B, K, H, D]`` keys and values -> ``[B, Q, H, D]``, the logits never
-    written to memory. The kernel's backward takes the queries and keys in the same number
-    of blocks, so both are one block: the keys padded to a power of two (``K = 91`` -> 128),
-    the padded ones masked through the kernel's segment ids (1 for a real key, 0 for a
-    pad; it reads the queries' ids from the same row, and its first ``Q <= K`` entries are
-    real keys). Shapes as :func:`pallas_supports`."""
+def pallas_attention(query, key, value, key_mask=None):
+    """Attention through Pallas' fused flash kernel (``jax.experimental.pallas.ops.gpu.
+    attention.mha``: Triton on a GPU, its interpreter elsewhere): ``[B, Q, H, D]`` queries,
+    ``[B, K, H, D]`` keys and values -> ``[B, Q, H, D]``; the logits never reach memory.
+
+    The kernel's backward takes the queries and keys in the same number of blocks, so both
+    are one block, the keys padded to a power of two (``K = 91`` -> 128) and masked through
+    the kernel's segment ids (a query attends to the keys of its own id; it reads the
+    queries' ids from the keys' row). Without ``key_mask`` (a cross-attention, ``Q <= K``):
+    1 for a real key, 0 for a pad, so the ``Q`` queries read the first, real, ids. With
+    ``key_mask [B, K]`` (a self-attention, the queries at the keys' positions): the mask's
+    tokens and the pads get 0, so a kept query attends to the kept keys only, exactly as
+    with a key mask; the masked and padded query rows (they attend among themselves) are
+    the ones no layer reads. Shapes as :func:`pallas_supports`."""
     from jax.experimental.pallas.ops.gpu.attention import BlockSizes, mha
 
     b, q, _, d = query.shape
     k = key.shape[1]
     kp = 1 << (k - 1).bit_length()
+    pad = ((0, 0), (0, kp - k), (0, 0), (0, 0))
     seg = None
-    if kp != k:
-        pad = ((0, 0), (0, kp - k), (0, 0), (0, 0))
-        key, value = jp.pad(key, pad), jp.pad(value, pad)
+    if key_mask is not None:
+        seg = jp.pad(key_mask.astype(jp.int32), ((0, 0), (0, kp - k)))
+        query = jp.pad(query, pad)
+    elif kp != k:
         seg = jp.broadcast_to((jp.arange(kp) < k).astype(jp.int32), (b, kp))
-    blocks = BlockSizes(block_q=q, block_k=min(kp, 128), block_q_dkv=q, block_kv_dkv=kp,
-                        block_q_dq=q, block_kv_dq=kp)
-    return mha(query, key, value, seg, sm_scale=d ** -0.5, block_sizes=blocks,
-               interpret=jax.default_backend() != "gpu")
+    if kp != k:
+        key, value = jp.pad(key, pad), jp.pad(value, pad)
+    qp = query.shape[1]
+    blocks = BlockSizes(block_q=qp, block_k=min(kp, 128), block_q_dkv=qp, block_kv_dkv=kp,
+                        block_q_dq=qp, block_kv_dq=kp)
+    out = mha(query, key, value, seg, sm_scale=d ** -0.5, block_sizes=blocks,
+              interpret=jax.default_backend() != "gpu")
+    return out[:, :q]
 
 
-def attention(cfg: ModelConfig, num_heads: int, name: str) -> nn.MultiHeadDotProductAttention:
+def attention(cfg: ModelConfig, num_heads: int, name: str,
+              self_attention: bool = False) -> nn.MultiHeadDotProductAttention:
     """Multi-head attention with ``cfg.attention``'s kernel; the parameters do not depend on
     it (``flax``: Flax's einsum + softmax; ``xla`` / ``cudnn``: ``jax.nn.dot_product_attention``,
-    mask ``[B, 1, Q, K]``; ``pallas``: :func:`pallas_attention` where there is no mask and
-    the shapes suit it, XLA's kernel elsewhere)."""
+    mask ``[B, 1, Q, K]``; ``pallas``: :func:`pallas_attention` for an unmasked attention,
+    or a ``self_attention`` with a key mask ``[B, 1, 1, K]``, whose shapes suit it; XLA's
+    kernel elsewhere)."""
     if cfg.attention == "flax":
         return nn.MultiHeadDotProductAttention(num_heads=num_heads, dtype=compute_dtype(cfg),
                                                name=name)
     impl = "xla" if cfg.attention == "pallas" else cfg.attention
 
     def fn(query, key, value, mask=None, dtype=None):
-        if mask is None:
-            if cfg.attention == "pallas" and pallas_supports(query.shape[1], key.shape[1],
-                                                             query.shape[3]):
+        q, k, d = query.shape[1], key.shape[1], query.shape[3]
+        if cfg.attention == "pallas":
+            if mask is None and pallas_supports(q, k, d):
                 return pallas_attention(query, key, value)
+            if (self_attention and mask is not None and mask.shape[1:3] == (1, 1)
+                    and pallas_supports(q, k, d, self_attention=True)):
+                return pallas_attention(query, key, value,
+                                        key_mask=jp.broadcast_to(mask[:, 0, 0],
+                                                                 (query.shape[0], k)))
+        if mask is None:
             return jax.nn.dot_product_attention(query, key, value, implementation=impl)
         # cuDNN takes a mask only as a full [B, H, Q, K] bias, and then (training) only even
         # sequence lengths: pad Q and K / V by one where odd (padded keys masked out, a padded
@@ -346,7 +370,7 @@ class EncoderLayer(nn.Module):
         # attended to downstream, so the model's outputs are the same either way.
         m = (mask[:, None, None, :] if c.attention != "flax"
              else mask[:, None, :, None] & mask[:, None, None, :])
-        h = attention(c, c.heads, "self_attn")(h, h, mask=m)
+        h = attention(c, c.heads, "self_attn", self_attention=True)(h, h, mask=m)
         x = x + h
         ff = MLP((c.ff_mult * c.d_model, c.d_model), compute_dtype(c), name="ff")
         h = ff(nn.LayerNorm(name="ln2")(x))
