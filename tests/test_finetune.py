@@ -231,13 +231,16 @@ def test_bfloat16_compute_keeps_float32_params_and_heads(exported, tmp_path):
     sp = finetune.Setup(dataclasses.replace(cfg32, attention="policy"))   # the export's
     assert sx.model_cfg.attention == "xla" and sp.model_cfg.attention == "flax"
     heads = {}
-    for name, s in (("xla", sx), ("flax", sp)):
+    # pallas: the encoder's masked self-attention through Pallas' kernel (its interpreter)
+    spl = finetune.Setup(dataclasses.replace(cfg32, attention="pallas"))
+    for name, s in (("xla", sx), ("flax", sp), ("pallas", spl)):
         memory, mask = s.rl.apply({"params": s32.params}, obs, goal, method=RLPolicy.encode)
         heads[name] = s.rl.apply({"params": s32.params}, memory, mask, s32.anchors,
                                  method=RLPolicy.heads)[0]
     assert not np.array_equal(np.asarray(heads["xla"].mean), np.asarray(heads["flax"].mean))
-    np.testing.assert_allclose(np.asarray(heads["xla"].mean), np.asarray(heads["flax"].mean),
-                               atol=1e-4)
+    for name in ("xla", "pallas"):
+        np.testing.assert_allclose(np.asarray(heads[name].mean),
+                                   np.asarray(heads["flax"].mean), atol=1e-4, err_msg=name)
     with pytest.raises(ConfigError, match="bfloat16"):
         finetune.Setup(dataclasses.replace(cfg32, attention="cudnn"))
     # memory_multiple=: masked padding tokens in the rollout's memory, the same heads (the
