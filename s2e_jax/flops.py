@@ -3,8 +3,9 @@
 An independent count for MFU, beside XLA's cost analysis (which, on GPU, undercounts fused
 convolutions). A multiply-add is 2 FLOPs; elementwise work, softmax and norms are left out
 (the usual MFU convention). Sub-jaxprs (jit, scan x length, remat, custom_vjp, cond: the
-largest branch) are walked. For training: ``train_flops = 3 x forward`` (the backward pass
-costs twice the forward's matmuls).
+largest branch, a Pallas kernel x its grid, padded blocks included) are walked. For
+training: ``train_flops = 3 x forward`` (the backward pass costs twice the forward's
+matmuls).
 """
 
 from __future__ import annotations
@@ -49,6 +50,9 @@ def _subjaxprs(eqn):
         return
     if eqn.primitive.name == "while":
         yield p["body_jaxpr"].jaxpr, 1      # trip count unknown: counted once
+        return
+    if eqn.primitive.name == "pallas_call":  # the kernel's body once per grid program
+        yield p["jaxpr"], math.prod(p["grid_mapping"].grid)
         return
     for v in p.values():
         if isinstance(v, jcore.ClosedJaxpr):

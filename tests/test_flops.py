@@ -25,3 +25,14 @@ def test_scan_and_jit_multiplicity():
     w = jp.zeros((4, 4))
     g = jax.jit(lambda x: jax.lax.scan(lambda c, _: (c @ w, None), x, None, length=5)[0])
     assert flops.count(g, jp.zeros((4, 4))) == 5 * 2 * 4 * 4 * 4
+
+
+def test_pallas_kernel_counts_once_per_grid_program():
+    """Pallas' flash attention (the model's ``attention=pallas``): per (batch, head) program
+    q k^T and p v over the padded keys, 2 x 2 x Q x K' x D each (K' = 128 for 91 keys)."""
+    from s2e_jax.models.policy import pallas_attention
+
+    b, q, h, d, k = 2, 16, 2, 16, 91
+    n = flops.count(pallas_attention, jp.zeros((b, q, h, d)), jp.zeros((b, k, h, d)),
+                    jp.zeros((b, k, h, d)))
+    assert n == b * h * 2 * (2 * q * 128 * d)
