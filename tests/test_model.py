@@ -183,19 +183,42 @@ def test_fused_attention_kernel_matches_flax(model_params):
         check(dataclasses.replace(CFG, attention="flash"))
 
 
+def _plain_sum(q, k, v, mask):
+    return (jax.nn.dot_product_attention(q, k, v, mask=mask, implementation="xla") ** 2).sum()
+
+
+def _even_sum(q, k, v, mask):
+    from s2e_jax.models.policy import even_masked_attention
+
+    return (even_masked_attention(q, k, v, mask, "xla") ** 2).sum()
+
+
 def test_fused_attention_pads_odd_lengths_and_keeps_the_real_rows():
-    """cuDNN takes a mask only at even sequence lengths: the kernel path pads Q and K / V by
-    one (padded keys masked, padded query rows dropped). Odd Q = 3 / K = 5 with a key mask
-    give Flax's outputs and input gradients; even lengths are not padded."""
+    """cuDNN takes a mask only at even sequence lengths: ``even_masked_attention`` (the
+    cudnn path) pads Q and K / V by one (padded keys masked, padded query rows dropped).
+    Run with XLA's kernel here: odd Q = 3 / K = 5 and even 4 / 6 with a key mask give the
+    unpadded kernel's outputs and input gradients; and the xla module (the mask passed as
+    it is) gives Flax's."""
     from s2e_jax.models.policy import attention
 
     rng = np.random.default_rng(0)
     cfg_x = dataclasses.replace(CFG, attention="xla")
+    h, dh = CFG.heads, CFG.d_model // CFG.heads
     for q_len, k_len in ((3, 5), (4, 6)):
-        q = jp.asarray(rng.normal(size=(2, q_len, CFG.d_model)), jp.float32)
-        kv = jp.asarray(rng.normal(size=(2, k_len, CFG.d_model)), jp.float32)
         keep = jp.asarray(rng.random((2, k_len)) < 0.6).at[:, 0].set(True)
         mask = keep[:, None, None, :]
+        qh = jp.asarray(rng.normal(size=(2, q_len, h, dh)), jp.float32)
+        kh = jp.asarray(rng.normal(size=(2, k_len, h, dh)), jp.float32)
+        vh = jp.asarray(rng.normal(size=(2, k_len, h, dh)), jp.float32)
+        np.testing.assert_allclose(np.asarray(_plain_sum(qh, kh, vh, mask)),
+                                   np.asarray(_even_sum(qh, kh, vh, mask)), rtol=1e-5)
+        ga = jax.grad(_plain_sum, argnums=(0, 1, 2))(qh, kh, vh, mask)
+        gb = jax.grad(_even_sum, argnums=(0, 1, 2))(qh, kh, vh, mask)
+        for a, b in zip(ga, gb, strict=True):
+            np.testing.assert_allclose(np.asarray(a), np.asarray(b), rtol=1e-4, atol=1e-5)
+
+        q = jp.asarray(rng.normal(size=(2, q_len, CFG.d_model)), jp.float32)
+        kv = jp.asarray(rng.normal(size=(2, k_len, CFG.d_model)), jp.float32)
         ref = attention(CFG, CFG.heads, "a")
         params = ref.init(jax.random.PRNGKey(1), q, kv, mask=mask)
         fused = attention(cfg_x, CFG.heads, "a")
@@ -203,11 +226,8 @@ def test_fused_attention_pads_odd_lengths_and_keeps_the_real_rows():
         b = fused.apply(params, q, kv, mask=mask)
         assert b.shape == (2, q_len, CFG.d_model)
         np.testing.assert_allclose(np.asarray(a), np.asarray(b), rtol=1e-5, atol=1e-5)
-        def total(x, m, p, kv, mask):
-            return m.apply(p, x, kv, mask=mask).sum()
-
-        ga = jax.grad(total)(q, ref, params, kv, mask)
-        gb = jax.grad(total)(q, fused, params, kv, mask)
+        ga = jax.grad(_total, argnums=2)(ref, params, q, kv, mask)
+        gb = jax.grad(_total, argnums=2)(fused, params, q, kv, mask)
         np.testing.assert_allclose(np.asarray(ga), np.asarray(gb), rtol=1e-4, atol=1e-5)
 
 

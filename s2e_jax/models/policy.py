@@ -242,6 +242,25 @@ def pallas_attention(query, key, value, key_mask=None):
     return out[:, :q]
 
 
+def even_masked_attention(query, key, value, mask, implementation: str):
+    """``jax.nn.dot_product_attention`` with a mask at even sequence lengths: cuDNN takes a
+    mask only as a full ``[B, H, Q, K]`` bias, and then (training) only even lengths. Pads
+    Q and K / V by one where odd (padded keys masked out, a padded query row masked as the
+    last real one, then dropped), which leaves the outputs of the real rows unchanged.
+    ``[B, Q, H, D]`` queries, ``[B, K, H, D]`` keys / values, mask broadcastable to
+    ``[B, H, Q, K]`` -> ``[B, Q, H, D]``."""
+    b, q, h, _ = query.shape
+    k = key.shape[1]
+    pq, pk = q % 2, k % 2
+    seq = lambda x, n: jp.pad(x, ((0, 0), (0, n), (0, 0), (0, 0)))
+    query, key, value = seq(query, pq), seq(key, pk), seq(value, pk)
+    mask = jp.pad(jp.broadcast_to(mask, (b, h, q, k)), ((0, 0), (0, 0), (0, 0), (0, pk)))
+    mask = jp.pad(mask, ((0, 0), (0, 0), (0, pq), (0, 0)), mode="edge")
+    out = jax.nn.dot_product_attention(query, key, value, mask=mask,
+                                       implementation=implementation)
+    return out[:, :q]
+
+
 def attention(cfg: ModelConfig, num_heads: int, name: str,
               self_attention: bool = False) -> nn.MultiHeadDotProductAttention:
     """Multi-head attention with ``cfg.attention``'s kernel; the parameters do not depend on
@@ -266,19 +285,10 @@ def attention(cfg: ModelConfig, num_heads: int, name: str,
                                                                  (query.shape[0], k)))
         if mask is None:
             return jax.nn.dot_product_attention(query, key, value, implementation=impl)
-        # cuDNN takes a mask only as a full [B, H, Q, K] bias, and then (training) only even
-        # sequence lengths: pad Q and K / V by one where odd (padded keys masked out, a padded
-        # query row masked as the last real one, then dropped), which leaves the outputs of
-        # the real rows unchanged.
-        b, q, h, _ = query.shape
-        k = key.shape[1]
-        pq, pk = q % 2, k % 2
-        seq = lambda x, n: jp.pad(x, ((0, 0), (0, n), (0, 0), (0, 0)))
-        query, key, value = seq(query, pq), seq(key, pk), seq(value, pk)
-        mask = jp.pad(jp.broadcast_to(mask, (b, h, q, k)), ((0, 0), (0, 0), (0, 0), (0, pk)))
-        mask = jp.pad(mask, ((0, 0), (0, 0), (0, pq), (0, 0)), mode="edge")
-        out = jax.nn.dot_product_attention(query, key, value, mask=mask, implementation=impl)
-        return out[:, :q]
+        if impl == "cudnn":
+            return even_masked_attention(query, key, value, mask, impl)
+        # XLA's kernel takes the mask as it is ([B, 1, 1, K] broadcasts): no padding
+        return jax.nn.dot_product_attention(query, key, value, mask=mask, implementation=impl)
 
     return nn.MultiHeadDotProductAttention(num_heads=num_heads, dtype=compute_dtype(cfg), name=name,
                                            attention_fn=fn)
