@@ -91,8 +91,8 @@ class FinetuneConfig:
     # compute dtype of the policy's transformer and CNN (parameters stay float32; the GMM
     # heads, log-probs and the critic compute in float32): "policy" keeps the export's
     dtype: Literal["policy", "float32", "bfloat16"] = "policy"
-    # the attention kernel (model.attention: flax / xla / cudnn; same parameters, the same
-    # maths up to float rounding): "policy" keeps the export's. xla by default: on an H200
+    # the attention kernel (model.attention: flax / xla / cudnn / pallas; same parameters,
+    # the same maths up to float rounding): "policy" keeps the export's. xla by default: on an H200
     # the `small` update 26.5 against 29.8 ms with flax's, the iteration 19.0k against 17.8k
     # env-steps/s (1.07x; BENCHMARKS.md, 2026-12-24)
     attention: Literal["policy", "flax", "xla", "cudnn", "pallas"] = "xla"

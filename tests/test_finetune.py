@@ -227,13 +227,12 @@ def test_bfloat16_compute_keeps_float32_params_and_heads(exported, tmp_path):
     np.testing.assert_allclose(np.asarray(jax.nn.softmax(g16.logits)),
                                np.asarray(jax.nn.softmax(g32.logits)), atol=0.05)
     # attention=: the kernel only (same parameters, same heads); cudnn needs bf16
-    sx = finetune.Setup(dataclasses.replace(cfg32, attention="xla"))
     sp = finetune.Setup(dataclasses.replace(cfg32, attention="policy"))   # the export's
-    assert sx.model_cfg.attention == "xla" and sp.model_cfg.attention == "flax"
+    assert s32.model_cfg.attention == "xla" and sp.model_cfg.attention == "flax"   # default
     heads = {}
     # pallas: the encoder's masked self-attention through Pallas' kernel (its interpreter)
     spl = finetune.Setup(dataclasses.replace(cfg32, attention="pallas"))
-    for name, s in (("xla", sx), ("flax", sp), ("pallas", spl)):
+    for name, s in (("xla", s32), ("flax", sp), ("pallas", spl)):
         memory, mask = s.rl.apply({"params": s32.params}, obs, goal, method=RLPolicy.encode)
         heads[name] = s.rl.apply({"params": s32.params}, memory, mask, s32.anchors,
                                  method=RLPolicy.heads)[0]
