@@ -92,10 +92,11 @@ class FinetuneConfig:
     # heads, log-probs and the critic compute in float32): "policy" keeps the export's
     dtype: Literal["policy", "float32", "bfloat16"] = "policy"
     # the attention kernel (model.attention: flax / xla / cudnn / pallas; same parameters,
-    # the same maths up to float rounding): "policy" keeps the export's. xla by default: on an H200
-    # the `small` update 26.5 against 29.8 ms with flax's, the iteration 19.0k against 17.8k
-    # env-steps/s (1.07x; BENCHMARKS.md, 2026-12-24)
-    attention: Literal["policy", "flax", "xla", "cudnn", "pallas"] = "xla"
+    # the same maths up to float rounding): "policy" keeps the export's. "auto": pallas on a
+    # GPU, xla elsewhere (Pallas' interpreter is slow). On an H200 the `small` iteration at 4k
+    # worlds: pallas 20.6k, xla 18.9k (the update 24.9 against 26.3 ms), flax 17.8k env-steps/s
+    # (BENCHMARKS.md, 2026-12-24)
+    attention: Literal["auto", "policy", "flax", "xla", "cudnn", "pallas"] = "auto"
     # model.cross_attention (the decoder's: project / fold, same parameters) for the rollout
     # and the update; "policy" keeps the export's
     cross_attention: Literal["policy", "project", "fold", "fold_ram"] = "policy"
@@ -146,7 +147,8 @@ class Setup:
         if cfg.dtype != "policy":
             self.model_cfg = dataclasses.replace(self.model_cfg, dtype=cfg.dtype)
         if cfg.attention != "policy":
-            self.model_cfg = dataclasses.replace(self.model_cfg, attention=cfg.attention)
+            self.model_cfg = dataclasses.replace(self.model_cfg,
+                                                 attention=resolve_attention(cfg.attention))
         if cfg.cross_attention != "policy":
             self.model_cfg = dataclasses.replace(self.model_cfg,
                                                  cross_attention=cfg.cross_attention)
@@ -237,6 +239,14 @@ class Action(NamedTuple):
     logp: jax.Array          # [B] joint log-prob of (mode, shape)
     log_q: jax.Array         # [B] log weight of the mode
     value: jax.Array         # [B] critic
+
+
+def resolve_attention(name: str) -> str:
+    """``FinetuneConfig.attention`` -> the model's kernel: ``auto`` is Pallas' fused kernel
+    on a GPU and XLA's elsewhere; any other name is itself."""
+    if name != "auto":
+        return name
+    return "pallas" if jax.default_backend() == "gpu" else "xla"
 
 
 def compute_memory(s: Setup, memory: jax.Array) -> jax.Array:

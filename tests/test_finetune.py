@@ -228,7 +228,8 @@ def test_bfloat16_compute_keeps_float32_params_and_heads(exported, tmp_path):
                                np.asarray(jax.nn.softmax(g32.logits)), atol=0.05)
     # attention=: the kernel only (same parameters, same heads); cudnn needs bf16
     sp = finetune.Setup(dataclasses.replace(cfg32, attention="policy"))   # the export's
-    assert s32.model_cfg.attention == "xla" and sp.model_cfg.attention == "flax"   # default
+    # the default, auto: XLA's kernel off a GPU (test_auto_attention_is_pallas_on_a_gpu)
+    assert s32.model_cfg.attention == "xla" and sp.model_cfg.attention == "flax"
     heads = {}
     # pallas: the encoder's masked self-attention through Pallas' kernel (its interpreter)
     spl = finetune.Setup(dataclasses.replace(cfg32, attention="pallas"))
@@ -336,3 +337,14 @@ def test_non_finite_minibatches_are_skipped_and_counted(exported, tmp_path):
     assert int(m["ppo/skipped_updates"]) == cfg.ppo.epochs        # once per epoch
     assert np.isfinite(float(m["ppo/loss"]))
     assert all(np.isfinite(np.asarray(x)).all() for x in jax.tree.leaves(params))
+
+
+def test_auto_attention_is_pallas_on_a_gpu(monkeypatch):
+    """``finetune.attention=auto`` (the default): Pallas' fused kernel on a GPU, XLA's on
+    this CPU (Pallas' interpreter is slow); a named kernel is itself."""
+    assert finetune.FinetuneConfig().attention == "auto"
+    assert finetune.resolve_attention("auto") == "xla"
+    monkeypatch.setattr(finetune.jax, "default_backend", lambda: "gpu")
+    assert finetune.resolve_attention("auto") == "pallas"
+    assert finetune.resolve_attention("flax") == "flax"
+
