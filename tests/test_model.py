@@ -250,9 +250,9 @@ def test_pallas_attention_matches_flax():
     rng = np.random.default_rng(0)
     calls = []
     real = policy.pallas_attention
-    def spy(q, k, v, valid=None):
+    def spy(q, k, v):
         calls.append(k.shape[1])
-        return real(q, k, v, valid=valid)
+        return real(q, k, v)
 
     for dtype, tol in (("float32", 2e-5), ("bfloat16", 3e-2)):
         cfg = dataclasses.replace(CFG, dtype=dtype)
@@ -334,9 +334,9 @@ def test_pallas_self_attention_with_a_key_mask_matches_flax():
     # the encoder layer's self-attention runs the kernel (91 tokens, goal tokens masked)
     calls = []
     real = policy.pallas_attention
-    def spy(q, k, v, key_mask=None, valid=None):
+    def spy(q, k, v, key_mask=None):
         calls.append(key_mask is not None)
-        return real(q, k, v, key_mask=key_mask, valid=valid)
+        return real(q, k, v, key_mask=key_mask)
 
     layer = policy.EncoderLayer(cfg_p)
     x = jp.asarray(rng.normal(size=(2, 91, CFG.d_model)), jp.float32)
@@ -348,62 +348,6 @@ def test_pallas_self_attention_with_a_key_mask_matches_flax():
     finally:
         policy.pallas_attention = real
     assert calls == [True]
-
-
-def _decoded(model, params, memory, anchors):
-    out, q = model.apply(params, memory, None, anchors, method=S2EPolicy.decode)
-    return (out["mean"] ** 2).sum() + (out["logits"] ** 2).sum() + out["scale"].sum() + q.sum()
-
-
-def test_pallas_decoder_pads_the_memory_once():
-    """``model.attention=pallas`` without a key mask (the RL static mask): the decoder pads
-    the memory once (91 -> 128 tokens, ``pad_memory``), so every cross-attention, frozen
-    and RAM, gets keys 128 long out of its projections and masks the last 37 in the
-    kernel; the decoder's predictions and every gradient (parameters, memory) are Flax's
-    on the unpadded memory, in float32. Without the kernel, or with a key mask, nothing is
-    padded."""
-    from s2e_jax.models import policy
-
-    rng = np.random.default_rng(4)
-    cfg = dataclasses.replace(CFG, num_anchors=16, ram=True)
-    anchors = jp.asarray(rng.normal(size=(16, 2)), jp.float32)
-    memory = jp.asarray(rng.normal(size=(2, 91, CFG.d_model)), jp.float32)
-    ref = S2EPolicy(cfg)
-    params = ref.init(jax.random.PRNGKey(5), memory, None, anchors, method=S2EPolicy.decode)
-    # every weight non-zero (RAM's gates start at zero)
-    params = jax.tree.map(lambda p: p + 0.1 * jp.asarray(rng.normal(size=p.shape), p.dtype),
-                          params)
-    cfg_p = dataclasses.replace(cfg, attention="pallas")
-    padded, valid = policy.pad_memory(cfg_p, memory, 16)
-    assert padded.shape == (2, 128, CFG.d_model) and valid == 91
-    assert not np.asarray(padded[:, 91:]).any()
-    assert policy.pad_memory(cfg, memory, 16)[1] is None                # flax: no padding
-    assert policy.pad_memory(cfg_p, memory, 4)[1] is None               # 4 queries: XLA's
-    assert policy.pad_memory(cfg_p, memory[:, :64], 16)[1] is None      # a power of two
-    fused = S2EPolicy(cfg_p)
-    calls = []
-    real = policy.pallas_attention
-    def spy(q, k, v, key_mask=None, valid=None):
-        calls.append((q.shape[1], k.shape[1], valid))
-        return real(q, k, v, key_mask=key_mask, valid=valid)
-
-    policy.pallas_attention = spy
-    try:
-        b = fused.apply(params, memory, None, anchors, method=S2EPolicy.decode)
-        gb = jax.grad(_decoded, argnums=(1, 2))(fused, params, memory, anchors)
-    finally:
-        policy.pallas_attention = real
-    cross = [c for c in calls if c[1] != 16]
-    # forward, then the gradient's forward: 2 layers x (frozen + RAM) each
-    assert cross == [(16, 128, 91)] * (2 * 2 * CFG.decoder_layers), calls
-    a = ref.apply(params, memory, None, anchors, method=S2EPolicy.decode)
-    ga = jax.grad(_decoded, argnums=(1, 2))(ref, params, memory, anchors)
-    for x, y in zip(jax.tree.leaves(a), jax.tree.leaves(b), strict=True):
-        np.testing.assert_allclose(np.asarray(x), np.asarray(y), rtol=2e-5, atol=2e-5)
-    assert gb[1].shape == memory.shape
-    for x, y in zip(jax.tree.leaves(ga), jax.tree.leaves(gb), strict=True):
-        scale = max(1.0, float(np.abs(np.asarray(x)).max()))
-        np.testing.assert_allclose(np.asarray(x) / scale, np.asarray(y) / scale, atol=2e-5)
 
 
 def test_folded_cross_attention_matches_flax():

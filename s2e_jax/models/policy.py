@@ -206,7 +206,7 @@ def pallas_supports(q: int, k: int, head_dim: int, self_attention: bool = False)
     return _pow2(q) and 16 <= q <= 128 and q <= k
 
 
-def pallas_attention(query, key, value, key_mask=None, valid=None):
+def pallas_attention(query, key, value, key_mask=None):
     """Attention through Pallas' fused flash kernel (``jax.experimental.pallas.ops.gpu.
     attention.mha``: Triton on a GPU, its interpreter elsewhere): ``[B, Q, H, D]`` queries,
     ``[B, K, H, D]`` keys and values -> ``[B, Q, H, D]``; the logits never reach memory.
@@ -219,22 +219,19 @@ def pallas_attention(query, key, value, key_mask=None, valid=None):
     ``key_mask [B, K]`` (a self-attention, the queries at the keys' positions): the mask's
     tokens and the pads get 0, so a kept query attends to the kept keys only, exactly as
     with a key mask; the masked and padded query rows (they attend among themselves) are
-    the ones no layer reads. ``valid`` (a cross-attention): only the first ``valid`` keys
-    are real, the rest padding the caller added once for every layer (:func:`pad_memory`),
-    masked alike. Shapes as :func:`pallas_supports`."""
+    the ones no layer reads. Shapes as :func:`pallas_supports`."""
     from jax.experimental.pallas.ops.gpu.attention import BlockSizes, mha
 
     b, q, _, d = query.shape
     k = key.shape[1]
     kp = 1 << (k - 1).bit_length()
-    n = k if valid is None else valid
     pad = ((0, 0), (0, kp - k), (0, 0), (0, 0))
     seg = None
     if key_mask is not None:
         seg = jp.pad(key_mask.astype(jp.int32), ((0, 0), (0, kp - k)))
         query = jp.pad(query, pad)
-    elif kp != n:
-        seg = jp.broadcast_to((jp.arange(kp) < n).astype(jp.int32), (b, kp))
+    elif kp != k:
+        seg = jp.broadcast_to((jp.arange(kp) < k).astype(jp.int32), (b, kp))
     if kp != k:
         key, value = jp.pad(key, pad), jp.pad(value, pad)
     qp = query.shape[1]
@@ -264,48 +261,28 @@ def even_masked_attention(query, key, value, mask, implementation: str):
     return out[:, :q]
 
 
-def pad_memory(cfg: ModelConfig, memory: jax.Array, queries: int):
-    """``(memory, valid)``: with ``cfg.attention=pallas`` and a memory without a key mask
-    (the static mask) whose length is no power of two, the memory zero-padded once to the
-    kernel's block (``[B, N, d]`` -> ``[B, N', d]``, N' the next power of two) and
-    ``valid = N``, so that every decoder cross-attention's keys and values come out of their
-    projections padded (Pallas' ``mha`` takes whole blocks) instead of each being copied to
-    N' tokens (the copies were 12% of a RAM-PPO iteration's device time on an H200); the
-    pads are masked in the kernel. Else ``(memory, None)``. The projections of the pads are
-    wasted work (91 -> 128 tokens: 40% more), cheaper than the copies."""
-    n = memory.shape[1]
-    npad = 1 << (n - 1).bit_length()
-    if (cfg.attention != "pallas" or cfg.cross_attention != "project" or npad == n
-            or not pallas_supports(queries, npad, cfg.d_model // cfg.heads)):
-        return memory, None
-    return jp.pad(memory, ((0, 0), (0, npad - n), (0, 0))), n
-
-
-def attention(cfg: ModelConfig, num_heads: int, name: str, self_attention: bool = False,
-              valid: int | None = None) -> nn.MultiHeadDotProductAttention:
+def attention(cfg: ModelConfig, num_heads: int, name: str,
+              self_attention: bool = False) -> nn.MultiHeadDotProductAttention:
     """Multi-head attention with ``cfg.attention``'s kernel; the parameters do not depend on
     it (``flax``: Flax's einsum + softmax; ``xla`` / ``cudnn``: ``jax.nn.dot_product_attention``,
     mask ``[B, 1, Q, K]``; ``pallas``: :func:`pallas_attention` for an unmasked attention,
     or a ``self_attention`` with a key mask ``[B, 1, 1, K]``, whose shapes suit it; XLA's
-    kernel elsewhere). ``valid``: only the first ``valid`` keys are real (:func:`pad_memory`;
-    an unmasked attention)."""
-    if cfg.attention == "flax" and valid is None:
+    kernel elsewhere)."""
+    if cfg.attention == "flax":
         return nn.MultiHeadDotProductAttention(num_heads=num_heads, dtype=compute_dtype(cfg),
                                                name=name)
-    impl = "xla" if cfg.attention in ("pallas", "flax") else cfg.attention
+    impl = "xla" if cfg.attention == "pallas" else cfg.attention
 
     def fn(query, key, value, mask=None, dtype=None):
         q, k, d = query.shape[1], key.shape[1], query.shape[3]
         if cfg.attention == "pallas":
             if mask is None and pallas_supports(q, k, d):
-                return pallas_attention(query, key, value, valid=valid)
+                return pallas_attention(query, key, value)
             if (self_attention and mask is not None and mask.shape[1:3] == (1, 1)
                     and pallas_supports(q, k, d, self_attention=True)):
                 return pallas_attention(query, key, value,
                                         key_mask=jp.broadcast_to(mask[:, 0, 0],
                                                                  (query.shape[0], k)))
-        if valid is not None:   # the pads as masked keys, for any other kernel
-            mask = (jp.arange(k) < valid)[None, None, None, :]
         if mask is None:
             return jax.nn.dot_product_attention(query, key, value, implementation=impl)
         if impl == "cudnn":
@@ -370,14 +347,12 @@ class CrossAttention(nn.Module):
     ram: bool = False
 
     @nn.compact
-    def __call__(self, q, memory, mask, valid=None):
+    def __call__(self, q, memory, mask):
         m = None if mask is None else mask[:, None, None, :]
         form = self.cfg.cross_attention
         if form == "fold" or (form == "fold_ram" and self.ram):
-            if valid is not None:       # pad_memory pads for "project" only; kept general
-                m = (jp.arange(memory.shape[1]) < valid)[None, None, None, :]
             return FoldedAttention(self.cfg, self.cfg.heads, name="attn")(q, memory, m)
-        return attention(self.cfg, self.cfg.heads, "attn", valid=valid)(q, memory, mask=m)
+        return attention(self.cfg, self.cfg.heads, "attn")(q, memory, mask=m)
 
 
 class ResidualCrossAttention(nn.Module):
@@ -386,10 +361,10 @@ class ResidualCrossAttention(nn.Module):
     cfg: ModelConfig
 
     @nn.compact
-    def __call__(self, q, memory, mask, valid=None):
+    def __call__(self, q, memory, mask):
         d = self.cfg.d_model
         zin = nn.Dense(d, kernel_init=nn.initializers.zeros, name="gate_in")(q)
-        out = CrossAttention(self.cfg, ram=True, name="cross_attn")(zin, memory, mask, valid)
+        out = CrossAttention(self.cfg, ram=True, name="cross_attn")(zin, memory, mask)
         return nn.Dense(d, kernel_init=nn.initializers.zeros, name="gate_out")(out)
 
 
@@ -413,21 +388,17 @@ class EncoderLayer(nn.Module):
 
 
 class DecoderLayer(nn.Module):
-    """Anchor queries ``[B, M, d]``: self-attention, cross-attention to ``memory [B, N, d]``
-    (key mask ``[B, N]`` or None; ``valid``: only the first ``valid`` tokens are real, see
-    :func:`pad_memory`) plus its RAM branch, MLP."""
-
     cfg: ModelConfig
 
     @nn.compact
-    def __call__(self, q, memory, mask, valid=None):
+    def __call__(self, q, memory, mask):
         c = self.cfg
         h = nn.LayerNorm(name="ln1")(q)
         q = q + attention(c, c.heads, "self_attn")(h, h)
         h = nn.LayerNorm(name="ln2")(q)
-        cross = CrossAttention(c, name="cross_attn")(h, memory, mask, valid)
+        cross = CrossAttention(c, name="cross_attn")(h, memory, mask)
         if c.ram:
-            cross = cross + ResidualCrossAttention(c, name="ram")(h, memory, mask, valid)
+            cross = cross + ResidualCrossAttention(c, name="ram")(h, memory, mask)
         q = q + cross
         ff = MLP((c.ff_mult * c.d_model, c.d_model), compute_dtype(c), name="ff")
         h = ff(nn.LayerNorm(name="ln3")(q))
@@ -565,12 +536,9 @@ class S2EPolicy(nn.Module):
         # the queries' residual stream stays float32 when the memory comes in bf16 (the RL
         # rollout stores it so; every attention casts it to the compute dtype anyway)
         q = q.astype(jp.promote_types(memory.dtype, jp.float32))
-        valid = None
-        if mask is None:                  # pallas: the memory padded once for every layer
-            memory, valid = pad_memory(self.cfg, memory, anchors.shape[0])
         outs = []
         for layer, head, norm in zip(self.dec, self.heads, self.dec_norms, strict=True):
-            q = layer(q, memory, mask, valid)
+            q = layer(q, memory, mask)
             outs.append(head(norm(q), anchors))
         return {k: jp.stack([o[k] for o in outs]) for k in outs[0]}, q
 
