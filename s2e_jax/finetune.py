@@ -93,7 +93,8 @@ class FinetuneConfig:
     dtype: Literal["policy", "float32", "bfloat16"] = "policy"
     # the attention kernel (model.attention: flax / xla / cudnn / pallas; same parameters,
     # the same maths up to float rounding): "policy" keeps the export's. "auto": pallas on a
-    # GPU, xla elsewhere (Pallas' interpreter is slow). On an H200 the `small` iteration at 4k
+    # single GPU, xla elsewhere (Pallas' interpreter is slow; XLA does not partition a Pallas
+    # call over several devices). On an H200 the `small` iteration at 4k
     # worlds: pallas 20.6k, xla 18.9k (the update 24.9 against 26.3 ms), flax 17.8k env-steps/s
     # (BENCHMARKS.md, 2026-12-24)
     attention: Literal["auto", "policy", "flax", "xla", "cudnn", "pallas"] = "auto"
@@ -243,10 +244,12 @@ class Action(NamedTuple):
 
 def resolve_attention(name: str) -> str:
     """``FinetuneConfig.attention`` -> the model's kernel: ``auto`` is Pallas' fused kernel
-    on a GPU and XLA's elsewhere; any other name is itself."""
+    on a single GPU and XLA's elsewhere (several devices too: XLA's partitioner does not
+    split a Pallas call over the sharded worlds, it would gather every operand onto each
+    device, jax-ml/jax#19748); any other name is itself."""
     if name != "auto":
         return name
-    return "pallas" if jax.default_backend() == "gpu" else "xla"
+    return "pallas" if jax.default_backend() == "gpu" and jax.device_count() == 1 else "xla"
 
 
 def compute_memory(s: Setup, memory: jax.Array) -> jax.Array:
