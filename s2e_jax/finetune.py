@@ -97,7 +97,7 @@ class FinetuneConfig:
     # call over several devices). On an H200 the `small` iteration at 4k
     # worlds: pallas 20.6k, xla 18.9k (the update 24.9 against 26.3 ms), flax 17.8k env-steps/s
     # (BENCHMARKS.md, 2026-12-24)
-    attention: Literal["auto", "policy", "flax", "xla", "cudnn", "pallas"] = "auto"
+    attention: Literal["auto", "policy", "flax", "xla", "cudnn", "pallas", "pallas_block"] = "auto"
     # model.cross_attention (the decoder's: project / fold, same parameters) for the rollout
     # and the update; "policy" keeps the export's
     cross_attention: Literal["policy", "project", "fold", "fold_ram"] = "policy"

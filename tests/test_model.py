@@ -168,8 +168,9 @@ def test_fused_attention_kernel_matches_flax(model_params):
     modes = jp.array([0, 1, 2])
     a = jax.jit(model.apply)(params, _obs(), ANCHORS, modes)
     a3 = jax.jit(model.apply)(params, _obs(), ANCHORS, jp.array([3, 3, 3]))
-    # pallas: the encoder's masked self-attention (83 tokens) through the Pallas kernel
-    for kernel in ("xla", "pallas"):
+    # pallas: the encoder's masked self-attention (83 tokens) through the Pallas kernel;
+    # pallas_block: every attention (the decoder's 4 queries, masked goal tokens) through ours
+    for kernel in ("xla", "pallas", "pallas_block"):
         fused = S2EPolicy(dataclasses.replace(CFG, attention=kernel))
         b = jax.jit(fused.apply)(params, _obs(), ANCHORS, modes)
         for k in ("logits", "mean", "log_std", "rho", "scale", "context"):
@@ -348,6 +349,62 @@ def test_pallas_self_attention_with_a_key_mask_matches_flax():
     finally:
         policy.pallas_attention = real
     assert calls == [True]
+
+
+def test_pallas_block_attention_matches_flax():
+    """``model.attention=pallas_block`` (our one-tile Pallas kernel, its interpreter on the
+    CPU; partial tiles masked in the kernel, nothing padded): Flax's outputs and gradients
+    (inputs, every parameter, non-zero biases) with the same parameters, for 16 queries
+    against 91 keys, 4 against 91 and a self-attention over 91 tokens with a key mask in
+    float32, 16 against 91 in bf16; the kernel runs in each (a spy counts it)."""
+    from s2e_jax.models import block_attention
+    from s2e_jax.models.policy import attention
+
+    assert block_attention.supports(16, 91, 16) and block_attention.supports(128, 128, 32)
+    assert not block_attention.supports(16, 129, 16) and not block_attention.supports(16, 91, 24)
+    rng = np.random.default_rng(6)
+    calls = []
+    real = block_attention.block_attention
+    def spy(q, k, v, key_mask=None):
+        calls.append((q.shape[1], k.shape[1], key_mask is not None))
+        return real(q, k, v, key_mask)
+
+    cases = {"float32": ((16, 91, False), (4, 91, False), (91, 91, True)),
+             "bfloat16": ((16, 91, False),)}
+    for dtype, tol in (("float32", 2e-5), ("bfloat16", 3e-2)):
+        cfg = dataclasses.replace(CFG, dtype=dtype)
+        cfg_p = dataclasses.replace(cfg, attention="pallas_block")
+        for q_len, k_len, masked in cases[dtype]:
+            q = jp.asarray(rng.normal(size=(2, q_len, CFG.d_model)), jp.float32)
+            kv = q if q_len == k_len == 91 else jp.asarray(
+                rng.normal(size=(2, k_len, CFG.d_model)), jp.float32)
+            mask = None
+            if masked:
+                mask = jp.asarray(rng.random((2, k_len)) < 0.6).at[:, 0].set(True)[:, None,
+                                                                                   None, :]
+            ref = attention(cfg, CFG.heads, "a")
+            params = ref.init(jax.random.PRNGKey(1), q, kv, mask=mask)
+            params = jax.tree.map(lambda x: x + 0.1 * jp.asarray(rng.normal(size=x.shape),
+                                                                  x.dtype), params)
+            fused = attention(cfg_p, CFG.heads, "a")
+            n0 = len(calls)
+            block_attention.block_attention = spy
+            try:
+                b = fused.apply(params, q, kv, mask=mask)
+                gb = jax.grad(_total, argnums=(1, 2))(fused, params, q, kv, mask)
+            finally:
+                block_attention.block_attention = real
+            assert calls[n0:] == [(q_len, k_len, masked)] * 2, calls[n0:]
+            a = ref.apply(params, q, kv, mask=mask)
+            ga = jax.grad(_total, argnums=(1, 2))(ref, params, q, kv, mask)
+            np.testing.assert_allclose(np.asarray(a, np.float32), np.asarray(b, np.float32),
+                                       rtol=tol, atol=tol)
+            top = max(float(np.abs(np.asarray(x, np.float32)).max()) for x in jax.tree.leaves(ga))
+            for x, y in zip(jax.tree.leaves(ga), jax.tree.leaves(gb), strict=True):
+                own = float(np.abs(np.asarray(x, np.float32)).max())
+                scale = max(1.0, own if dtype == "float32" else top)
+                np.testing.assert_allclose(np.asarray(x, np.float32) / scale,
+                                           np.asarray(y, np.float32) / scale, atol=tol)
 
 
 def test_folded_cross_attention_matches_flax():

@@ -67,7 +67,10 @@ class ModelConfig:
     # pallas (Pallas' fused flash kernel, Triton on a GPU, for the unmasked attentions and
     # the encoder's key-masked self-attention whose shapes suit Triton's tiles: the decoder
     # under the static mask, the encoder's 91 tokens padded to 128; XLA's kernel elsewhere)
-    attention: Literal["flax", "xla", "cudnn", "pallas"] = "flax"
+    # pallas_block (ours, s2e_jax/models/block_attention.py: one tile per sequence of up to
+    # 128, partial tiles masked in the kernel, no padded copies; every attention without a
+    # mask or with a key mask)
+    attention: Literal["flax", "xla", "cudnn", "pallas", "pallas_block"] = "flax"
     # the decoder's cross-attentions (same parameters, same maths): "project" the memory into
     # keys and values (flax, or cfg.attention's kernel), or "fold" the key and value
     # projections into the queries and the output (policy.FoldedAttention: with 16 queries
@@ -111,9 +114,9 @@ def check(cfg: ModelConfig) -> None:
     """Shape constraints, checked before anything is built."""
     from s2e_jax.config import ConfigError
 
-    if cfg.attention not in ("flax", "xla", "cudnn", "pallas"):
+    if cfg.attention not in ("flax", "xla", "cudnn", "pallas", "pallas_block"):
         raise ConfigError(f"model.attention={cfg.attention!r}: one of flax, xla, cudnn, "
-                          "pallas")
+                          "pallas, pallas_block")
     if cfg.cross_attention not in ("project", "fold", "fold_ram"):
         raise ConfigError(f"model.cross_attention={cfg.cross_attention!r}: one of project, "
                           "fold, fold_ram")

@@ -29,6 +29,7 @@ import jax.numpy as jp
 from flax import linen as nn
 
 from s2e_jax.config import ConfigError
+from s2e_jax.models import block_attention
 from s2e_jax.models.config import GoalMode, ModelConfig, _packaged_hint
 from s2e_jax.models.efficientnet import EfficientNetLite0, load_params
 
@@ -267,14 +268,21 @@ def attention(cfg: ModelConfig, num_heads: int, name: str,
     it (``flax``: Flax's einsum + softmax; ``xla`` / ``cudnn``: ``jax.nn.dot_product_attention``,
     mask ``[B, 1, Q, K]``; ``pallas``: :func:`pallas_attention` for an unmasked attention,
     or a ``self_attention`` with a key mask ``[B, 1, 1, K]``, whose shapes suit it; XLA's
-    kernel elsewhere)."""
+    kernel elsewhere; ``pallas_block``: :mod:`s2e_jax.models.block_attention` for every
+    attention without a mask or with a key mask, up to 128 queries and keys)."""
     if cfg.attention == "flax":
         return nn.MultiHeadDotProductAttention(num_heads=num_heads, dtype=compute_dtype(cfg),
                                                name=name)
-    impl = "xla" if cfg.attention == "pallas" else cfg.attention
+    impl = "xla" if cfg.attention in ("pallas", "pallas_block") else cfg.attention
 
     def fn(query, key, value, mask=None, dtype=None):
         q, k, d = query.shape[1], key.shape[1], query.shape[3]
+        if cfg.attention == "pallas_block" and block_attention.supports(q, k, d):
+            if mask is None:
+                return block_attention.block_attention(query, key, value)
+            if mask.shape[1:3] == (1, 1):          # a key mask [B, 1, 1, K]
+                keys = jp.broadcast_to(mask[:, 0, 0], (query.shape[0], k))
+                return block_attention.block_attention(query, key, value, keys)
         if cfg.attention == "pallas":
             if mask is None and pallas_supports(q, k, d):
                 return pallas_attention(query, key, value)
