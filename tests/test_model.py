@@ -236,6 +236,46 @@ def _total(module, params, q, kv, mask):
     return module.apply(params, q, kv, mask=mask).sum()
 
 
+def _attention_case(rng, cfg, q_len, k_len, masked, self_attention=False):
+    """Inputs ``q [2, Q, d]``, ``kv [2, K, d]`` (``kv = q`` for a self-attention), a key
+    mask ``[2, 1, 1, K]`` or None, and Flax's attention with its parameters, every one
+    shifted off its initial value (non-zero biases, so that their gradients count too)."""
+    q = jp.asarray(rng.normal(size=(2, q_len, CFG.d_model)), jp.float32)
+    kv = q if self_attention else jp.asarray(rng.normal(size=(2, k_len, CFG.d_model)),
+                                             jp.float32)
+    mask = None
+    if masked:
+        mask = jp.asarray(rng.random((2, k_len)) < 0.6).at[:, 0].set(True)[:, None, None, :]
+    ref = _flax_attention(cfg)
+    params = ref.init(jax.random.PRNGKey(1), q, kv, mask=mask)
+    params = jax.tree.map(lambda x: x + 0.1 * jp.asarray(rng.normal(size=x.shape), x.dtype),
+                          params)
+    return q, kv, mask, ref, params
+
+
+def _flax_attention(cfg):
+    from s2e_jax.models.policy import attention
+
+    return attention(cfg, CFG.heads, "a")
+
+
+def _assert_matches_flax(ref, params, q, kv, mask, b, gb, dtype, tol):
+    """The fused kernel's outputs ``b`` and gradients ``gb`` (parameters, keys / values)
+    against Flax's: per leaf in float32; in bf16 against the largest gradient (the key
+    bias's true gradient is zero, a softmax ignores a shift: bf16 leaves it rounding)."""
+    a = ref.apply(params, q, kv, mask=mask)
+    ga = jax.grad(_total, argnums=(1, 2))(ref, params, q, kv, mask)
+    assert b.shape == a.shape == q.shape
+    np.testing.assert_allclose(np.asarray(a, np.float32), np.asarray(b, np.float32),
+                               rtol=tol, atol=tol)
+    top = max(float(np.abs(np.asarray(x, np.float32)).max()) for x in jax.tree.leaves(ga))
+    for x, y in zip(jax.tree.leaves(ga), jax.tree.leaves(gb), strict=True):
+        own = float(np.abs(np.asarray(x, np.float32)).max())
+        scale = max(1.0, own if dtype == "float32" else top)
+        np.testing.assert_allclose(np.asarray(x, np.float32) / scale,
+                                   np.asarray(y, np.float32) / scale, atol=tol)
+
+
 def test_pallas_attention_matches_flax():
     """``model.attention=pallas`` (Pallas' fused flash kernel; its interpreter on the CPU):
     Flax's outputs and gradients (inputs, every parameter) with the same parameters, for 16
@@ -260,17 +300,7 @@ def test_pallas_attention_matches_flax():
         cfg_p = dataclasses.replace(cfg, attention="pallas")
         for q_len, k_len, masked in ((16, 16, False), (16, 91, False), (16, 91, True),
                                      (4, 91, False)):
-            q = jp.asarray(rng.normal(size=(2, q_len, CFG.d_model)), jp.float32)
-            kv = jp.asarray(rng.normal(size=(2, k_len, CFG.d_model)), jp.float32)
-            mask = None
-            if masked:
-                mask = jp.asarray(rng.random((2, k_len)) < 0.6).at[:, 0].set(True)[:, None,
-                                                                                   None, :]
-            ref = attention(cfg, CFG.heads, "a")
-            params = ref.init(jax.random.PRNGKey(1), q, kv, mask=mask)
-            # non-zero biases, so that their gradients count too
-            params = jax.tree.map(lambda x: x + 0.1 * jp.asarray(rng.normal(size=x.shape),
-                                                                  x.dtype), params)
+            q, kv, mask, ref, params = _attention_case(rng, cfg, q_len, k_len, masked)
             fused = attention(cfg_p, CFG.heads, "a")
             n0 = len(calls)
             policy.pallas_attention = spy
@@ -281,19 +311,7 @@ def test_pallas_attention_matches_flax():
                 policy.pallas_attention = real
             # the kernel runs exactly where it should: unmasked, 16 queries
             assert (len(calls) > n0) == (q_len == 16 and not masked), (q_len, k_len, masked)
-            a = ref.apply(params, q, kv, mask=mask)
-            ga = jax.grad(_total, argnums=(1, 2))(ref, params, q, kv, mask)
-            assert b.shape == a.shape == (2, q_len, CFG.d_model)
-            np.testing.assert_allclose(np.asarray(a, np.float32), np.asarray(b, np.float32),
-                                       rtol=tol, atol=tol)
-            top = max(float(np.abs(np.asarray(x, np.float32)).max()) for x in jax.tree.leaves(ga))
-            for x, y in zip(jax.tree.leaves(ga), jax.tree.leaves(gb), strict=True):
-                # per leaf in float32; in bf16 against the largest gradient (the key bias's
-                # true gradient is zero, a softmax ignores a shift: bf16 leaves it rounding)
-                own = float(np.abs(np.asarray(x, np.float32)).max())
-                scale = max(1.0, own if dtype == "float32" else top)
-                np.testing.assert_allclose(np.asarray(x, np.float32) / scale,
-                                           np.asarray(y, np.float32) / scale, atol=tol)
+            _assert_matches_flax(ref, params, q, kv, mask, b, gb, dtype, tol)
 
 
 def _kept(module, params, x, mask):
@@ -375,17 +393,8 @@ def test_pallas_block_attention_matches_flax():
         cfg = dataclasses.replace(CFG, dtype=dtype)
         cfg_p = dataclasses.replace(cfg, attention="pallas_block")
         for q_len, k_len, masked in cases[dtype]:
-            q = jp.asarray(rng.normal(size=(2, q_len, CFG.d_model)), jp.float32)
-            kv = q if q_len == k_len == 91 else jp.asarray(
-                rng.normal(size=(2, k_len, CFG.d_model)), jp.float32)
-            mask = None
-            if masked:
-                mask = jp.asarray(rng.random((2, k_len)) < 0.6).at[:, 0].set(True)[:, None,
-                                                                                   None, :]
-            ref = attention(cfg, CFG.heads, "a")
-            params = ref.init(jax.random.PRNGKey(1), q, kv, mask=mask)
-            params = jax.tree.map(lambda x: x + 0.1 * jp.asarray(rng.normal(size=x.shape),
-                                                                  x.dtype), params)
+            q, kv, mask, ref, params = _attention_case(rng, cfg, q_len, k_len, masked,
+                                                       self_attention=q_len == k_len)
             fused = attention(cfg_p, CFG.heads, "a")
             n0 = len(calls)
             block_attention.block_attention = spy
@@ -395,16 +404,7 @@ def test_pallas_block_attention_matches_flax():
             finally:
                 block_attention.block_attention = real
             assert calls[n0:] == [(q_len, k_len, masked)] * 2, calls[n0:]
-            a = ref.apply(params, q, kv, mask=mask)
-            ga = jax.grad(_total, argnums=(1, 2))(ref, params, q, kv, mask)
-            np.testing.assert_allclose(np.asarray(a, np.float32), np.asarray(b, np.float32),
-                                       rtol=tol, atol=tol)
-            top = max(float(np.abs(np.asarray(x, np.float32)).max()) for x in jax.tree.leaves(ga))
-            for x, y in zip(jax.tree.leaves(ga), jax.tree.leaves(gb), strict=True):
-                own = float(np.abs(np.asarray(x, np.float32)).max())
-                scale = max(1.0, own if dtype == "float32" else top)
-                np.testing.assert_allclose(np.asarray(x, np.float32) / scale,
-                                           np.asarray(y, np.float32) / scale, atol=tol)
+            _assert_matches_flax(ref, params, q, kv, mask, b, gb, dtype, tol)
 
 
 def test_folded_cross_attention_matches_flax():
