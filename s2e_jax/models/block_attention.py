@@ -9,8 +9,8 @@ Pallas' library ``mha`` (``policy.pallas_attention``), nothing is copied to a pa
 
 ``[B, Q, H, D]`` queries, ``[B, K, H, D]`` keys and values, an optional key mask ``[B, K]``
 (True: attend) -> ``[B, Q, H, D]``; ``D`` a power of two from 16. A query whose keys are all
-masked gets the mean of the values (what a softmax over equal logits gives). Off a GPU the
-kernels run in Pallas' interpreter (slow; for tests).
+masked stays finite (its logits are all equal: a uniform average over its tile). Off a GPU
+the kernels run in Pallas' interpreter (slow; for tests).
 """
 
 from __future__ import annotations
@@ -64,11 +64,16 @@ def _dot(a, b):
     return dot(a, b)
 
 
-def _probs(q, k, keep, scale):
-    """Logits ``[tq, tk]`` of the tiles, the masked and outside keys at ``_MASKED``; their
-    softmax and its log-normaliser ``[tq]``."""
+def _logits(q, k, keep, scale):
+    """Logits ``[tq, tk]`` of the tiles in float32, the masked and outside keys at
+    ``_MASKED``."""
     s = _dot(q, k.T).astype(jp.float32) * scale
-    s = jp.where(keep[None, :], s, _MASKED)
+    return jp.where(keep[None, :], s, _MASKED)
+
+
+def _probs(q, k, keep, scale):
+    """:func:`_logits`' softmax ``[tq, tk]`` and its log-normaliser ``[tq]``."""
+    s = _logits(q, k, keep, scale)
     m = jp.max(s, axis=1)
     p = jp.exp(s - m[:, None])
     total = jp.sum(p, axis=1)
@@ -100,9 +105,7 @@ def _backward_kernel(q_ref, k_ref, v_ref, *rest, scale, nq, nk, masked):
     q, k, v = _load(q_ref, tq, nq), _load(k_ref, tk, nk), _load(v_ref, tk, nk)
     o, do = _load(o_ref, tq, nq), _load(do_ref, tq, nq)
     lse = _gpu().load(lse_ref, mask=jp.arange(tq) < nq, other=0.0)
-    keep = _keep(mask_ref, tk, nk)
-    s = _dot(q, k.T).astype(jp.float32) * scale
-    s = jp.where(keep[None, :], s, _MASKED)
+    s = _logits(q, k, _keep(mask_ref, tk, nk), scale)
     rows = (jp.arange(tq) < nq)[:, None]
     p = jp.where(rows, jp.exp(s - lse[:, None]), 0.0)                      # [tq, tk]
     dv = _dot(p.T.astype(do.dtype), do)                                    # [tk, D]
@@ -114,7 +117,7 @@ def _backward_kernel(q_ref, k_ref, v_ref, *rest, scale, nq, nk, masked):
     _store(dv_ref, dv, nk)
 
 
-def _specs(b, q, k, h, d, masked):
+def _specs(q, k, d, masked):
     pl = _pl()
     tq, tk = _tile(q), _tile(k)
     qs = pl.BlockSpec((None, tq, None, d), lambda i, j: (i, 0, j, 0))
@@ -134,7 +137,7 @@ def _forward(query, key, value, key_mask):
     b, q, h, d = query.shape
     k = key.shape[1]
     masked = key_mask is not None
-    qs, ks, ms, lse_spec = _specs(b, q, k, h, d, masked)
+    qs, ks, ms, lse_spec = _specs(q, k, d, masked)
     kernel = functools.partial(_forward_kernel, scale=d ** -0.5, nq=q, nk=k, masked=masked)
     args = (query, key, value) + ((key_mask.astype(jp.int32),) if masked else ())
     out, lse = _pl().pallas_call(
@@ -162,7 +165,7 @@ def _bwd(res, g):
     b, q, h, d = query.shape
     k = key.shape[1]
     masked = key_mask is not None
-    qs, ks, ms, lse_spec = _specs(b, q, k, h, d, masked)
+    qs, ks, ms, lse_spec = _specs(q, k, d, masked)
     kernel = functools.partial(_backward_kernel, scale=d ** -0.5, nq=q, nk=k, masked=masked)
     args = ((query, key, value) + ((key_mask.astype(jp.int32),) if masked else ())
             + (out, g.astype(query.dtype), lse))
