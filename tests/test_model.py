@@ -407,6 +407,32 @@ def test_pallas_block_attention_matches_flax():
             _assert_matches_flax(ref, params, q, kv, mask, b, gb, dtype, tol)
 
 
+def test_pallas_block_attention_lowers_for_triton(monkeypatch):
+    """Without a GPU: the kernels (forward, and the backward through the custom VJP) pass
+    Pallas' Triton lowering for a CUDA export (masked loads and stores of a 91-token sequence
+    in its 128-row tile, a key mask, bf16 and float32), one Triton call per kernel."""
+    from s2e_jax.models import block_attention
+
+    monkeypatch.setattr(block_attention, "_interpret", lambda: False)
+    triton = jax.export.DisabledSafetyCheck.custom_call("__gpu$xla.gpu.triton")
+
+    def loss(q, k, v, m):
+        return block_attention.block_attention(q, k, v, m).astype(jp.float32).sum()
+
+    for dtype in (jp.float32, jp.bfloat16):
+        q = jax.ShapeDtypeStruct((2, 16, 4, 32), dtype)
+        kv = jax.ShapeDtypeStruct((2, 91, 4, 32), dtype)
+        mask = jax.ShapeDtypeStruct((2, 91), jp.bool_)
+        for fn, kernels in ((block_attention.block_attention, 1),
+                            (jax.grad(loss, argnums=(0, 1, 2)), 2)):
+            exported = jax.export.export(jax.jit(fn), platforms=["cuda"],
+                                         disabled_checks=[triton])(q, kv, kv, mask)
+            text = exported.mlir_module()
+            assert text.count("stablehlo.custom_call @__gpu$xla.gpu.triton") == kernels
+            assert "block_attention_forward" in text
+            assert ("block_attention_backward" in text) == (kernels == 2)
+
+
 def test_folded_cross_attention_matches_flax():
     """``model.cross_attention=fold`` (the key and value projections folded into the queries
     and the output): Flax's multi-head attention's parameters, created alike (same tree and

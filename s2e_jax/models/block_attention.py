@@ -127,6 +127,11 @@ def _specs(q, k, d, masked):
     return qs, ks, ms, lse
 
 
+def _interpret() -> bool:
+    """Off a GPU, Pallas' interpreter (a test lowers for Triton on the CPU by patching it)."""
+    return jax.default_backend() != "gpu"
+
+
 def _params(q: int, k: int):
     """Triton's launch: 8 warps for a 128 x 128 tile of logits (the encoder's), else 4."""
     return _gpu().CompilerParams(num_warps=8 if _tile(q) * _tile(k) >= 128 * 128 else 4,
@@ -144,7 +149,7 @@ def _forward(query, key, value, key_mask):
         kernel, grid=(b, h), in_specs=[qs, ks, ks] + ms, out_specs=[qs, lse_spec],
         out_shape=[jax.ShapeDtypeStruct(query.shape, query.dtype),
                    jax.ShapeDtypeStruct((b, h, q), jp.float32)],
-        compiler_params=_params(q, k), interpret=jax.default_backend() != "gpu",
+        compiler_params=_params(q, k), interpret=_interpret(),
         name="block_attention_forward")(*args)
     return out, lse
 
@@ -173,7 +178,7 @@ def _bwd(res, g):
         kernel, grid=(b, h), in_specs=[qs, ks, ks] + ms + [qs, qs, lse_spec],
         out_specs=[qs, ks, ks],
         out_shape=[jax.ShapeDtypeStruct(x.shape, x.dtype) for x in (query, key, value)],
-        compiler_params=_params(q, k), interpret=jax.default_backend() != "gpu",
+        compiler_params=_params(q, k), interpret=_interpret(),
         name="block_attention_backward")(*args)
     return dq, dk, dv, None
 
