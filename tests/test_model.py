@@ -410,7 +410,8 @@ def test_pallas_block_attention_matches_flax():
 def test_pallas_block_attention_lowers_for_triton(monkeypatch):
     """Without a GPU: the kernels (forward, and the backward through the custom VJP) pass
     Pallas' Triton lowering for a CUDA export (masked loads and stores of a 91-token sequence
-    in its 128-row tile, a key mask, bf16 and float32), one Triton call per kernel."""
+    in its 128-row tile, a key mask, bf16 and float32; the decoder's 16 queries and the
+    encoder's 91, whose 128 x 128 tile launches 8 warps), one Triton call per kernel."""
     from s2e_jax.models import block_attention
 
     monkeypatch.setattr(block_attention, "_interpret", lambda: False)
@@ -419,8 +420,8 @@ def test_pallas_block_attention_lowers_for_triton(monkeypatch):
     def loss(q, k, v, m):
         return block_attention.block_attention(q, k, v, m).astype(jp.float32).sum()
 
-    for dtype in (jp.float32, jp.bfloat16):
-        q = jax.ShapeDtypeStruct((2, 16, 4, 32), dtype)
+    for dtype, q_len in ((jp.float32, 16), (jp.bfloat16, 16), (jp.bfloat16, 91)):
+        q = jax.ShapeDtypeStruct((2, q_len, 4, 32), dtype)
         kv = jax.ShapeDtypeStruct((2, 91, 4, 32), dtype)
         mask = jax.ShapeDtypeStruct((2, 91), jp.bool_)
         for fn, kernels in ((block_attention.block_attention, 1),
