@@ -91,11 +91,12 @@ class FinetuneConfig:
     # compute dtype of the policy's transformer and CNN (parameters stay float32; the GMM
     # heads, log-probs and the critic compute in float32): "policy" keeps the export's
     dtype: Literal["policy", "float32", "bfloat16"] = "policy"
-    # the attention kernel (model.attention: flax / xla / cudnn / pallas; same parameters,
-    # the same maths up to float rounding): "policy" keeps the export's. "auto": pallas on a
-    # single GPU, xla elsewhere (Pallas' interpreter is slow; XLA does not partition a Pallas
-    # call over several devices). On an H200 the `small` iteration at 4k
-    # worlds: pallas 20.6k, xla 18.9k (the update 24.9 against 26.3 ms), flax 17.8k env-steps/s
+    # the attention kernel (model.attention: flax / xla / cudnn / pallas / pallas_block; same
+    # parameters, the same maths up to float rounding): "policy" keeps the export's. "auto":
+    # pallas_block (ours) on a single GPU, xla elsewhere (Pallas' interpreter is slow; XLA
+    # does not partition a Pallas call over several devices). The `small` update alone
+    # (minibatch 4096): pallas_block 24.4 against pallas 29.8 ms on an H100 (1.22x); the
+    # iteration at 4k worlds on an H200: pallas 20.6k, xla 18.9k, flax 17.8k env-steps/s
     # (BENCHMARKS.md, 2026-12-24)
     attention: Literal["auto", "policy", "flax", "xla", "cudnn", "pallas", "pallas_block"] = "auto"
     # model.cross_attention (the decoder's: project / fold, same parameters) for the rollout
@@ -243,13 +244,14 @@ class Action(NamedTuple):
 
 
 def resolve_attention(name: str) -> str:
-    """``FinetuneConfig.attention`` -> the model's kernel: ``auto`` is Pallas' fused kernel
-    on a single GPU and XLA's elsewhere (several devices too: XLA's partitioner does not
-    split a Pallas call over the sharded worlds, it would gather every operand onto each
-    device, jax-ml/jax#19748); any other name is itself."""
+    """``FinetuneConfig.attention`` -> the model's kernel: ``auto`` is our one-tile Pallas
+    kernel (``pallas_block``) on a single GPU and XLA's elsewhere (several devices too: XLA's
+    partitioner does not split a Pallas call over the sharded worlds, it would gather every
+    operand onto each device, jax-ml/jax#19748); any other name is itself."""
     if name != "auto":
         return name
-    return "pallas" if jax.default_backend() == "gpu" and jax.device_count() == 1 else "xla"
+    single_gpu = jax.default_backend() == "gpu" and jax.device_count() == 1
+    return "pallas_block" if single_gpu else "xla"
 
 
 def compute_memory(s: Setup, memory: jax.Array) -> jax.Array:

@@ -340,14 +340,14 @@ def test_non_finite_minibatches_are_skipped_and_counted(exported, tmp_path):
 
 
 def test_auto_attention_is_pallas_on_a_gpu(monkeypatch):
-    """``finetune.attention=auto`` (the default): Pallas' fused kernel on a single GPU, XLA's
-    on this CPU (Pallas' interpreter is slow) and on several GPUs (XLA does not partition a
-    Pallas call); a named kernel is itself."""
+    """``finetune.attention=auto`` (the default): our one-tile Pallas kernel on a single
+    GPU, XLA's on this CPU (Pallas' interpreter is slow) and on several GPUs (XLA does not
+    partition a Pallas call); a named kernel is itself."""
     assert finetune.FinetuneConfig().attention == "auto"
     assert finetune.resolve_attention("auto") == "xla"
     monkeypatch.setattr(finetune.jax, "default_backend", lambda: "gpu")
     monkeypatch.setattr(finetune.jax, "device_count", lambda: 1)
-    assert finetune.resolve_attention("auto") == "pallas"
+    assert finetune.resolve_attention("auto") == "pallas_block"
     assert finetune.resolve_attention("flax") == "flax"
     monkeypatch.setattr(finetune.jax, "device_count", lambda: 4)
     assert finetune.resolve_attention("auto") == "xla"

@@ -2,12 +2,13 @@
 # Issue 20.2 (2026-12-24): the RAM-PPO update alone per variant (experiments/bench_update.py:
 # `small`, minibatch 4096, bf16, the finetune defaults), then the whole iteration (`s2e bench
 # ppo` at 4k worlds, as call_bench_memory_pad.sh) with the defaults and with a variant, one
-# card, one call. Default since 2026-12-24 (fiftieth session): Pallas' library kernel (the
-# GPU default, finetune.attention=auto) against ours (model.attention=pallas_block: one tile
-# per sequence, partial tiles masked, no padded copies); the forty-ninth session's rows:
-# VARIANTS="attention=xla;attention=pallas" ITER="static_mask=true
-# static_mask=true,attention=pallas"; the fold rows of the
-# forty-eighth session: VARIANTS="cross_attention=project;cross_attention=fold"
+# card, one call. Default since 2026-12-24 (fifty-first session): Pallas' library kernel
+# (model.attention=pallas) against ours (pallas_block: one tile per sequence, partial tiles
+# masked, no padded copies; the GPU default, finetune.attention=auto, since the update alone
+# ran 1.22x on an H100 that day); the update rows ran then (PPO=0), the iteration rows not
+# yet. The forty-ninth session's rows: VARIANTS="attention=xla;attention=pallas"
+# ITER="static_mask=true,attention=xla static_mask=true,attention=pallas"; the fold rows of
+# the forty-eighth session: VARIANTS="cross_attention=project;cross_attention=fold"
 # ITER="static_mask=true static_mask=true,cross_attention=fold".
 #   W=.whlrl bash experiments/device/call_bench_update.sh      # carry [".whlrl"]; about 450 s
 # VARIANTS picks the update rows (';' between variants, ',' between a variant's overrides);
@@ -20,5 +21,5 @@ cp /tmp/runs/bench-update-*/update.md $OUT/ 2>/dev/null
 t bench_update
 [ "${PPO:-1}" = 0 ] && exit 0
 # the iteration rows: call_bench_memory_pad.sh's `s2e bench ppo` (wheels already installed)
-ROWS=${ITER:-static_mask=true static_mask=true,attention=pallas_block} W=none BUDGET=$(left 400) \
+ROWS=${ITER:-static_mask=true,attention=pallas static_mask=true} W=none BUDGET=$(left 400) \
   bash experiments/device/call_bench_memory_pad.sh
