@@ -379,7 +379,8 @@ def test_pallas_block_attention_matches_flax():
     from s2e_jax.models.policy import attention
 
     assert block_attention.supports(16, 91, 16) and block_attention.supports(128, 128, 32)
-    assert not block_attention.supports(16, 129, 16) and not block_attention.supports(16, 91, 24)
+    assert block_attention.supports(16, 91, 96) and block_attention.supports(91, 91, 24)
+    assert not block_attention.supports(16, 129, 16) and not block_attention.supports(16, 91, 257)
     rng = np.random.default_rng(6)
     calls = []
     real = block_attention.block_attention
@@ -407,11 +408,41 @@ def test_pallas_block_attention_matches_flax():
             _assert_matches_flax(ref, params, q, kv, mask, b, gb, dtype, tol)
 
 
+def test_pallas_block_attention_masks_a_partial_head_dimension():
+    """A head dimension that is not a power of two (24 in a 32-column tile; the `paper`
+    model's is 96): the kernel (Pallas' interpreter, which fills what lies outside the array
+    with garbage) against ``jax.nn.dot_product_attention``, outputs and the gradients of q,
+    k and v, 12 queries against 91 keys with a key mask, float32."""
+    from s2e_jax.models import block_attention
+
+    rng = np.random.default_rng(11)
+    q, k, v = (jp.asarray(rng.normal(size=(2, n, 3, 24)), jp.float32) for n in (12, 91, 91))
+    mask = jp.asarray(rng.random((2, 91)) < 0.6).at[:, 0].set(True)
+    w = jp.asarray(rng.normal(size=(2, 12, 3, 24)), jp.float32)
+
+    def loss(fn, q, k, v):
+        return jp.sum(fn(q, k, v) * w)
+
+    def ours(q, k, v):
+        return block_attention.block_attention(q, k, v, mask)
+
+    def reference(q, k, v):
+        return jax.nn.dot_product_attention(q, k, v, mask=mask[:, None, None, :],
+                                            implementation="xla")
+
+    np.testing.assert_allclose(ours(q, k, v), reference(q, k, v), atol=2e-5, rtol=2e-5)
+    got = jax.grad(lambda *a: loss(ours, *a), argnums=(0, 1, 2))(q, k, v)
+    want = jax.grad(lambda *a: loss(reference, *a), argnums=(0, 1, 2))(q, k, v)
+    for g, r in zip(got, want, strict=True):
+        np.testing.assert_allclose(g, r, atol=2e-5, rtol=2e-4)
+
+
 def test_pallas_block_attention_lowers_for_triton(monkeypatch):
     """Without a GPU: the kernels (forward, and the backward through the custom VJP) pass
     Pallas' Triton lowering for a CUDA export (masked loads and stores of a 91-token sequence
     in its 128-row tile, a key mask, bf16 and float32; the decoder's 16 queries and the
-    encoder's 91, whose 128 x 128 tile launches 8 warps), one Triton call per kernel."""
+    encoder's 91, whose 128 x 128 tile launches 8 warps; the `paper` model's head dimension,
+    96, in a 128-column tile), one Triton call per kernel."""
     from s2e_jax.models import block_attention
 
     monkeypatch.setattr(block_attention, "_interpret", lambda: False)
@@ -420,9 +451,10 @@ def test_pallas_block_attention_lowers_for_triton(monkeypatch):
     def loss(q, k, v, m):
         return block_attention.block_attention(q, k, v, m).astype(jp.float32).sum()
 
-    for dtype, q_len in ((jp.float32, 16), (jp.bfloat16, 16), (jp.bfloat16, 91)):
-        q = jax.ShapeDtypeStruct((2, q_len, 4, 32), dtype)
-        kv = jax.ShapeDtypeStruct((2, 91, 4, 32), dtype)
+    for dtype, q_len, d in ((jp.float32, 16, 32), (jp.bfloat16, 16, 32), (jp.bfloat16, 91, 32),
+                            (jp.bfloat16, 16, 96)):
+        q = jax.ShapeDtypeStruct((2, q_len, 4, d), dtype)
+        kv = jax.ShapeDtypeStruct((2, 91, 4, d), dtype)
         mask = jax.ShapeDtypeStruct((2, 91), jp.bool_)
         for fn, kernels in ((block_attention.block_attention, 1),
                             (jax.grad(loss, argnums=(0, 1, 2)), 2)):

@@ -12,10 +12,11 @@
 # ITER="static_mask=true static_mask=true,cross_attention=fold".
 #   W=.whlrl bash experiments/device/call_bench_update.sh      # carry [".whlrl"]; about 450 s
 # VARIANTS picks the update rows (';' between variants, ',' between a variant's overrides);
-# PPO=0 skips the iteration rows (about 100 s for the update rows alone).
+# PPO=0 skips the iteration rows (about 100 s for the update rows alone); UARGS adds
+# bench_update overrides (UARGS="model=paper minibatch=512").
 BUDGET=${BUDGET:-560} W=${W:-.whlrl} source experiments/device/common.sh
 V=${VARIANTS:-attention=pallas;attention=pallas_block}
-timeout $(left 200) python3 -m experiments.bench_update out_dir=/tmp/runs "variants=$V" 2>&1 \
+timeout $(left 200) python3 -m experiments.bench_update out_dir=/tmp/runs "variants=$V" ${UARGS:-} 2>&1 \
   | grep '^{' | tee -a $L
 cp /tmp/runs/bench-update-*/update.md $OUT/ 2>/dev/null
 t bench_update

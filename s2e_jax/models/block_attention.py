@@ -8,7 +8,8 @@ a 128-key tile) is read through masked loads and written through masked stores, 
 Pallas' library ``mha`` (``policy.pallas_attention``), nothing is copied to a padded buffer.
 
 ``[B, Q, H, D]`` queries, ``[B, K, H, D]`` keys and values, an optional key mask ``[B, K]``
-(True: attend) -> ``[B, Q, H, D]``; ``D`` a power of two from 16. A query whose keys are all
+(True: attend) -> ``[B, Q, H, D]``; ``D`` up to 256 (one that is not a power of two, the
+`paper` model's 96, reads and writes its tile's columns masked too). A query whose keys are all
 masked stays finite (its logits are all equal: a uniform average over its tile). Off a GPU
 the kernels run in Pallas' interpreter (slow; for tests).
 """
@@ -29,9 +30,8 @@ def _tile(n: int) -> int:
 
 def supports(q: int, k: int, head_dim: int) -> bool:
     """Whether :func:`block_attention` takes ``q`` queries, ``k`` keys and ``head_dim``: each
-    sequence in one tile of at most 128, the head dimension a power of two from 16."""
-    pow2 = head_dim >= 16 and head_dim & (head_dim - 1) == 0
-    return pow2 and 0 < q <= 128 and 0 < k <= 128
+    sequence in one tile of at most 128, the head dimension in one tile of at most 256."""
+    return 0 < q <= 128 and 0 < k <= 128 and 0 < head_dim <= 256
 
 
 def _pl():
@@ -46,15 +46,20 @@ def _gpu():
     return plgpu
 
 
-def _load(ref, rows, n):
-    """A ``[tile, D]`` block of ``n`` real rows; the rest (outside the array) read as 0."""
+def _valid(rows, n, cols, d):
+    """``[rows, 1]`` (``d`` fills its tile) or ``[rows, cols]``: inside the array."""
     valid = (jp.arange(rows) < n)[:, None]
-    return _gpu().load(ref, mask=valid, other=0.0)
+    return valid if cols == d else valid & (jp.arange(cols) < d)[None, :]
 
 
-def _store(ref, x, n):
-    valid = (jp.arange(x.shape[0]) < n)[:, None]
-    _gpu().store(ref, x.astype(ref.dtype), mask=valid)
+def _load(ref, rows, n, d):
+    """A ``[tile, tile_D]`` block of ``n`` real rows and ``d`` real columns; the rest
+    (outside the array) read as 0."""
+    return _gpu().load(ref, mask=_valid(rows, n, ref.shape[-1], d), other=0.0)
+
+
+def _store(ref, x, n, d):
+    _gpu().store(ref, x.astype(ref.dtype), mask=_valid(x.shape[0], n, x.shape[1], d))
 
 
 def _dot(a, b):
@@ -88,22 +93,22 @@ def _keep(mask_ref, tk, nk):
     return inside & (m != 0)
 
 
-def _forward_kernel(q_ref, k_ref, v_ref, *rest, scale, nq, nk, masked):
+def _forward_kernel(q_ref, k_ref, v_ref, *rest, scale, nq, nk, d, masked):
     mask_ref = rest[0] if masked else None
     o_ref, lse_ref = rest[-2:]
     tq, tk = q_ref.shape[0], k_ref.shape[0]
-    q, k, v = _load(q_ref, tq, nq), _load(k_ref, tk, nk), _load(v_ref, tk, nk)
+    q, k, v = _load(q_ref, tq, nq, d), _load(k_ref, tk, nk, d), _load(v_ref, tk, nk, d)
     p, lse = _probs(q, k, _keep(mask_ref, tk, nk), scale)
-    _store(o_ref, _dot(p.astype(v.dtype), v), nq)
+    _store(o_ref, _dot(p.astype(v.dtype), v), nq, d)
     _gpu().store(lse_ref, lse, mask=jp.arange(tq) < nq)
 
 
-def _backward_kernel(q_ref, k_ref, v_ref, *rest, scale, nq, nk, masked):
+def _backward_kernel(q_ref, k_ref, v_ref, *rest, scale, nq, nk, d, masked):
     mask_ref = rest[0] if masked else None
     o_ref, do_ref, lse_ref, dq_ref, dk_ref, dv_ref = rest[-6:]
     tq, tk = q_ref.shape[0], k_ref.shape[0]
-    q, k, v = _load(q_ref, tq, nq), _load(k_ref, tk, nk), _load(v_ref, tk, nk)
-    o, do = _load(o_ref, tq, nq), _load(do_ref, tq, nq)
+    q, k, v = _load(q_ref, tq, nq, d), _load(k_ref, tk, nk, d), _load(v_ref, tk, nk, d)
+    o, do = _load(o_ref, tq, nq, d), _load(do_ref, tq, nq, d)
     lse = _gpu().load(lse_ref, mask=jp.arange(tq) < nq, other=0.0)
     s = _logits(q, k, _keep(mask_ref, tk, nk), scale)
     rows = (jp.arange(tq) < nq)[:, None]
@@ -112,16 +117,16 @@ def _backward_kernel(q_ref, k_ref, v_ref, *rest, scale, nq, nk, masked):
     dp = _dot(do, v.T).astype(jp.float32)                                  # [tq, tk]
     delta = jp.sum(o.astype(jp.float32) * do.astype(jp.float32), axis=1)   # [tq]
     ds = (p * (dp - delta[:, None]) * scale).astype(q.dtype)
-    _store(dq_ref, _dot(ds, k), nq)
-    _store(dk_ref, _dot(ds.T, q), nk)
-    _store(dv_ref, dv, nk)
+    _store(dq_ref, _dot(ds, k), nq, d)
+    _store(dk_ref, _dot(ds.T, q), nk, d)
+    _store(dv_ref, dv, nk, d)
 
 
 def _specs(q, k, d, masked):
     pl = _pl()
-    tq, tk = _tile(q), _tile(k)
-    qs = pl.BlockSpec((None, tq, None, d), lambda i, j: (i, 0, j, 0))
-    ks = pl.BlockSpec((None, tk, None, d), lambda i, j: (i, 0, j, 0))
+    tq, tk, td = _tile(q), _tile(k), _tile(d)
+    qs = pl.BlockSpec((None, tq, None, td), lambda i, j: (i, 0, j, 0))
+    ks = pl.BlockSpec((None, tk, None, td), lambda i, j: (i, 0, j, 0))
     ms = [pl.BlockSpec((None, tk), lambda i, j: (i, 0))] if masked else []
     lse = pl.BlockSpec((None, None, tq), lambda i, j: (i, j, 0))
     return qs, ks, ms, lse
@@ -143,7 +148,8 @@ def _forward(query, key, value, key_mask):
     k = key.shape[1]
     masked = key_mask is not None
     qs, ks, ms, lse_spec = _specs(q, k, d, masked)
-    kernel = functools.partial(_forward_kernel, scale=d ** -0.5, nq=q, nk=k, masked=masked)
+    kernel = functools.partial(_forward_kernel, scale=d ** -0.5, nq=q, nk=k, d=d,
+                               masked=masked)
     args = (query, key, value) + ((key_mask.astype(jp.int32),) if masked else ())
     out, lse = _pl().pallas_call(
         kernel, grid=(b, h), in_specs=[qs, ks, ks] + ms, out_specs=[qs, lse_spec],
@@ -171,7 +177,8 @@ def _bwd(res, g):
     k = key.shape[1]
     masked = key_mask is not None
     qs, ks, ms, lse_spec = _specs(q, k, d, masked)
-    kernel = functools.partial(_backward_kernel, scale=d ** -0.5, nq=q, nk=k, masked=masked)
+    kernel = functools.partial(_backward_kernel, scale=d ** -0.5, nq=q, nk=k, d=d,
+                               masked=masked)
     args = ((query, key, value) + ((key_mask.astype(jp.int32),) if masked else ())
             + (out, g.astype(query.dtype), lse))
     dq, dk, dv = _pl().pallas_call(

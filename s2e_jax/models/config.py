@@ -68,8 +68,8 @@ class ModelConfig:
     # the encoder's key-masked self-attention whose shapes suit Triton's tiles: the decoder
     # under the static mask, the encoder's 91 tokens padded to 128; XLA's kernel elsewhere)
     # pallas_block (ours, s2e_jax/models/block_attention.py: one tile per sequence of up to
-    # 128, partial tiles masked in the kernel, no padded copies; every attention without a
-    # mask or with a key mask)
+    # 128 and a head dimension up to 256, partial tiles masked in the kernel, no padded
+    # copies; every attention without a mask or with a key mask)
     attention: Literal["flax", "xla", "cudnn", "pallas", "pallas_block"] = "flax"
     # the decoder's cross-attentions (same parameters, same maths): "project" the memory into
     # keys and values (flax, or cfg.attention's kernel), or "fold" the key and value
