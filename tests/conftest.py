@@ -98,6 +98,31 @@ def tmp_run_root(tmp_path):
     return tmp_path / "runs"
 
 
+@pytest.fixture
+def cuda_export(monkeypatch):
+    """``cuda_export(fn, *args) -> MLIR text``: ``jax.jit(fn)`` exported for CUDA on this
+    CPU with our Pallas kernels lowered for Triton, not interpreted (their custom calls let
+    through). Skips only where this jaxlib has no Triton lowering at all."""
+    import jax
+
+    from s2e_jax.models import block_attention
+
+    monkeypatch.setattr(block_attention, "_interpret", lambda: False)
+    triton = jax.export.DisabledSafetyCheck.custom_call("__gpu$xla.gpu.triton")
+
+    def export(fn, *args):
+        try:
+            out = jax.export.export(jax.jit(fn), platforms=["cuda"],
+                                    disabled_checks=[triton])(*args)
+        except ValueError as e:
+            if "Cannot lower pallas_call on platform" in str(e):
+                pytest.skip(f"this jaxlib cannot lower Pallas for a GPU: {e}")
+            raise
+        return out.mlir_module()
+
+    return export
+
+
 @pytest.fixture(scope="session")
 def exported(tmp_path_factory):
     """A 'pretrained' tiny BC policy (4 anchors, random weights) in the export format ->

@@ -353,26 +353,19 @@ def test_auto_attention_is_pallas_on_a_gpu(monkeypatch):
     assert finetune.resolve_attention("auto") == "xla"
 
 
-
-def test_pallas_block_update_lowers_for_triton(exported, tmp_path, monkeypatch):
+def test_pallas_block_update_lowers_for_triton(exported, tmp_path, cuda_export):
     """The RAM-PPO update with ``attention=pallas_block`` exported for CUDA on this CPU: every
     decoder attention runs our kernel. Tiny (2 decoder layers, each a self-attention, the
     base cross-attention and the RAM cross-attention): 6 forward kernels; 4 backward, as
     layer 0's self- and base cross-attention see only frozen inputs (anchors, memory)."""
     import re
 
-    from s2e_jax.models import block_attention
-
-    monkeypatch.setattr(block_attention, "_interpret", lambda: False)
     cfg = dataclasses.replace(_cfg(exported[0], tmp_path, 1), attention="pallas_block",
                               static_mask=True)
     s = finetune.Setup(cfg)
     ts, env = jax.eval_shape(lambda: finetune.init_state(cfg, s))
     _, flat, _, (_, k_perm) = jax.eval_shape(lambda t, e: finetune.rollout(cfg, s, t, e),
                                              ts, env)
-    triton = jax.export.DisabledSafetyCheck.custom_call("__gpu$xla.gpu.triton")
-    exported_update = jax.export.export(
-        jax.jit(lambda t, f, k: finetune.update(cfg, s, t, f, k)), platforms=["cuda"],
-        disabled_checks=[triton])(ts, flat, k_perm)
-    names = re.findall(r'name = "(block_attention_\w+)"', exported_update.mlir_module())
+    text = cuda_export(lambda t, f, k: finetune.update(cfg, s, t, f, k), ts, flat, k_perm)
+    names = re.findall(r'name = "(block_attention_\w+)"', text)
     assert sorted(names) == ["block_attention_backward"] * 4 + ["block_attention_forward"] * 6

@@ -437,16 +437,13 @@ def test_pallas_block_attention_masks_a_partial_head_dimension():
         np.testing.assert_allclose(g, r, atol=2e-5, rtol=2e-4)
 
 
-def test_pallas_block_attention_lowers_for_triton(monkeypatch):
+def test_pallas_block_attention_lowers_for_triton(cuda_export):
     """Without a GPU: the kernels (forward, and the backward through the custom VJP) pass
     Pallas' Triton lowering for a CUDA export (masked loads and stores of a 91-token sequence
     in its 128-row tile, a key mask, bf16 and float32; the decoder's 16 queries and the
     encoder's 91, whose 128 x 128 tile launches 8 warps; the `paper` model's head dimension,
     96, in a 128-column tile), one Triton call per kernel."""
     from s2e_jax.models import block_attention
-
-    monkeypatch.setattr(block_attention, "_interpret", lambda: False)
-    triton = jax.export.DisabledSafetyCheck.custom_call("__gpu$xla.gpu.triton")
 
     def loss(q, k, v, m):
         return block_attention.block_attention(q, k, v, m).astype(jp.float32).sum()
@@ -458,9 +455,7 @@ def test_pallas_block_attention_lowers_for_triton(monkeypatch):
         mask = jax.ShapeDtypeStruct((2, 91), jp.bool_)
         for fn, kernels in ((block_attention.block_attention, 1),
                             (jax.grad(loss, argnums=(0, 1, 2)), 2)):
-            exported = jax.export.export(jax.jit(fn), platforms=["cuda"],
-                                         disabled_checks=[triton])(q, kv, kv, mask)
-            text = exported.mlir_module()
+            text = cuda_export(fn, q, kv, kv, mask)
             assert text.count("stablehlo.custom_call @__gpu$xla.gpu.triton") == kernels
             assert "block_attention_forward" in text
             assert ("block_attention_backward" in text) == (kernels == 2)
