@@ -88,7 +88,8 @@ def measure(cfg: BenchPPOConfig, per_device: int, devices: int = 1) -> dict:
     row["devices_used"] = len(env_state.obs["frames"].sharding.device_set)
     row.update(dtype=s.model_cfg.dtype, cache_frames=fcfg.cache_frames,
                static_mask=fcfg.static_mask, render_nearest=s.env_cfg.camera.render_nearest,
-               attention=s.model_cfg.attention, cross_attention=s.model_cfg.cross_attention)
+               attention=s.model_cfg.attention, cross_attention=s.model_cfg.cross_attention,
+               attention_bias=s.model_cfg.attention_bias)
     row.update(model_flops(fcfg, s, ts, env_state))
     try:
         t0, h0 = time.perf_counter(), compile_cache.hits()

@@ -102,6 +102,9 @@ class FinetuneConfig:
     # model.cross_attention (the decoder's: project / fold, same parameters) for the rollout
     # and the update; "policy" keeps the export's
     cross_attention: Literal["policy", "project", "fold", "fold_ram"] = "policy"
+    # model.attention_bias (keys / outputs: where the key and value biases are added, same
+    # parameters and maths) for the rollout and the update; "policy" keeps the export's
+    attention_bias: Literal["policy", "keys", "outputs"] = "policy"
     # model.memory_multiple (masked padding tokens, no parameters) for the rollout and the
     # update; 0 keeps the export's
     memory_multiple: int = 0
@@ -154,10 +157,14 @@ class Setup:
         if cfg.cross_attention != "policy":
             self.model_cfg = dataclasses.replace(self.model_cfg,
                                                  cross_attention=cfg.cross_attention)
+        if cfg.attention_bias != "policy":
+            self.model_cfg = dataclasses.replace(self.model_cfg,
+                                                 attention_bias=cfg.attention_bias)
         if cfg.memory_multiple:
             self.model_cfg = dataclasses.replace(self.model_cfg,
                                                  memory_multiple=cfg.memory_multiple)
-        if cfg.attention != "policy" or cfg.memory_multiple or cfg.cross_attention != "policy":
+        if (cfg.attention != "policy" or cfg.memory_multiple or cfg.cross_attention != "policy"
+                or cfg.attention_bias != "policy"):
             check_model(self.model_cfg)
         if cfg.static_mask and cfg.memory_multiple > 1:
             raise ConfigError(f"static_mask (on by default) drops the masked padding tokens "

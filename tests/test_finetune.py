@@ -254,6 +254,15 @@ def test_bfloat16_compute_keeps_float32_params_and_heads(exported, tmp_path):
     np.testing.assert_allclose(np.asarray(gp[2]), np.asarray(out["f32"][3]), atol=1e-4)
     with pytest.raises(ConfigError, match="memory_multiple"):
         finetune.Setup(dataclasses.replace(cfg32, memory_multiple=-2))
+    # attention_bias=outputs: the key bias dropped, the value bias on the outputs (the
+    # export's parameters), the same heads; a bad value is refused before any compile
+    sb = finetune.Setup(dataclasses.replace(cfg32, attention_bias="outputs"))
+    assert sb.model_cfg.attention_bias == "outputs" and s32.model_cfg.attention_bias == "keys"
+    memory, mask = sb.rl.apply({"params": s32.params}, obs, goal, method=RLPolicy.encode)
+    gb = sb.rl.apply({"params": s32.params}, memory, mask, s32.anchors, method=RLPolicy.heads)
+    np.testing.assert_allclose(np.asarray(gb[0].mean), np.asarray(g32.mean), atol=1e-4)
+    with pytest.raises(ConfigError, match="attention_bias"):
+        finetune.Setup(dataclasses.replace(cfg32, attention_bias="tokens"))
 
 
 def test_static_mask_keeps_the_actions_and_the_update(exported, tmp_path):

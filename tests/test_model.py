@@ -6,6 +6,7 @@ from __future__ import annotations
 import dataclasses
 
 import jax
+import jax.extend
 import jax.numpy as jp
 import numpy as np
 import pytest
@@ -495,6 +496,88 @@ def test_folded_cross_attention_matches_flax():
             np.testing.assert_allclose(np.asarray(x), np.asarray(y), rtol=1e-4, atol=1e-4)
     with pytest.raises(ConfigError, match="project, fold"):
         check(dataclasses.replace(CFG, cross_attention="fused"))
+
+
+def test_lean_attention_matches_flax():
+    """``model.attention_bias=outputs`` (the key bias dropped, the value bias added to the
+    outputs): against Flax's ``nn.MultiHeadDotProductAttention`` itself, the same parameter
+    tree and values from one key, and its outputs and gradients to float32 rounding with
+    non-zero biases: a self-attention masking queries and keys (Flax's kernel) and a
+    cross-attention with a key mask (Flax's and XLA's kernels). The key bias gets exactly
+    no gradient (Flax's: zero up to rounding); a bad value is refused."""
+    from flax import linen as nn
+
+    from s2e_jax.models.policy import LeanAttention
+
+    rng = np.random.default_rng(3)
+    d, h = CFG.d_model, CFG.heads
+    q = jp.asarray(rng.normal(size=(2, 5, d)), jp.float32)
+    mem = jp.asarray(rng.normal(size=(2, 7, d)), jp.float32)
+    keep = jp.asarray(rng.random((2, 7)) < 0.6).at[:, 0].set(True)
+    qkeep = jp.asarray(rng.random((2, 5)) < 0.6).at[:, 0].set(True)
+    cases = (("flax", q, q, qkeep[:, None, :, None] & qkeep[:, None, None, :]),
+             ("flax", q, mem, keep[:, None, None, :]), ("xla", q, mem, keep[:, None, None, :]),
+             ("xla", q, mem, None))
+    ref = nn.MultiHeadDotProductAttention(num_heads=h)
+    for kernel, x, kv, mask in cases:
+        lean = LeanAttention(dataclasses.replace(CFG, attention=kernel,
+                                                 attention_bias="outputs"), h)
+        p = ref.init(jax.random.PRNGKey(1), x, kv, mask=mask)
+        p_lean = lean.init(jax.random.PRNGKey(1), x, kv, mask=mask)
+        assert jax.tree.structure(p) == jax.tree.structure(p_lean)
+        for a, b in zip(jax.tree.leaves(p), jax.tree.leaves(p_lean), strict=True):
+            np.testing.assert_array_equal(np.asarray(a), np.asarray(b))
+        p = jax.tree.map(lambda t: t + jp.asarray(rng.normal(size=t.shape) * 0.3, t.dtype), p)
+        a, b = ref.apply(p, x, kv, mask=mask), lean.apply(p, x, kv, mask=mask)
+        np.testing.assert_allclose(np.asarray(a), np.asarray(b), rtol=1e-5, atol=1e-5)
+        weights = jp.asarray(rng.normal(size=a.shape), jp.float32)
+
+        def total(p, x, kv, net, mask=mask, weights=weights):
+            return (net.apply(p, x, kv, mask=mask) * weights).sum()
+
+        ga = jax.grad(total, argnums=(0, 1, 2))(p, x, kv, ref)
+        gb = jax.grad(total, argnums=(0, 1, 2))(p, x, kv, lean)
+        for a, b in zip(jax.tree.leaves(ga), jax.tree.leaves(gb), strict=True):
+            np.testing.assert_allclose(np.asarray(a), np.asarray(b), rtol=1e-4, atol=1e-4)
+        assert not np.any(np.asarray(gb[0]["params"]["key"]["bias"]))
+        assert np.any(np.asarray(gb[0]["params"]["value"]["bias"]))
+    with pytest.raises(ConfigError, match="keys, outputs"):
+        check(dataclasses.replace(CFG, attention_bias="tokens"))
+
+
+def test_lean_attention_in_the_whole_policy():
+    """The RL policy (RAM branches open) with ``attention_bias=outputs`` everywhere: the same
+    heads as Flax's form from the same parameters, and no addition over a ``[B, N, h, e]``
+    projection of the memory is left in the traced decoder (Flax's form has 4 per decoder
+    layer: the base and RAM cross-attentions' keys and values)."""
+    from s2e_jax.models.rl import RLPolicy
+
+    lean_cfg = dataclasses.replace(CFG, attention_bias="outputs")
+    rl, lean = RLPolicy(CFG), RLPolicy(lean_cfg)
+    goal = jp.array([3, 3, 3])
+    rp = jax.jit(rl.init)(jax.random.PRNGKey(2), _obs(), goal, ANCHORS)
+    rp = jax.tree_util.tree_map_with_path(
+        lambda path, x: x + 0.05 if any(k in str(path) for k in ("gate", "bias")) else x, rp)
+    a, b = rl.apply(rp, _obs(), goal, ANCHORS), lean.apply(rp, _obs(), goal, ANCHORS)
+    for x, y in ((a[0].mean, b[0].mean), (a[0].logits, b[0].logits), (a[2], b[2])):
+        np.testing.assert_allclose(np.asarray(x), np.asarray(y), rtol=1e-4, atol=1e-4)
+    memory, mask = rl.apply(rp, _obs(), goal, method=RLPolicy.encode)
+    n, e = memory.shape[1], CFG.d_model // CFG.heads
+
+    def memory_adds(net):
+        jaxpr = jax.make_jaxpr(lambda p: net.apply(p, memory, mask, ANCHORS,
+                                                   method=RLPolicy.heads))(rp)
+
+        def walk(j):
+            for eq in j.eqns:
+                if eq.primitive.name == "add" and eq.outvars[0].aval.shape == (3, n, CFG.heads, e):
+                    yield eq
+                for sub in jax.extend.core.jaxprs_in_params(eq.params):
+                    yield from walk(sub)
+        return len(list(walk(jaxpr.jaxpr)))
+
+    assert memory_adds(rl) == 4 * CFG.decoder_layers
+    assert memory_adds(lean) == 0
 
 
 def test_folded_cross_attention_in_the_whole_policy(model_params):

@@ -80,6 +80,12 @@ class ModelConfig:
     # On an H200 both are slower than "project" in the `small` PPO update (0.87x / 0.95x,
     # BENCHMARKS.md): fewer FLOPs, worse-shaped products
     cross_attention: Literal["project", "fold", "fold_ram"] = "project"
+    # where the attentions' key and value biases are added (same parameters, same maths):
+    # "keys" (Flax's: to every projected key and value token) or "outputs" (policy.
+    # LeanAttention: the key bias dropped, as the softmax is blind to it, and the value
+    # bias added to the outputs, as each row of weights sums to one; no pass over the
+    # projected memory for either)
+    attention_bias: Literal["keys", "outputs"] = "keys"
     # the CNN's GroupNorm output: the compute dtype (its statistics are float32 either way),
     # or float32 (what bf16 runs did before 2026-12-23: float32 maps between the convolutions)
     norm_dtype: Literal["compute", "float32"] = "compute"
@@ -120,6 +126,8 @@ def check(cfg: ModelConfig) -> None:
     if cfg.cross_attention not in ("project", "fold", "fold_ram"):
         raise ConfigError(f"model.cross_attention={cfg.cross_attention!r}: one of project, "
                           "fold, fold_ram")
+    if cfg.attention_bias not in ("keys", "outputs"):
+        raise ConfigError(f"model.attention_bias={cfg.attention_bias!r}: one of keys, outputs")
     if cfg.norm_dtype not in ("compute", "float32"):
         raise ConfigError(f"model.norm_dtype={cfg.norm_dtype!r}: one of compute, float32")
     if not (isinstance(cfg.memory_multiple, int) and cfg.memory_multiple >= 1):

@@ -262,44 +262,100 @@ def even_masked_attention(query, key, value, mask, implementation: str):
     return out[:, :q]
 
 
+def attend(cfg: ModelConfig, query, key, value, mask=None, self_attention: bool = False,
+           dtype=None):
+    """Multi-head attention of projected ``query [B, Q, h, e]``, ``key`` / ``value
+    [B, K, h, e]`` with ``cfg.attention``'s kernel (``mask [B, 1, Q or 1, K]`` or None) ->
+    ``[B, Q, h, e]``: ``flax``: Flax's einsum + softmax; ``xla`` / ``cudnn``:
+    ``jax.nn.dot_product_attention``; ``pallas``: :func:`pallas_attention` for an unmasked
+    attention, or a ``self_attention`` with a key mask ``[B, 1, 1, K]``, whose shapes suit
+    it; XLA's kernel elsewhere; ``pallas_block``: :mod:`s2e_jax.models.block_attention` for
+    every attention without a mask or with a key mask, up to 128 queries and keys."""
+    if cfg.attention == "flax":
+        return nn.dot_product_attention(query, key, value, mask=mask, dtype=dtype)
+    impl = "xla" if cfg.attention in ("pallas", "pallas_block") else cfg.attention
+    q, k, d = query.shape[1], key.shape[1], query.shape[3]
+    if cfg.attention == "pallas_block" and block_attention.supports(q, k, d):
+        if mask is None:
+            return block_attention.block_attention(query, key, value)
+        if mask.shape[1:3] == (1, 1):          # a key mask [B, 1, 1, K]
+            keys = jp.broadcast_to(mask[:, 0, 0], (query.shape[0], k))
+            return block_attention.block_attention(query, key, value, keys)
+    if cfg.attention == "pallas":
+        if mask is None and pallas_supports(q, k, d):
+            return pallas_attention(query, key, value)
+        if (self_attention and mask is not None and mask.shape[1:3] == (1, 1)
+                and pallas_supports(q, k, d, self_attention=True)):
+            return pallas_attention(query, key, value,
+                                    key_mask=jp.broadcast_to(mask[:, 0, 0], (query.shape[0], k)))
+    if mask is None:
+        return jax.nn.dot_product_attention(query, key, value, implementation=impl)
+    if impl == "cudnn":
+        return even_masked_attention(query, key, value, mask, impl)
+    # XLA's kernel takes the mask as it is ([B, 1, 1, K] broadcasts): no padding
+    return jax.nn.dot_product_attention(query, key, value, mask=mask, implementation=impl)
+
+
 def attention(cfg: ModelConfig, num_heads: int, name: str,
-              self_attention: bool = False) -> nn.MultiHeadDotProductAttention:
-    """Multi-head attention with ``cfg.attention``'s kernel; the parameters do not depend on
-    it (``flax``: Flax's einsum + softmax; ``xla`` / ``cudnn``: ``jax.nn.dot_product_attention``,
-    mask ``[B, 1, Q, K]``; ``pallas``: :func:`pallas_attention` for an unmasked attention,
-    or a ``self_attention`` with a key mask ``[B, 1, 1, K]``, whose shapes suit it; XLA's
-    kernel elsewhere; ``pallas_block``: :mod:`s2e_jax.models.block_attention` for every
-    attention without a mask or with a key mask, up to 128 queries and keys)."""
+              self_attention: bool = False) -> nn.Module:
+    """Multi-head attention (Flax's parameters: ``query`` / ``key`` / ``value`` / ``out``)
+    with :func:`attend`'s kernel; :class:`LeanAttention` (the same parameters and maths)
+    with ``cfg.attention_bias="outputs"``. Called as ``(inputs_q, inputs_kv, mask=None)``."""
+    if cfg.attention_bias == "outputs":
+        return LeanAttention(cfg, num_heads, self_attention, name=name)
     if cfg.attention == "flax":
         return nn.MultiHeadDotProductAttention(num_heads=num_heads, dtype=compute_dtype(cfg),
                                                name=name)
-    impl = "xla" if cfg.attention in ("pallas", "pallas_block") else cfg.attention
 
     def fn(query, key, value, mask=None, dtype=None):
-        q, k, d = query.shape[1], key.shape[1], query.shape[3]
-        if cfg.attention == "pallas_block" and block_attention.supports(q, k, d):
-            if mask is None:
-                return block_attention.block_attention(query, key, value)
-            if mask.shape[1:3] == (1, 1):          # a key mask [B, 1, 1, K]
-                keys = jp.broadcast_to(mask[:, 0, 0], (query.shape[0], k))
-                return block_attention.block_attention(query, key, value, keys)
-        if cfg.attention == "pallas":
-            if mask is None and pallas_supports(q, k, d):
-                return pallas_attention(query, key, value)
-            if (self_attention and mask is not None and mask.shape[1:3] == (1, 1)
-                    and pallas_supports(q, k, d, self_attention=True)):
-                return pallas_attention(query, key, value,
-                                        key_mask=jp.broadcast_to(mask[:, 0, 0],
-                                                                 (query.shape[0], k)))
-        if mask is None:
-            return jax.nn.dot_product_attention(query, key, value, implementation=impl)
-        if impl == "cudnn":
-            return even_masked_attention(query, key, value, mask, impl)
-        # XLA's kernel takes the mask as it is ([B, 1, 1, K] broadcasts): no padding
-        return jax.nn.dot_product_attention(query, key, value, mask=mask, implementation=impl)
+        return attend(cfg, query, key, value, mask, self_attention, dtype)
 
     return nn.MultiHeadDotProductAttention(num_heads=num_heads, dtype=compute_dtype(cfg), name=name,
                                            attention_fn=fn)
+
+
+def _projection_params(layer: nn.Module, width: int, dt) -> dict:
+    """A Flax projection's parameters, created as Flax's (the call on one zero row that
+    creates them is dead code once traced)."""
+    layer(jp.zeros((1, width), dt))
+    return layer.variables["params"]
+
+
+class LeanAttention(nn.Module):
+    """Flax's multi-head attention with its parameters, each bias where it costs least
+    (``cfg.attention_bias="outputs"``). Per head, with key and value kernels and biases
+    ``W_k, b_k``, ``W_v, b_v`` and ``p = softmax(q (x W_k + b_k)^T)``:
+
+        q . b_k is the same for every key, so the softmax drops it: p = softmax(q (x W_k)^T)
+        p sums to one over the keys, so p (x W_v + b_v) = p (x W_v) + b_v
+
+    The key bias is never added and the value bias is added to the ``M`` outputs instead
+    of the ``N`` projected tokens: in the `small` RAM-PPO update that removes 16 passes over
+    ``[4096, 91, 8, 32]`` per minibatch (the decoder's base and RAM key and value
+    projections of the memory). The same function up to float rounding (every query row
+    has at least one key: the memory always holds the current frame); the key bias gets no
+    gradient, as it has none. ``inputs_q [B, M, d]``, ``inputs_kv [B, N, d]`` (None: the
+    queries' own), ``mask [B, 1, M or 1, N]`` or None -> ``[B, M, d]``."""
+
+    cfg: ModelConfig
+    num_heads: int
+    self_attention: bool = False
+
+    @nn.compact
+    def __call__(self, inputs_q, inputs_kv=None, mask=None):
+        dt = compute_dtype(self.cfg)
+        inputs_kv = inputs_q if inputs_kv is None else inputs_kv
+        d, h = inputs_q.shape[-1], self.num_heads
+        dense = lambda name: nn.DenseGeneral((h, d // h), axis=-1, dtype=dt, name=name)  # noqa: E731
+        query = dense("query")(inputs_q)                                   # [B, M, h, e]
+        wk = _projection_params(dense("key"), inputs_kv.shape[-1], dt)
+        wv = _projection_params(dense("value"), inputs_kv.shape[-1], dt)
+        x = inputs_kv.astype(dt)
+        key = jp.einsum("bnc,che->bnhe", x, wk["kernel"].astype(dt))      # [B, N, h, e]
+        value = jp.einsum("bnc,che->bnhe", x, wv["kernel"].astype(dt))
+        out = (attend(self.cfg, query, key, value, mask, self.self_attention, dt)
+               + wv["bias"].astype(dt))                                    # [B, M, h, e]
+        return nn.DenseGeneral(d, axis=(-2, -1), dtype=dt, name="out")(out)
 
 
 class FoldedAttention(nn.Module):
@@ -326,12 +382,8 @@ class FoldedAttention(nn.Module):
         dense = lambda name: nn.DenseGeneral((h, d // h), axis=-1, dtype=dt, name=name)  # noqa: E731
         query = dense("query")(q)                                          # [B, M, h, e]
 
-        def weights(name):   # a projection's parameters, created as flax's (its dummy call
-            layer = dense(name)  # on one zero row is dead code once traced)
-            layer(jp.zeros((1, memory.shape[-1]), dt))
-            return layer.variables["params"]
-
-        wk, wv = weights("key"), weights("value")
+        wk = _projection_params(dense("key"), memory.shape[-1], dt)
+        wv = _projection_params(dense("value"), memory.shape[-1], dt)
         mem = memory.astype(dt)
         query = query / jp.sqrt(d // h).astype(dt)
         qk = jp.einsum("bmhe,che->bhmc", query, wk["kernel"].astype(dt))   # [B, h, M, d]
