@@ -43,6 +43,7 @@ class BenchPretrainConfig:
     attention: str = "flax"                       # model.attention of every row
     norm_dtype: str = "compute"                   # model.norm_dtype of every row
     conv_padding: str = "same"                    # model.conv_padding of every row
+    attention_bias: str = "keys"                  # model.attention_bias of every row
     # every row's batch as this many accumulated microbatches (pretrain's accum_steps)
     accum_steps: int = 1
     peak_tflops: float = 989.0                    # H100 SXM bf16 dense
@@ -77,12 +78,13 @@ def random_batch(model, batch: int, seed: int = 0) -> tuple[dict, jax.Array]:
 def measure(model_name: str, per_device: int, dtype: str, steps: int, peak: float,
             devices: int = 1, attention: str = "flax", profile_dir: str = "",
             norm_dtype: str = "compute", accum_steps: int = 1,
-            conv_padding: str = "same") -> dict:
+            conv_padding: str = "same", attention_bias: str = "keys") -> dict:
     """One row: the jitted AGDM step on ``per_device`` x ``devices`` samples (batch sharded
     over the first ``devices`` devices, state replicated)."""
     batch = per_device * devices
     model = dataclasses.replace(named(model_name), dtype=dtype, attention=attention,
-                                norm_dtype=norm_dtype, conv_padding=conv_padding)
+                                norm_dtype=norm_dtype, conv_padding=conv_padding,
+                                attention_bias=attention_bias)
     check(model)
     cfg = dataclasses.replace(pretrain.presets()["small"], model=model, accum_steps=accum_steps)
     if accum_steps < 1 or per_device % accum_steps:
@@ -117,7 +119,7 @@ def measure(model_name: str, per_device: int, dtype: str, steps: int, peak: floa
     if profile_dir:
         where = (pathlib.Path(profile_dir)
                  / f"{model_name}-{dtype}-norm_{norm_dtype}-pad_{conv_padding}-batch{batch}"
-                   f"-devices{devices}")
+                   f"-devices{devices}{'-bias_outputs' if attention_bias == 'outputs' else ''}")
         _say(f"{what}: tracing one step into {where}")
         state, m = trace_once(where, "step.hlo.txt", compiled, state, b, anchors)
     n_params = sum(x.size for x in jax.tree.leaves(state.params))
@@ -125,7 +127,7 @@ def measure(model_name: str, per_device: int, dtype: str, steps: int, peak: floa
     stats = jax.devices()[0].memory_stats() or {}
     return {"model": model_name, "dtype": dtype, "attention": attention,
             "norm_dtype": norm_dtype, "conv_padding": conv_padding,
-            "accum_steps": accum_steps, "devices": devices,
+            "attention_bias": attention_bias, "accum_steps": accum_steps, "devices": devices,
             "batch": batch,
             "per_device": per_device, "devices_used": len(b["frames"].sharding.device_set),
             "params_m": n_params / 1e6,
@@ -165,7 +167,8 @@ def run(cfg: BenchPretrainConfig) -> list[dict]:
     with Run(cfg.out_dir, cfg.name, cfg) as run_:
         for i, (n, m, b, d) in enumerate(grid):
             row = measure(m, b, d, cfg.steps, cfg.peak_tflops, n, cfg.attention,
-                          cfg.profile_dir, cfg.norm_dtype, cfg.accum_steps, cfg.conv_padding)
+                          cfg.profile_dir, cfg.norm_dtype, cfg.accum_steps, cfg.conv_padding,
+                          cfg.attention_bias)
             rows.append(row)
             with_scaling([r for r in rows if r["model"] == m and r["dtype"] == d],
                          "samples_per_s")

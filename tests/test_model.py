@@ -543,6 +543,12 @@ def test_lean_attention_matches_flax():
         assert np.any(np.asarray(gb[0]["params"]["value"]["bias"]))
     with pytest.raises(ConfigError, match="keys, outputs"):
         check(dataclasses.replace(CFG, attention_bias="tokens"))
+    # exports written before the option load with Flax's placement
+    from s2e_jax.config import from_dict
+    from s2e_jax.models.config import ModelConfig
+
+    saved = {k: v for k, v in dataclasses.asdict(CFG).items() if k != "attention_bias"}
+    assert from_dict(ModelConfig, saved).attention_bias == "keys"
 
 
 def test_lean_attention_in_the_whole_policy():
