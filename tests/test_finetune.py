@@ -366,7 +366,9 @@ def test_pallas_block_update_lowers_for_triton(exported, tmp_path, cuda_export):
     """The RAM-PPO update with ``attention=pallas_block`` exported for CUDA on this CPU: every
     decoder attention runs our kernel. Tiny (2 decoder layers, each a self-attention, the
     base cross-attention and the RAM cross-attention): 6 forward kernels; 4 backward, as
-    layer 0's self- and base cross-attention see only frozen inputs (anchors, memory)."""
+    layer 0's self- and base cross-attention see only frozen inputs (anchors, memory), one
+    of them (layer 1's base cross-attention: frozen keys and values of the memory, queries
+    that depend on layer 0's RAM branch) the query-only kernel."""
     import re
 
     cfg = dataclasses.replace(_cfg(exported[0], tmp_path, 1), attention="pallas_block",
@@ -377,4 +379,6 @@ def test_pallas_block_update_lowers_for_triton(exported, tmp_path, cuda_export):
                                              ts, env)
     text = cuda_export(lambda t, f, k: finetune.update(cfg, s, t, f, k), ts, flat, k_perm)
     names = re.findall(r'name = "(block_attention_\w+)"', text)
-    assert sorted(names) == ["block_attention_backward"] * 4 + ["block_attention_forward"] * 6
+    assert sorted(names) == (["block_attention_backward"] * 3
+                             + ["block_attention_backward_query"]
+                             + ["block_attention_forward"] * 6)

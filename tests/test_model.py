@@ -438,6 +438,38 @@ def test_pallas_block_attention_masks_a_partial_head_dimension():
         np.testing.assert_allclose(g, r, atol=2e-5, rtol=2e-4)
 
 
+def test_pallas_block_attention_backward_skips_constant_keys():
+    """Keys and values that are constants of the differentiation (the RAM-PPO update's base
+    cross-attentions: a frozen projection of the stored memory) take the query-only
+    backward kernel: the query gradient against ``jax.nn.dot_product_attention``'s, 16
+    queries against 91 masked keys in float32; with the values differentiated too, the full
+    kernel (and its gradients) again."""
+    from s2e_jax.models import block_attention
+
+    rng = np.random.default_rng(12)
+    q, k, v = (jp.asarray(rng.normal(size=(2, n, 2, 16)), jp.float32) for n in (16, 91, 91))
+    mask = jp.asarray(rng.random((2, 91)) < 0.6).at[:, 0].set(True)
+    w = jp.asarray(rng.normal(size=(2, 16, 2, 16)), jp.float32)
+
+    def loss(fn, q, k, v):
+        return jp.sum(fn(q, k, v) * w)
+
+    def ours(q, k, v):
+        return block_attention.block_attention(q, k, v, mask)
+
+    def reference(q, k, v):
+        return jax.nn.dot_product_attention(q, k, v, mask=mask[:, None, None, :],
+                                            implementation="xla")
+
+    for argnums in ((0,), (0, 2)):
+        grad = jax.grad(lambda *a: loss(ours, *a), argnums=argnums)
+        text = str(jax.make_jaxpr(grad)(q, k, v))
+        assert ("block_attention_backward_query" in text) == (argnums == (0,))
+        want = jax.grad(lambda *a: loss(reference, *a), argnums=argnums)(q, k, v)
+        for g, r in zip(grad(q, k, v), want, strict=True):
+            np.testing.assert_allclose(g, r, atol=2e-5, rtol=2e-4)
+
+
 def test_pallas_block_attention_lowers_for_triton(cuda_export):
     """Without a GPU: the kernels (forward, and the backward through the custom VJP) pass
     Pallas' Triton lowering for a CUDA export (masked loads and stores of a 91-token sequence
@@ -460,6 +492,10 @@ def test_pallas_block_attention_lowers_for_triton(cuda_export):
             assert text.count("stablehlo.custom_call @__gpu$xla.gpu.triton") == kernels
             assert "block_attention_forward" in text
             assert ("block_attention_backward" in text) == (kernels == 2)
+        # constant keys and values: the query-only backward kernel
+        text = cuda_export(jax.grad(lambda q, k, v, m: loss(q, k, v, m)), q, kv, kv, mask)
+        assert text.count("stablehlo.custom_call @__gpu$xla.gpu.triton") == 2
+        assert "block_attention_backward_query" in text
 
 
 def test_folded_cross_attention_matches_flax():

@@ -103,9 +103,12 @@ def _forward_kernel(q_ref, k_ref, v_ref, *rest, scale, nq, nk, d, masked):
     _gpu().store(lse_ref, lse, mask=jp.arange(tq) < nq)
 
 
-def _backward_kernel(q_ref, k_ref, v_ref, *rest, scale, nq, nk, d, masked):
+def _backward_kernel(q_ref, k_ref, v_ref, *rest, scale, nq, nk, d, masked, kv_grad):
     mask_ref = rest[0] if masked else None
-    o_ref, do_ref, lse_ref, dq_ref, dk_ref, dv_ref = rest[-6:]
+    if kv_grad:
+        o_ref, do_ref, lse_ref, dq_ref, dk_ref, dv_ref = rest[-6:]
+    else:
+        o_ref, do_ref, lse_ref, dq_ref = rest[-4:]
     tq, tk = q_ref.shape[0], k_ref.shape[0]
     q, k, v = _load(q_ref, tq, nq, d), _load(k_ref, tk, nk, d), _load(v_ref, tk, nk, d)
     o, do = _load(o_ref, tq, nq, d), _load(do_ref, tq, nq, d)
@@ -113,13 +116,13 @@ def _backward_kernel(q_ref, k_ref, v_ref, *rest, scale, nq, nk, d, masked):
     s = _logits(q, k, _keep(mask_ref, tk, nk), scale)
     rows = (jp.arange(tq) < nq)[:, None]
     p = jp.where(rows, jp.exp(s - lse[:, None]), 0.0)                      # [tq, tk]
-    dv = _dot(p.T.astype(do.dtype), do)                                    # [tk, D]
     dp = _dot(do, v.T).astype(jp.float32)                                  # [tq, tk]
     delta = jp.sum(o.astype(jp.float32) * do.astype(jp.float32), axis=1)   # [tq]
     ds = (p * (dp - delta[:, None]) * scale).astype(q.dtype)
     _store(dq_ref, _dot(ds, k), nq, d)
-    _store(dk_ref, _dot(ds.T, q), nk, d)
-    _store(dv_ref, dv, nk, d)
+    if kv_grad:
+        _store(dk_ref, _dot(ds.T, q), nk, d)
+        _store(dv_ref, _dot(p.T.astype(do.dtype), do), nk, d)              # [tk, D]
 
 
 def _specs(q, k, d, masked):
@@ -162,32 +165,45 @@ def _forward(query, key, value, key_mask):
 
 @jax.custom_vjp
 def block_attention(query, key, value, key_mask=None):
-    """Fused attention, one tile per sequence (module docstring); shapes as :func:`supports`."""
+    """Fused attention, one tile per sequence (module docstring); shapes as :func:`supports`.
+    Differentiated where the keys and values are constants (a frozen projection of a
+    constant memory: the RAM-PPO update's base cross-attentions), the backward computes and
+    writes the query gradient alone."""
     return _forward(query, key, value, key_mask)[0]
 
 
 def _fwd(query, key, value, key_mask):
-    out, lse = _forward(query, key, value, key_mask)
-    return out, (query, key, value, key_mask, out, lse)
+    # symbolic zeros: each array argument comes as (value, perturbed)
+    q, k, v = query.value, key.value, value.value
+    m = None if key_mask is None else key_mask.value
+    out, lse = _forward(q, k, v, m)
+    kv_grad = () if (key.perturbed or value.perturbed) else None   # static, in the tree
+    return out, (q, k, v, m, out, lse, kv_grad)
 
 
 def _bwd(res, g):
-    query, key, value, key_mask, out, lse = res
+    from jax.custom_derivatives import SymbolicZero
+
+    query, key, value, key_mask, out, lse, kv_grad = res
+    if isinstance(g, SymbolicZero):
+        g = jp.zeros(out.shape, out.dtype)
     b, q, h, d = query.shape
     k = key.shape[1]
     masked = key_mask is not None
+    kv = kv_grad is not None
     qs, ks, ms, lse_spec = _specs(q, k, d, masked)
     kernel = functools.partial(_backward_kernel, scale=d ** -0.5, nq=q, nk=k, d=d,
-                               masked=masked)
+                               masked=masked, kv_grad=kv)
     args = ((query, key, value) + ((key_mask.astype(jp.int32),) if masked else ())
             + (out, g.astype(query.dtype), lse))
-    dq, dk, dv = _pl().pallas_call(
+    grads = (query, key, value) if kv else (query,)
+    outs = _pl().pallas_call(
         kernel, grid=(b, h), in_specs=[qs, ks, ks] + ms + [qs, qs, lse_spec],
-        out_specs=[qs, ks, ks],
-        out_shape=[jax.ShapeDtypeStruct(x.shape, x.dtype) for x in (query, key, value)],
+        out_specs=[qs, ks, ks][:len(grads)],
+        out_shape=[jax.ShapeDtypeStruct(x.shape, x.dtype) for x in grads],
         compiler_params=_params(q, k), interpret=_interpret(),
-        name="block_attention_backward")(*args)
-    return dq, dk, dv, None
+        name="block_attention_backward" if kv else "block_attention_backward_query")(*args)
+    return (outs[0], outs[1], outs[2], None) if kv else (outs[0], None, None, None)
 
 
-block_attention.defvjp(_fwd, _bwd)
+block_attention.defvjp(_fwd, _bwd, symbolic_zeros=True)
