@@ -409,17 +409,10 @@ def test_pallas_block_attention_matches_flax():
             _assert_matches_flax(ref, params, q, kv, mask, b, gb, dtype, tol)
 
 
-def test_pallas_block_attention_masks_a_partial_head_dimension():
-    """A head dimension that is not a power of two (24 in a 32-column tile; the `paper`
-    model's is 96): the kernel (Pallas' interpreter, which fills what lies outside the array
-    with garbage) against ``jax.nn.dot_product_attention``, outputs and the gradients of q,
-    k and v, 12 queries against 91 keys with a key mask, float32."""
+def _kernel_against_xla(mask, w):
+    """``loss(fn, q, k, v)`` (outputs weighted by ``w``), our kernel and
+    ``jax.nn.dot_product_attention`` (XLA's), both with the key mask ``mask [B, K]``."""
     from s2e_jax.models import block_attention
-
-    rng = np.random.default_rng(11)
-    q, k, v = (jp.asarray(rng.normal(size=(2, n, 3, 24)), jp.float32) for n in (12, 91, 91))
-    mask = jp.asarray(rng.random((2, 91)) < 0.6).at[:, 0].set(True)
-    w = jp.asarray(rng.normal(size=(2, 12, 3, 24)), jp.float32)
 
     def loss(fn, q, k, v):
         return jp.sum(fn(q, k, v) * w)
@@ -430,6 +423,22 @@ def test_pallas_block_attention_masks_a_partial_head_dimension():
     def reference(q, k, v):
         return jax.nn.dot_product_attention(q, k, v, mask=mask[:, None, None, :],
                                             implementation="xla")
+
+    return loss, ours, reference
+
+
+def test_pallas_block_attention_masks_a_partial_head_dimension():
+    """A head dimension that is not a power of two (24 in a 32-column tile; the `paper`
+    model's is 96): the kernel (Pallas' interpreter, which fills what lies outside the array
+    with garbage) against ``jax.nn.dot_product_attention``, outputs and the gradients of q,
+    k and v, 12 queries against 91 keys with a key mask, float32."""
+
+    rng = np.random.default_rng(11)
+    q, k, v = (jp.asarray(rng.normal(size=(2, n, 3, 24)), jp.float32) for n in (12, 91, 91))
+    mask = jp.asarray(rng.random((2, 91)) < 0.6).at[:, 0].set(True)
+    w = jp.asarray(rng.normal(size=(2, 12, 3, 24)), jp.float32)
+
+    loss, ours, reference = _kernel_against_xla(mask, w)
 
     np.testing.assert_allclose(ours(q, k, v), reference(q, k, v), atol=2e-5, rtol=2e-5)
     got = jax.grad(lambda *a: loss(ours, *a), argnums=(0, 1, 2))(q, k, v)
@@ -444,22 +453,13 @@ def test_pallas_block_attention_backward_skips_constant_keys():
     backward kernel: the query gradient against ``jax.nn.dot_product_attention``'s, 16
     queries against 91 masked keys in float32; with the values differentiated too, the full
     kernel (and its gradients) again."""
-    from s2e_jax.models import block_attention
 
     rng = np.random.default_rng(12)
     q, k, v = (jp.asarray(rng.normal(size=(2, n, 2, 16)), jp.float32) for n in (16, 91, 91))
     mask = jp.asarray(rng.random((2, 91)) < 0.6).at[:, 0].set(True)
     w = jp.asarray(rng.normal(size=(2, 16, 2, 16)), jp.float32)
 
-    def loss(fn, q, k, v):
-        return jp.sum(fn(q, k, v) * w)
-
-    def ours(q, k, v):
-        return block_attention.block_attention(q, k, v, mask)
-
-    def reference(q, k, v):
-        return jax.nn.dot_product_attention(q, k, v, mask=mask[:, None, None, :],
-                                            implementation="xla")
+    loss, ours, reference = _kernel_against_xla(mask, w)
 
     for argnums in ((0,), (0, 2)):
         grad = jax.grad(lambda *a: loss(ours, *a), argnums=argnums)

@@ -321,6 +321,16 @@ def _projection_params(layer: nn.Module, width: int, dt) -> dict:
     return layer.variables["params"]
 
 
+def _query_and_kv_params(q, kv_width: int, num_heads: int, dt):
+    """Inside a compact module: Flax's projected queries ``[B, M, h, e]`` and the key and
+    value projections' parameters (``query`` / ``key`` / ``value``, as Flax's attention)."""
+    d = q.shape[-1]
+    dense = lambda name: nn.DenseGeneral((num_heads, d // num_heads), axis=-1, dtype=dt,  # noqa: E731
+                                         name=name)
+    return (dense("query")(q), _projection_params(dense("key"), kv_width, dt),
+            _projection_params(dense("value"), kv_width, dt))
+
+
 class LeanAttention(nn.Module):
     """Flax's multi-head attention with its parameters, each bias where it costs least
     (``cfg.attention_bias="outputs"``). Per head, with key and value kernels and biases
@@ -345,17 +355,13 @@ class LeanAttention(nn.Module):
     def __call__(self, inputs_q, inputs_kv=None, mask=None):
         dt = compute_dtype(self.cfg)
         inputs_kv = inputs_q if inputs_kv is None else inputs_kv
-        d, h = inputs_q.shape[-1], self.num_heads
-        dense = lambda name: nn.DenseGeneral((h, d // h), axis=-1, dtype=dt, name=name)  # noqa: E731
-        query = dense("query")(inputs_q)                                   # [B, M, h, e]
-        wk = _projection_params(dense("key"), inputs_kv.shape[-1], dt)
-        wv = _projection_params(dense("value"), inputs_kv.shape[-1], dt)
+        query, wk, wv = _query_and_kv_params(inputs_q, inputs_kv.shape[-1], self.num_heads, dt)
         x = inputs_kv.astype(dt)
         key = jp.einsum("bnc,che->bnhe", x, wk["kernel"].astype(dt))      # [B, N, h, e]
         value = jp.einsum("bnc,che->bnhe", x, wv["kernel"].astype(dt))
         out = (attend(self.cfg, query, key, value, mask, self.self_attention, dt)
                + wv["bias"].astype(dt))                                    # [B, M, h, e]
-        return nn.DenseGeneral(d, axis=(-2, -1), dtype=dt, name="out")(out)
+        return nn.DenseGeneral(inputs_q.shape[-1], axis=(-2, -1), dtype=dt, name="out")(out)
 
 
 class FoldedAttention(nn.Module):
@@ -379,11 +385,7 @@ class FoldedAttention(nn.Module):
     def __call__(self, q, memory, mask=None):
         dt = compute_dtype(self.cfg)
         d, h = q.shape[-1], self.num_heads
-        dense = lambda name: nn.DenseGeneral((h, d // h), axis=-1, dtype=dt, name=name)  # noqa: E731
-        query = dense("query")(q)                                          # [B, M, h, e]
-
-        wk = _projection_params(dense("key"), memory.shape[-1], dt)
-        wv = _projection_params(dense("value"), memory.shape[-1], dt)
+        query, wk, wv = _query_and_kv_params(q, memory.shape[-1], h, dt)   # [B, M, h, e]
         mem = memory.astype(dt)
         query = query / jp.sqrt(d // h).astype(dt)
         qk = jp.einsum("bmhe,che->bhmc", query, wk["kernel"].astype(dt))   # [B, h, M, d]
