@@ -8,7 +8,8 @@
 # fifty-first / fifty-second sessions' rows (ours against Pallas' library kernel: 1.22x
 # update, 1.14x iteration on an H100): VARIANTS="attention=pallas;attention=pallas_block"
 # ITER="static_mask=true,attention=pallas static_mask=true". The forty-ninth session's rows:
-# VARIANTS="attention=xla;attention=pallas" ITER="static_mask=true,attention=xla static_mask=true,attention=pallas"; the fold rows of
+# VARIANTS="attention=xla;attention=pallas"
+# ITER="static_mask=true,attention=xla static_mask=true,attention=pallas"; the fold rows of
 # the forty-eighth session: VARIANTS="cross_attention=project;cross_attention=fold"
 # ITER="static_mask=true static_mask=true,cross_attention=fold".
 #   W=.whlrl bash experiments/device/call_bench_update.sh      # carry [".whlrl"]; about 450 s
