@@ -357,8 +357,10 @@ class LeanAttention(nn.Module):
         inputs_kv = inputs_q if inputs_kv is None else inputs_kv
         query, wk, wv = _query_and_kv_params(inputs_q, inputs_kv.shape[-1], self.num_heads, dt)
         x = inputs_kv.astype(dt)
-        key = jp.einsum("bnc,che->bnhe", x, wk["kernel"].astype(dt))      # [B, N, h, e]
-        value = jp.einsum("bnc,che->bnhe", x, wv["kernel"].astype(dt))
+        def project(w):   # Flax's DenseGeneral product, without its bias: [B, N, h, e]
+            return jax.lax.dot_general(x, w["kernel"].astype(dt), (((x.ndim - 1,), (0,)), ((), ())))
+
+        key, value = project(wk), project(wv)
         out = (attend(self.cfg, query, key, value, mask, self.self_attention, dt)
                + wv["bias"].astype(dt))                                    # [B, M, h, e]
         return nn.DenseGeneral(inputs_q.shape[-1], axis=(-2, -1), dtype=dt, name="out")(out)
