@@ -151,20 +151,15 @@ class Setup:
                               "scenes are reserved for evaluation (NavBench-MJX)")
         if cfg.dtype != "policy":
             self.model_cfg = dataclasses.replace(self.model_cfg, dtype=cfg.dtype)
-        if cfg.attention != "policy":
-            self.model_cfg = dataclasses.replace(self.model_cfg,
-                                                 attention=resolve_attention(cfg.attention))
-        if cfg.cross_attention != "policy":
-            self.model_cfg = dataclasses.replace(self.model_cfg,
-                                                 cross_attention=cfg.cross_attention)
-        if cfg.attention_bias != "policy":
-            self.model_cfg = dataclasses.replace(self.model_cfg,
-                                                 attention_bias=cfg.attention_bias)
+        # the model's speed options the config overrides (same parameters), checked together
+        over = {k: getattr(cfg, k) for k in ("attention", "cross_attention", "attention_bias")
+                if getattr(cfg, k) != "policy"}
+        if "attention" in over:
+            over["attention"] = resolve_attention(cfg.attention)
         if cfg.memory_multiple:
-            self.model_cfg = dataclasses.replace(self.model_cfg,
-                                                 memory_multiple=cfg.memory_multiple)
-        if (cfg.attention != "policy" or cfg.memory_multiple or cfg.cross_attention != "policy"
-                or cfg.attention_bias != "policy"):
+            over["memory_multiple"] = cfg.memory_multiple
+        if over:
+            self.model_cfg = dataclasses.replace(self.model_cfg, **over)
             check_model(self.model_cfg)
         if cfg.static_mask and cfg.memory_multiple > 1:
             raise ConfigError(f"static_mask (on by default) drops the masked padding tokens "

@@ -357,6 +357,7 @@ class LeanAttention(nn.Module):
         inputs_kv = inputs_q if inputs_kv is None else inputs_kv
         query, wk, wv = _query_and_kv_params(inputs_q, inputs_kv.shape[-1], self.num_heads, dt)
         x = inputs_kv.astype(dt)
+
         def project(w):   # Flax's DenseGeneral product, without its bias: [B, N, h, e]
             return jax.lax.dot_general(x, w["kernel"].astype(dt), (((x.ndim - 1,), (0,)), ((), ())))
 
